@@ -1,0 +1,232 @@
+"""Errors raised by comanip.
+
+Every error derives from :class:`ComanipError`, carries the offending values as
+fields, and its message says what is wrong *and* how to fix it. Third-party
+exceptions (Pinocchio, urdfdom, python-control) are caught at the boundary and
+re-raised as one of these, chained with ``raise ... from``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+__all__ = [
+    "ComanipError",
+    "ComanipWarning",
+    "ControllabilityError",
+    "DivergenceError",
+    "FrameNotFound",
+    "GravityOutOfPlane",
+    "HandleMovesWithPassiveJoint",
+    "InvalidInertia",
+    "InvalidParameter",
+    "JointNotFound",
+    "MalformedURDF",
+    "NoPassiveJoint",
+    "NonParallelAxes",
+    "SeveralPassiveJoints",
+    "URDFFileNotFound",
+    "UnsupportedJoint",
+]
+
+
+def _names(names: Sequence[str], limit: int = 30) -> str:
+    shown = ", ".join(repr(n) for n in list(names)[:limit])
+    if len(names) > limit:
+        shown += f", … ({len(names) - limit} more)"
+    return shown or "(none)"
+
+
+class ComanipError(Exception):
+    """Base class of every error raised by comanip."""
+
+
+class ComanipWarning(UserWarning):
+    """Something comanip accepted but the user should know (a default taken, a margin that is thin)."""
+
+
+# --------------------------------------------------------------------------- #
+# Robot description                                                            #
+# --------------------------------------------------------------------------- #
+class URDFFileNotFound(ComanipError, FileNotFoundError):
+    """The URDF path does not point to a readable file."""
+
+    def __init__(self, path: str) -> None:
+        self.path = str(path)
+        super().__init__(
+            f"URDF file not found: {self.path!r}. Check the path (relative paths are resolved from the "
+            f"current directory), or pass the URDF text itself with PlanarArm.from_xml(...)."
+        )
+
+
+class MalformedURDF(ComanipError, ValueError):
+    """The URDF could not be parsed; ``reason`` is urdfdom's own explanation."""
+
+    def __init__(self, source: str, reason: str) -> None:
+        self.source = source
+        self.reason = reason.strip() or "(the parser gave no reason)"
+        super().__init__(
+            f"malformed URDF {source}: {self.reason}. Fix the XML (check it with `check_urdf` from "
+            f"liburdfdom-tools, or `comanip check FILE`) and load it again."
+        )
+
+
+class JointNotFound(ComanipError, KeyError):
+    """A joint name does not exist in the model."""
+
+    def __init__(self, name: str, valid: Sequence[str], role: str = "joint") -> None:
+        self.name = name
+        self.valid = tuple(valid)
+        self.role = role
+        super().__init__(f"unknown {role} {name!r}; valid joint names are: {_names(self.valid)}.")
+
+    def __str__(self) -> str:  # KeyError would quote the whole message
+        return str(self.args[0])
+
+
+class FrameNotFound(ComanipError, KeyError):
+    """A frame name does not exist in the model."""
+
+    def __init__(self, name: str, valid: Sequence[str]) -> None:
+        self.name = name
+        self.valid = tuple(valid)
+        super().__init__(
+            f"unknown frame {name!r}; valid frame names (links, joints, fixed frames) are: "
+            f"{_names(self.valid)}."
+        )
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+class NoPassiveJoint(ComanipError):
+    """No joint could be identified as the passive (load) joint."""
+
+    def __init__(self, joints: Sequence[str]) -> None:
+        self.joints = tuple(joints)
+        super().__init__(
+            "no passive joint: no revolute joint has effort=\"0\" in its <limit>. Name the load's joint "
+            f"with passive=NAME (--passive NAME), one of: {_names(self.joints)}, or set effort=\"0\" on it "
+            "in the URDF."
+        )
+
+
+class SeveralPassiveJoints(ComanipError):
+    """More than one joint looks passive; the model supports exactly one."""
+
+    def __init__(self, candidates: Sequence[str]) -> None:
+        self.candidates = tuple(candidates)
+        super().__init__(
+            f"several joints have effort=\"0\" and could be the passive joint: {_names(self.candidates)}. "
+            "comanip supports exactly one passive joint: name it with passive=NAME (--passive NAME); "
+            "the other zero-effort joints are then treated as active (unlimited effort), or lock them "
+            "with lock=[...] (--lock)."
+        )
+
+
+class UnsupportedJoint(ComanipError):
+    """A joint of a kind comanip cannot handle (prismatic, planar, floating, ...)."""
+
+    def __init__(self, joint: str, kind: str) -> None:
+        self.joint = joint
+        self.kind = kind
+        super().__init__(
+            f"joint {joint!r} is {kind}: only revolute (or continuous) joints about parallel axes are "
+            f"supported. Lock it at a reference configuration with lock=[{joint!r}] (--lock {joint}), "
+            "or remove it from the URDF."
+        )
+
+
+class NonParallelAxes(ComanipError):
+    """The joint axes are not all parallel, so the arm does not move in one plane."""
+
+    def __init__(self, joint: str, axis: Sequence[float], normal: Sequence[float]) -> None:
+        self.joint = joint
+        self.axis = tuple(float(a) for a in axis)
+        self.normal = tuple(float(n) for n in normal)
+        ax = ", ".join(f"{a:+.3g}" for a in self.axis)
+        nm = ", ".join(f"{n:+.3g}" for n in self.normal)
+        super().__init__(
+            f"joint {joint!r} turns about ({ax}) in the world, not parallel to the motion plane's normal "
+            f"({nm}) set by the first joint: the arm is not planar. Lock the out-of-plane joints with "
+            f"lock=[...] (--lock {joint}) to obtain a planar sub-chain."
+        )
+
+
+class GravityOutOfPlane(ComanipError):
+    """Gravity has a component along the plane's normal."""
+
+    def __init__(self, gravity: Sequence[float], normal: Sequence[float], angle_deg: float) -> None:
+        self.gravity = tuple(float(g) for g in gravity)
+        self.normal = tuple(float(n) for n in normal)
+        self.angle_deg = float(angle_deg)
+        super().__init__(
+            f"gravity {self.gravity} is {self.angle_deg:.3g}° out of the motion plane (normal "
+            f"{self.normal}): a swinging load would leave the plane. Mount the arm so that its joint axes "
+            "are horizontal (orthogonal to gravity), e.g. rotate the base joint's origin in the URDF."
+        )
+
+
+class HandleMovesWithPassiveJoint(ComanipError):
+    """The interaction frame is carried by the passive joint."""
+
+    def __init__(self, frame: str, passive: str) -> None:
+        self.frame = frame
+        self.passive = passive
+        super().__init__(
+            f"interaction frame {frame!r} moves with the passive joint {passive!r}: the operator's handle "
+            "must sit on the actuated arm (its position may depend on the active joints only). Choose a "
+            "frame attached to a link before the passive joint (handle=NAME, --handle NAME)."
+        )
+
+
+class InvalidInertia(ComanipError):
+    """A link has a non-positive mass or a non-positive-definite rotational inertia."""
+
+    def __init__(self, link: str, mass: float, eigenvalues: Sequence[float]) -> None:
+        self.link = link
+        self.mass = float(mass)
+        self.eigenvalues = tuple(float(e) for e in eigenvalues)
+        ev = ", ".join(f"{e:.3g}" for e in self.eigenvalues)
+        super().__init__(
+            f"link {link!r} has mass {self.mass:.6g} kg and rotational inertia eigenvalues ({ev}) "
+            "kg·m²: the mass must be > 0 and the inertia positive-definite about the centre of mass. "
+            "Fix its <inertial> block (a point mass may use a tiny positive inertia such as 1e-6)."
+        )
+
+
+# --------------------------------------------------------------------------- #
+# Parameters, control, simulation                                              #
+# --------------------------------------------------------------------------- #
+class InvalidParameter(ComanipError, ValueError):
+    """A parameter is outside its valid range; ``expected`` states the valid range."""
+
+    def __init__(self, name: str, value: object, expected: str) -> None:
+        self.name = name
+        self.value = value
+        self.expected = expected
+        super().__init__(f"invalid {name} = {value!r}: {expected}.")
+
+
+class ControllabilityError(ComanipError):
+    """The linearised model is not controllable, so no stabilising gain exists."""
+
+    def __init__(self, where: str, rank: int, n: int, hint: str = "") -> None:
+        self.where = where
+        self.rank = int(rank)
+        self.n = int(n)
+        super().__init__(
+            f"the linearised model at {where} is not controllable (controllability rank {rank} < {n}). "
+            + (hint or "Move the operating point, or add damping at the passive joint.")
+        )
+
+
+class DivergenceError(ComanipError):
+    """The simulation left the region where its results mean anything."""
+
+    def __init__(self, time: float, state: Sequence[float], cause: str) -> None:
+        self.time = float(time)
+        self.state = tuple(float(s) for s in state)
+        self.cause = cause
+        st = ", ".join(f"{s:.4g}" for s in self.state)
+        super().__init__(f"simulation diverged at t = {self.time:.4f} s, state = ({st}): {cause}")
