@@ -1,0 +1,688 @@
+"""The model of a planar arm with one passive (load) joint, on top of Pinocchio.
+
+A :class:`PlanarArm` owns one ``pinocchio.Model`` and its ``Data``. The joint
+coordinates are the joint angles ``q ∈ Rⁿ`` in the model's order (continuous
+joints are loaded as unbounded revolute joints so that ``q`` is always a plain
+vector of angles). The dynamics it implements are
+
+    M(q) q̈ + h(q, q̇) = S u − D q̇ + J(q)ᵀ F,
+
+with ``h = C(q, q̇) q̇ + g(q)`` (Pinocchio's nonlinear effects), ``S`` the
+selection of the active joints (the passive joint's torque is zero), ``D`` the
+diagonal viscous damping of the URDF's ``<dynamics damping>``, ``J`` the
+in-plane (2 × n) Jacobian of the interaction point and ``F`` the operator's
+force at that point, expressed in the plane's basis ``(e1, e2)``.
+
+Pinocchio's ``aba``/``rnea`` ignore damping; this class adds it everywhere it
+matters (forward dynamics here, linearisation in :mod:`comanip.control`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import tempfile
+import warnings
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from comanip.exceptions import (
+    ComanipWarning,
+    FrameNotFound,
+    GravityOutOfPlane,
+    HandleMovesWithPassiveJoint,
+    InvalidInertia,
+    InvalidParameter,
+    JointNotFound,
+    MalformedURDF,
+    NonParallelAxes,
+    NoPassiveJoint,
+    SeveralPassiveJoints,
+    UnsupportedJoint,
+    URDFFileNotFound,
+)
+
+__all__ = ["Equilibrium", "PlanarArm", "Plane"]
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+_PARALLEL_TOL = 1e-9  # |sin| of the angle between a joint axis and the plane's normal
+_GRAVITY_TOL = 1e-9  # |sin| of the angle between gravity and the plane
+_HANDLE_TOL = 1e-9  # [m] motion of the handle allowed when only the passive joint moves
+
+_JOINT_KINDS = {
+    "P": "prismatic",
+    "PrismaticUnaligned": "prismatic",
+    "Planar": "planar",
+    "FreeFlyer": "floating",
+    "Spherical": "spherical",
+    "SphericalZYX": "spherical",
+    "Translation": "a translation joint",
+    "H": "helical",
+    "Helical": "helical",
+    "Mimic": "a mimic joint",
+    "Composite": "a composite joint",
+    "Universal": "a universal joint",
+    "Ellipsoid": "an ellipsoid joint",
+}
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class Plane:
+    """The motion plane: ``origin`` [m], in-plane orthonormal basis ``e1, e2`` and ``normal = e1 × e2``.
+
+    ``e2`` points up (against gravity) when there is gravity; ``e1 = e2 × normal``.
+    A world point ``p`` has in-plane coordinates ``(e1·(p − origin), e2·(p − origin))``.
+    """
+
+    origin: np.ndarray
+    e1: np.ndarray
+    e2: np.ndarray
+    normal: np.ndarray
+    basis: np.ndarray = field(repr=False)  # 3 × 2, columns e1, e2
+
+    def to_plane(self, p: np.ndarray) -> np.ndarray:
+        """In-plane coordinates [m] of the world point ``p`` (3,)."""
+        return self.basis.T @ (np.asarray(p, dtype=float) - self.origin)
+
+    def vector_to_plane(self, v: np.ndarray) -> np.ndarray:
+        """In-plane components of the world vector ``v`` (3,)."""
+        return self.basis.T @ np.asarray(v, dtype=float)
+
+    def vector_to_world(self, v2: Sequence[float]) -> np.ndarray:
+        """World vector (3,) of the in-plane vector ``v2`` (2,)."""
+        return self.basis @ np.asarray(v2, dtype=float)
+
+
+@dataclass(frozen=True)
+class Equilibrium:
+    """A static equilibrium with the load hanging still.
+
+    Attributes:
+        q: full configuration [rad].
+        active_torque: torque [N·m] the active joints must supply to hold it (``g`` of the active rows).
+        stiffness: ``∂²V/∂q_p²`` [N·m/rad] of the potential in the passive joint; > 0 means stable.
+        stable: the passive joint sits at a minimum of the potential (a "potential well").
+        passive_index: index of the passive joint in ``q``.
+    """
+
+    q: np.ndarray
+    active_torque: np.ndarray
+    stiffness: float
+    stable: bool
+    passive_index: int
+
+    @property
+    def q_passive(self) -> float:
+        return float(self.q[self.passive_index])
+
+
+@contextlib.contextmanager
+def _capture_stderr() -> Iterable[list[str]]:
+    """Capture what C++ code writes to file descriptor 2 (urdfdom prints its reasons there)."""
+    out: list[str] = []
+    try:
+        fd = 2
+        saved = os.dup(fd)
+    except OSError:  # pragma: no cover - no real stderr
+        yield out
+        return
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), fd)
+        try:
+            yield out
+        finally:
+            os.dup2(saved, fd)
+            os.close(saved)
+            tmp.seek(0)
+            out.append(tmp.read().decode("utf-8", errors="replace"))
+
+
+def _urdfdom_reason(text: str) -> str:
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    msgs = [ln[len("Error:") :].strip() for ln in lines if ln.startswith("Error:")]
+    if not msgs:
+        msgs = [ln for ln in lines if not ln.startswith("at line")]
+    return "; ".join(msgs)
+
+
+def _prepare_urdf_xml(xml: str, source: str) -> str:
+    """Check the XML and turn continuous joints into unbounded revolute ones (so that q is angles)."""
+    try:
+        root = ET.fromstring(xml)
+    except ET.ParseError as e:
+        raise MalformedURDF(source, f"XML syntax error: {e}") from e
+    if root.tag != "robot":
+        raise MalformedURDF(source, f"the root element is <{root.tag}>, not <robot>")
+    changed = False
+    for joint in root.iter("joint"):
+        if joint.get("type") == "continuous":
+            joint.set("type", "revolute")
+            lim = joint.find("limit")
+            if lim is None:
+                lim = ET.SubElement(joint, "limit")
+                lim.set("effort", "0")
+                lim.set("velocity", "0")
+            lim.set("lower", "-1e10")
+            lim.set("upper", "1e10")
+            changed = True
+    return ET.tostring(root, encoding="unicode") if changed else xml
+
+
+class PlanarArm:
+    """A planar arm with active revolute joints and exactly one passive joint carrying the load.
+
+    Build it with :meth:`from_urdf` or :meth:`from_xml`. The passive joint is named, or found as the
+    single joint whose URDF effort limit is 0; the interaction point ("handle") is a frame whose position
+    depends on the active joints only. Joints outside the plane can be locked at a reference
+    configuration (Pinocchio's reduced model).
+
+    All arrays the object exposes are read-only; methods return fresh arrays.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        *,
+        passive: str | None = None,
+        handle: str = "handle",
+        handle_offset: Sequence[float] | None = None,
+        lock: Sequence[str] = (),
+        q_lock: Mapping[str, float] | Sequence[float] | None = None,
+        urdf: str | None = None,
+        source: str = "<model>",
+    ) -> None:
+        self.source = source
+        self.urdf = urdf
+        model = self._reduce(model, lock, q_lock)
+        self._check_joint_kinds(model)
+        self._model = model
+        self._data = model.createData()
+        n = model.nv
+        if n < 2:
+            raise InvalidParameter(
+                "number of joints", n, "a co-manipulated arm needs at least one active and one passive joint"
+            )
+        self._joint_names: tuple[str, ...] = tuple(model.names[i] for i in range(1, model.njoints))
+        self._passive = self._find_passive(model, passive)
+        self._active = tuple(i for i in range(n) if i != self._passive)
+        self._handle_id = self._find_handle(model, handle, handle_offset)
+        self._data = model.createData()  # frames may have been added
+        self._check_inertias(model)
+        self._plane = self._compute_plane()
+        self._check_handle_independent_of_passive()
+
+        self._damping = _readonly(model.damping)
+        self._D = np.array(model.damping, dtype=float)
+        effort = np.array(model.effortLimit, dtype=float)
+        for i in self._active:
+            if effort[i] == 0.0:
+                # many published URDFs write 0 in every limit: once the passive joint is known, an active
+                # joint with a zero effort limit is taken as unlimited rather than as a joint that cannot move
+                effort[i] = np.inf
+                warnings.warn(
+                    f"active joint {self._joint_names[i]!r} has effort limit 0 in {source}: treated as "
+                    "unlimited (set <limit effort=...> in the URDF to saturate its torque)",
+                    ComanipWarning,
+                    stacklevel=3,
+                )
+        self._effort = _readonly(effort)
+        self._lower = _readonly(model.lowerPositionLimit)
+        self._upper = _readonly(model.upperPositionLimit)
+        self._vlim = _readonly(model.velocityLimit)
+        self._active_arr = np.array(self._active, dtype=int)
+        self._active_arr.setflags(write=False)
+        self._tau = np.zeros(n)
+        self._passive_last = self._passive == n - 1
+        self._zero_v = np.zeros(n)
+        self._basisT = np.ascontiguousarray(self._plane.basis.T)
+
+    # ------------------------------------------------------------------ #
+    # construction                                                        #
+    # ------------------------------------------------------------------ #
+    @classmethod
+    def from_urdf(cls, path: str | os.PathLike[str], **kwargs: object) -> PlanarArm:
+        """Load the arm from a URDF file (keyword arguments as in the constructor)."""
+        p = Path(path)
+        if not p.is_file():
+            raise URDFFileNotFound(str(path))
+        try:
+            xml = p.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as e:
+            raise MalformedURDF(repr(str(path)), f"cannot read the file: {e}") from e
+        return cls.from_xml(xml, source=repr(str(path)), **kwargs)  # type: ignore[arg-type]
+
+    @classmethod
+    def from_xml(cls, xml: str, *, source: str = "<xml>", **kwargs: object) -> PlanarArm:
+        """Load the arm from URDF text (keyword arguments as in the constructor)."""
+        prepared = _prepare_urdf_xml(xml, source)
+        with _capture_stderr() as err:
+            try:
+                model = pin.buildModelFromXML(prepared)
+            except (ValueError, RuntimeError) as e:
+                failure: Exception | None = e
+            else:
+                failure = None
+        if failure is not None:
+            reason = _urdfdom_reason(err[0] if err else "") or str(failure)
+            raise MalformedURDF(source, reason) from failure
+        return cls(model, urdf=xml, source=source, **kwargs)  # type: ignore[arg-type]
+
+    @staticmethod
+    def _reduce(
+        model: pin.Model, lock: Sequence[str], q_lock: Mapping[str, float] | Sequence[float] | None
+    ) -> pin.Model:
+        if isinstance(lock, str):
+            lock = [n.strip() for n in lock.split(",") if n.strip()]
+        if not lock:
+            return model
+        names = [model.names[i] for i in range(1, model.njoints)]
+        ids = []
+        for name in lock:
+            if not model.existJointName(name):
+                raise JointNotFound(name, names, role="joint to lock")
+            ids.append(model.getJointId(name))
+        q_ref = pin.neutral(model)
+        if isinstance(q_lock, Mapping):
+            for name, value in q_lock.items():
+                if name not in lock:
+                    raise InvalidParameter(
+                        f"q_lock[{name!r}]", value, f"only locked joints take a value; locked are {list(lock)}"
+                    )
+                jid = model.getJointId(name)
+                j = model.joints[jid]
+                if j.nq != 1:
+                    raise InvalidParameter(
+                        f"q_lock[{name!r}]", value, "a value by name is only for one-coordinate joints; "
+                        "pass the whole configuration vector instead"
+                    )
+                q_ref[j.idx_q] = float(value)
+        elif q_lock is not None:
+            q_ref = np.asarray(q_lock, dtype=float)
+            if q_ref.shape != (model.nq,):
+                raise InvalidParameter("q_lock", q_lock, f"a configuration vector of size nq = {model.nq}")
+        return pin.buildReducedModel(model, ids, q_ref)
+
+    @staticmethod
+    def _check_joint_kinds(model: pin.Model) -> None:
+        for i in range(1, model.njoints):
+            short = model.joints[i].shortname()
+            kind = short.removeprefix("JointModel")
+            if re.fullmatch(r"R[XYZ]|RevoluteUnaligned", kind):
+                continue
+            if re.fullmatch(r"RUB[XYZ]|RevoluteUnboundedUnaligned", kind):
+                raise UnsupportedJoint(
+                    model.names[i], "continuous (two coordinates, cos and sin) in a model built outside "
+                    "comanip; load the URDF with PlanarArm.from_urdf, which treats it as unbounded revolute"
+                )
+            base = re.sub(r"[XYZ]$", "", kind)
+            desc = _JOINT_KINDS.get(base) or _JOINT_KINDS.get(kind) or f"of kind {kind}"
+            raise UnsupportedJoint(model.names[i], desc)
+
+    def _find_passive(self, model: pin.Model, passive: str | None) -> int:
+        names = self._joint_names
+        if passive is not None:
+            if not model.existJointName(passive) or passive == "universe":
+                raise JointNotFound(passive, names, role="passive joint")
+            return model.joints[model.getJointId(passive)].idx_v
+        zero = [names[i] for i in range(len(names)) if model.effortLimit[model.joints[i + 1].idx_v] == 0.0]
+        if not zero:
+            raise NoPassiveJoint(names)
+        if len(zero) > 1:
+            raise SeveralPassiveJoints(zero)
+        return model.joints[model.getJointId(zero[0])].idx_v
+
+    @staticmethod
+    def _find_handle(model: pin.Model, handle: str, offset: Sequence[float] | None) -> int:
+        if not model.existFrame(handle):
+            raise FrameNotFound(handle, [f.name for f in model.frames])
+        fid = model.getFrameId(handle)
+        if offset is None:
+            return fid
+        off = np.asarray(offset, dtype=float)
+        if off.shape != (3,) or not np.all(np.isfinite(off)):
+            raise InvalidParameter("handle_offset", offset, "three finite coordinates [m] in the handle frame")
+        parent = model.frames[fid]
+        placement = parent.placement * pin.SE3(np.eye(3), off)
+        name = f"{handle}_offset"
+        frame = pin.Frame(name, parent.parentJoint, fid, placement, pin.FrameType.OP_FRAME)
+        return model.addFrame(frame)
+
+    def _check_inertias(self, model: pin.Model) -> None:
+        # Pinocchio merges fixed links into their moving parent: check each moving body as loaded.
+        for i in range(1, model.njoints):
+            inertia = model.inertias[i]
+            rot = np.asarray(inertia.inertia)  # about the centre of mass
+            ev = np.linalg.eigvalsh(0.5 * (rot + rot.T))
+            mass = float(inertia.mass)
+            # A point mass (zero rotational inertia) is allowed; the principal moments must be >= 0 and
+            # satisfy the triangle inequality to be physical.
+            tol = 1e-12 * max(1.0, float(np.max(np.abs(ev))))
+            unphysical = ev[0] < -tol or ev[0] + ev[1] < ev[2] - tol
+            # a massless body is fine when mass moves beyond it; a joint moving no mass at all is not
+            moved = sum(float(model.inertias[j].mass) for j in model.subtrees[i])
+            if mass < 0.0 or unphysical or moved <= 0.0:
+                raise InvalidInertia(self._body_name(model, i), mass, ev)
+        m0 = pin.crba(model, self._data, pin.neutral(model))
+        try:
+            np.linalg.cholesky(0.5 * (m0 + m0.T))
+        except np.linalg.LinAlgError as e:
+            raise InvalidInertia("(whole arm: M(q) is singular)", pin.computeTotalMass(model),
+                                 np.linalg.eigvalsh(0.5 * (m0 + m0.T))) from e
+
+    @staticmethod
+    def _body_name(model: pin.Model, joint_id: int) -> str:
+        for f in model.frames:
+            if f.type == pin.FrameType.BODY and f.parentJoint == joint_id:
+                return f.name
+        return model.names[joint_id]
+
+    def _compute_plane(self) -> Plane:
+        model, data = self._model, self._data
+        q0 = pin.neutral(model)
+        pin.computeJointJacobians(model, data, q0)
+        axes = []
+        for i in range(1, model.njoints):
+            col = data.J[3:, model.joints[i].idx_v]
+            axes.append(col / np.linalg.norm(col))
+        normal = axes[0]
+        for i, axis in enumerate(axes[1:], start=2):
+            if np.linalg.norm(np.cross(axis, normal)) > _PARALLEL_TOL:
+                raise NonParallelAxes(model.names[i], axis, normal)
+        g = np.asarray(model.gravity.linear, dtype=float)
+        gn = float(np.linalg.norm(g))
+        if gn > 0.0:
+            sin_out = abs(float(g @ normal)) / gn
+            if sin_out > _GRAVITY_TOL:
+                raise GravityOutOfPlane(g, normal, np.degrees(np.arcsin(min(1.0, sin_out))))
+            e2 = -g / gn
+        else:
+            # no gravity: any in-plane basis; take the world axis most orthogonal to the normal
+            k = int(np.argmin(np.abs(normal)))
+            e2 = np.eye(3)[k] - normal[k] * normal
+            e2 /= np.linalg.norm(e2)
+        e1 = np.cross(e2, normal)
+        pin.forwardKinematics(model, data, q0)
+        origin = np.array(data.oMi[1].translation, dtype=float)
+        basis = np.column_stack([e1, e2])
+        return Plane(_readonly(origin), _readonly(e1), _readonly(e2), _readonly(normal), _readonly(basis))
+
+    def _check_handle_independent_of_passive(self) -> None:
+        model, data = self._model, self._data
+        rng = np.random.default_rng(0)
+        for _ in range(3):
+            q = rng.uniform(-np.pi, np.pi, model.nq)
+            positions = []
+            for qp in (0.0, 1.0, 2.5):
+                q[self._passive] = qp
+                pin.framesForwardKinematics(model, data, q)
+                positions.append(np.array(data.oMf[self._handle_id].translation))
+            if max(np.linalg.norm(p - positions[0]) for p in positions) > _HANDLE_TOL:
+                raise HandleMovesWithPassiveJoint(
+                    model.frames[self._handle_id].name, self._joint_names[self._passive]
+                )
+
+    # ------------------------------------------------------------------ #
+    # description                                                         #
+    # ------------------------------------------------------------------ #
+    @property
+    def model(self) -> pin.Model:
+        """The Pinocchio model (treat as read-only; comanip never changes it after construction)."""
+        return self._model
+
+    @property
+    def data(self) -> pin.Data:
+        """The Pinocchio data this object computes into (scratch space: its content changes on every call)."""
+        return self._data
+
+    @property
+    def n(self) -> int:
+        """Number of joints (active + passive)."""
+        return self._model.nv
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return self._joint_names
+
+    @property
+    def active_indices(self) -> tuple[int, ...]:
+        """Indices of the active joints in ``q``."""
+        return self._active
+
+    @property
+    def passive_index(self) -> int:
+        """Index of the passive joint in ``q``."""
+        return self._passive
+
+    @property
+    def active_names(self) -> tuple[str, ...]:
+        return tuple(self._joint_names[i] for i in self._active)
+
+    @property
+    def passive_name(self) -> str:
+        return self._joint_names[self._passive]
+
+    @property
+    def handle_frame(self) -> str:
+        return self._model.frames[self._handle_id].name
+
+    @property
+    def handle_frame_id(self) -> int:
+        return self._handle_id
+
+    @property
+    def plane(self) -> Plane:
+        return self._plane
+
+    @property
+    def damping(self) -> np.ndarray:
+        """Viscous damping coefficients [N·m·s/rad], one per joint (the diagonal of D)."""
+        return self._damping
+
+    @property
+    def effort_limit(self) -> np.ndarray:
+        """Effort limits [N·m], one per joint: the URDF's, with 0 on the passive joint and ``inf`` on an
+        active joint whose URDF limit is 0 (taken as unlimited, with a warning)."""
+        return self._effort
+
+    @property
+    def lower_limit(self) -> np.ndarray:
+        return self._lower
+
+    @property
+    def upper_limit(self) -> np.ndarray:
+        return self._upper
+
+    @property
+    def velocity_limit(self) -> np.ndarray:
+        return self._vlim
+
+    @property
+    def selection(self) -> np.ndarray:
+        """The actuation selection S (n × n_active): torques of the active joints into joint space."""
+        s = np.zeros((self.n, len(self._active)))
+        s[self._active_arr, np.arange(len(self._active))] = 1.0
+        s.setflags(write=False)
+        return s
+
+    def __repr__(self) -> str:
+        return (
+            f"PlanarArm({self._model.name!r}, active={list(self.active_names)}, passive={self.passive_name!r}, "
+            f"handle={self.handle_frame!r})"
+        )
+
+    def summary(self) -> str:
+        """A human-readable description of the model."""
+        pl = self._plane
+        lines = [
+            f"robot        {self._model.name}  (from {self.source})",
+            f"joints       {self.n}: active {', '.join(self.active_names)}; passive {self.passive_name}",
+            f"handle       frame {self.handle_frame!r}",
+            "plane        normal ({:+.3f}, {:+.3f}, {:+.3f}), e1 ({:+.3f}, {:+.3f}, {:+.3f}), "
+            "e2 ({:+.3f}, {:+.3f}, {:+.3f})".format(*pl.normal, *pl.e1, *pl.e2),
+            f"damping      {', '.join(f'{n} {d:g}' for n, d in zip(self.joint_names, self._damping))} N·m·s/rad",
+            f"effort       {', '.join(f'{n} {e:g}' for n, e in zip(self.joint_names, self._effort))} N·m",
+            f"total mass   {sum(float(i.mass) for i in self._model.inertias):g} kg",
+        ]
+        return "\n".join(lines)
+
+    # ------------------------------------------------------------------ #
+    # dynamics                                                            #
+    # ------------------------------------------------------------------ #
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q) [kg·m²], the full symmetric joint-space inertia matrix."""
+        return np.array(pin.crba(self._model, self._data, q))
+
+    def nonlinear_effects(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """h(q, q̇) = C(q, q̇) q̇ + g(q) [N·m]."""
+        return np.array(pin.nonLinearEffects(self._model, self._data, q, v))
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """g(q) [N·m], the generalised gravity torques."""
+        return np.array(pin.computeGeneralizedGravity(self._model, self._data, q))
+
+    def damping_torque(self, v: np.ndarray) -> np.ndarray:
+        """D q̇ [N·m]; the viscous friction torque acting on the joints is −D q̇."""
+        return self._D * np.asarray(v, dtype=float)
+
+    def joint_torque(self, u: np.ndarray) -> np.ndarray:
+        """S u: the active torques ``u`` (n_active,) placed in joint space (0 on the passive joint)."""
+        tau = np.zeros(self.n)
+        tau[self._active_arr] = u
+        return tau
+
+    def forward_dynamics(
+        self, q: np.ndarray, v: np.ndarray, u: np.ndarray, force: np.ndarray | None = None
+    ) -> np.ndarray:
+        """q̈ = M⁻¹(S u − h − D q̇ + Jᵀ F) [rad/s²].
+
+        Args:
+            q: joint angles [rad] (n,).
+            v: joint velocities [rad/s] (n,).
+            u: torques of the active joints [N·m] (n_active,).
+            force: operator's force at the handle [N], in-plane components (2,), or None for no force.
+        """
+        tau = self._tau
+        np.multiply(self._D, v, out=tau)
+        np.negative(tau, out=tau)
+        if self._passive_last:
+            tau[:-1] += u
+        else:
+            tau[self._active_arr] += u
+        if force is not None:
+            tau += self.handle_jacobian(q).T @ force
+        return pin.aba(self._model, self._data, q, v, tau).copy()
+
+    def forward_dynamics_tau(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """q̈ = M⁻¹(τ − h − D q̇) for a full joint-space torque ``τ`` (n,) [N·m] (no handle force)."""
+        t = self._tau
+        np.multiply(self._D, v, out=t)
+        np.subtract(tau, t, out=t)
+        return pin.aba(self._model, self._data, q, v, t).copy()
+
+    def kinetic_energy(self, q: np.ndarray, v: np.ndarray) -> float:
+        """½ q̇ᵀ M(q) q̇ [J]."""
+        return float(pin.computeKineticEnergy(self._model, self._data, q, v))
+
+    def potential_energy(self, q: np.ndarray) -> float:
+        """Gravitational potential energy [J] (zero at the world origin's height)."""
+        return float(pin.computePotentialEnergy(self._model, self._data, q))
+
+    # ------------------------------------------------------------------ #
+    # interaction point                                                   #
+    # ------------------------------------------------------------------ #
+    def handle_position(self, q: np.ndarray) -> np.ndarray:
+        """In-plane position [m] of the interaction point (2,)."""
+        pin.framesForwardKinematics(self._model, self._data, q)
+        p = self._data.oMf[self._handle_id].translation
+        return self._basisT @ (p - self._plane.origin)
+
+    def handle_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """In-plane Jacobian J(q) (2 × n) of the interaction point: ẋ = J q̇ (its passive column is 0)."""
+        j6 = pin.computeFrameJacobian(self._model, self._data, q, self._handle_id, _LWA)
+        return self._basisT @ j6[:3]
+
+    def handle_velocity(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """In-plane velocity [m/s] of the interaction point (2,)."""
+        pin.forwardKinematics(self._model, self._data, q, v)
+        vel = pin.getFrameVelocity(self._model, self._data, self._handle_id, _LWA).linear
+        return self._basisT @ vel
+
+    def handle_acceleration(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """In-plane (classical) acceleration [m/s²] of the interaction point (2,): J q̈ + J̇ q̇."""
+        pin.forwardKinematics(self._model, self._data, q, v, a)
+        acc = pin.getFrameClassicalAcceleration(self._model, self._data, self._handle_id, _LWA).linear
+        return self._basisT @ acc
+
+    def force_to_world(self, force: Sequence[float]) -> np.ndarray:
+        """World vector (3,) of an in-plane force (2,)."""
+        return self._plane.vector_to_world(force)
+
+    # ------------------------------------------------------------------ #
+    # equilibrium                                                         #
+    # ------------------------------------------------------------------ #
+    def configuration(self, q_active: Sequence[float] | float, q_passive: float = 0.0) -> np.ndarray:
+        """Full configuration (n,) from the active angles and the passive angle [rad]."""
+        qa = np.atleast_1d(np.asarray(q_active, dtype=float))
+        if qa.shape != (len(self._active),):
+            raise InvalidParameter(
+                "q_active", q_active, f"{len(self._active)} angle(s) [rad], one per active joint "
+                f"{list(self.active_names)}"
+            )
+        q = np.empty(self.n)
+        q[self._active_arr] = qa
+        q[self._passive] = q_passive
+        return q
+
+    def hanging_equilibrium(self, q_active: Sequence[float] | float, near: float = 0.0) -> Equilibrium:
+        """The equilibrium of the passive joint with the load hanging still, for given active angles.
+
+        With the other joints fixed, the part of the arm beyond the passive joint is one rigid body
+        turning about the passive axis, so its potential is ``V(φ) = c − R cos(φ − φ*)``: the
+        generalised gravity torque of the passive joint, ``g_p(φ) = R sin(φ − φ*)``, read at two angles,
+        gives ``φ*`` exactly. ``φ*`` is returned in ``(near − π, near + π]``.
+
+        Raises:
+            InvalidParameter: the load's centre of mass lies on the passive axis, or there is no
+                gravity (no unique hanging position).
+        """
+        q = self.configuration(q_active, 0.0)
+        p = self._passive
+        g0 = float(self.gravity(q)[p])
+        q[p] = 0.5 * np.pi
+        g1 = float(self.gravity(q)[p])
+        # g_p(0) = −R sin φ*, g_p(π/2) = R cos φ*
+        r = float(np.hypot(g0, g1))
+        weight = float(np.linalg.norm(self._model.gravity.linear)) * pin.computeTotalMass(self._model)
+        if r <= 1e-12 * max(1.0, weight):
+            raise InvalidParameter(
+                "passive joint", self.passive_name,
+                "the load has no hanging position (no gravity, or its centre of mass is on the passive axis)",
+            )
+        phi = float(np.arctan2(-g0, g1))
+        phi = near + ((phi - near + np.pi) % (2.0 * np.pi)) - np.pi
+        if phi <= near - np.pi:
+            phi += 2.0 * np.pi
+        q[p] = phi
+        g = self.gravity(q)
+        # stiffness ∂g_p/∂φ = R cos(φ − φ*) = R at the minimum; check it with Pinocchio's derivatives
+        dg = pin.computeGeneralizedGravityDerivatives(self._model, self._data, q)
+        stiffness = float(dg[p, p])
+        return Equilibrium(
+            q=_readonly(q),
+            active_torque=_readonly(g[self._active_arr]),
+            stiffness=stiffness,
+            stable=stiffness > 0.0,
+            passive_index=p,
+        )
