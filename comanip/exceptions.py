@@ -181,7 +181,7 @@ class HandleMovesWithPassiveJoint(ComanipError):
 
 
 class InvalidInertia(ComanipError):
-    """A link has a non-positive mass or a non-positive-definite rotational inertia."""
+    """A link has a non-positive mass or a rotational inertia that is not positive-definite or not physical."""
 
     def __init__(self, link: str, mass: float, eigenvalues: Sequence[float]) -> None:
         self.link = link
@@ -190,8 +190,9 @@ class InvalidInertia(ComanipError):
         ev = ", ".join(f"{e:.3g}" for e in self.eigenvalues)
         super().__init__(
             f"link {link!r} has mass {self.mass:.6g} kg and rotational inertia eigenvalues ({ev}) "
-            "kg·m²: the mass must be > 0 and the inertia positive-definite about the centre of mass. "
-            "Fix its <inertial> block (a point mass may use a tiny positive inertia such as 1e-6)."
+            "kg·m²: a moving body needs a mass > 0 (or heavier links beyond it), and a rotational inertia "
+            "about its centre of mass that is positive (semi-)definite and physical, each principal moment at "
+            "most the sum of the other two (a point mass has all three 0). Fix its <inertial> block."
         )
 
 

@@ -244,8 +244,12 @@ class PlanarArm:
         self._active_arr = np.array(self._active, dtype=int)
         self._active_arr.setflags(write=False)
         self._tau = np.zeros(n)
-        self._passive_last = self._passive == n - 1
-        self._zero_v = np.zeros(n)
+        self._negD = -self._D
+        # the active joints usually form one contiguous block: keep a view on it for the hot path
+        if self._active == tuple(range(self._active[0], self._active[0] + len(self._active))):
+            self._tau_active: np.ndarray | None = self._tau[self._active[0] : self._active[0] + len(self._active)]
+        else:
+            self._tau_active = None
         self._basisT = np.ascontiguousarray(self._plane.basis.T)
 
     # ------------------------------------------------------------------ #
@@ -361,19 +365,21 @@ class PlanarArm:
 
     def _check_inertias(self, model: pin.Model) -> None:
         # Pinocchio merges fixed links into their moving parent: check each moving body as loaded.
+        spectra = []
         for i in range(1, model.njoints):
             inertia = model.inertias[i]
             rot = np.asarray(inertia.inertia)  # about the centre of mass
             ev = np.linalg.eigvalsh(0.5 * (rot + rot.T))
-            mass = float(inertia.mass)
+            spectra.append(ev)
             # A point mass (zero rotational inertia) is allowed; the principal moments must be >= 0 and
             # satisfy the triangle inequality to be physical.
             tol = 1e-12 * max(1.0, float(np.max(np.abs(ev))))
-            unphysical = ev[0] < -tol or ev[0] + ev[1] < ev[2] - tol
-            # a massless body is fine when mass moves beyond it; a joint moving no mass at all is not
-            moved = sum(float(model.inertias[j].mass) for j in model.subtrees[i])
-            if mass < 0.0 or unphysical or moved <= 0.0:
-                raise InvalidInertia(self._body_name(model, i), mass, ev)
+            if inertia.mass < 0.0 or ev[0] < -tol or ev[0] + ev[1] < ev[2] - tol:
+                raise InvalidInertia(self._body_name(model, i), inertia.mass, ev)
+        for i in range(1, model.njoints):
+            # a massless body is fine when mass moves beyond it; a joint that moves no mass at all is not
+            if sum(float(model.inertias[j].mass) for j in model.subtrees[i]) <= 0.0:
+                raise InvalidInertia(self._body_name(model, i), model.inertias[i].mass, spectra[i - 1])
         m0 = pin.crba(model, self._data, pin.neutral(model))
         try:
             np.linalg.cholesky(0.5 * (m0 + m0.T))
@@ -530,7 +536,7 @@ class PlanarArm:
             f"joints       {self.n}: active {', '.join(self.active_names)}; passive {self.passive_name}",
             f"handle       frame {self.handle_frame!r}",
             "plane        normal ({:+.3f}, {:+.3f}, {:+.3f}), e1 ({:+.3f}, {:+.3f}, {:+.3f}), "
-            "e2 ({:+.3f}, {:+.3f}, {:+.3f})".format(*pl.normal, *pl.e1, *pl.e2),
+            "e2 ({:+.3f}, {:+.3f}, {:+.3f})".format(*(np.concatenate([pl.normal, pl.e1, pl.e2]).round(12) + 0.0)),
             f"damping      {', '.join(f'{n} {d:g}' for n, d in zip(self.joint_names, self._damping))} N·m·s/rad",
             f"effort       {', '.join(f'{n} {e:g}' for n, e in zip(self.joint_names, self._effort))} N·m",
             f"total mass   {sum(float(i.mass) for i in self._model.inertias):g} kg",
@@ -542,15 +548,18 @@ class PlanarArm:
     # ------------------------------------------------------------------ #
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """M(q) [kg·m²], the full symmetric joint-space inertia matrix."""
-        return np.array(pin.crba(self._model, self._data, q))
+        q = np.asarray(q, dtype=float)
+        return pin.crba(self._model, self._data, q)  # full symmetric, a fresh array
 
     def nonlinear_effects(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """h(q, q̇) = C(q, q̇) q̇ + g(q) [N·m]."""
-        return np.array(pin.nonLinearEffects(self._model, self._data, q, v))
+        q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+        return pin.nonLinearEffects(self._model, self._data, q, v)
 
     def gravity(self, q: np.ndarray) -> np.ndarray:
         """g(q) [N·m], the generalised gravity torques."""
-        return np.array(pin.computeGeneralizedGravity(self._model, self._data, q))
+        q = np.asarray(q, dtype=float)
+        return pin.computeGeneralizedGravity(self._model, self._data, q)
 
     def damping_torque(self, v: np.ndarray) -> np.ndarray:
         """D q̇ [N·m]; the viscous friction torque acting on the joints is −D q̇."""
@@ -567,6 +576,8 @@ class PlanarArm:
     ) -> np.ndarray:
         """q̈ = M⁻¹(S u − h − D q̇ + Jᵀ F) [rad/s²].
 
+        This is per-cycle code: the arguments must already be float64 numpy arrays (no conversion).
+
         Args:
             q: joint angles [rad] (n,).
             v: joint velocities [rad/s] (n,).
@@ -574,29 +585,30 @@ class PlanarArm:
             force: operator's force at the handle [N], in-plane components (2,), or None for no force.
         """
         tau = self._tau
-        np.multiply(self._D, v, out=tau)
-        np.negative(tau, out=tau)
-        if self._passive_last:
-            tau[:-1] += u
+        np.multiply(self._negD, v, out=tau)
+        if self._tau_active is not None:
+            self._tau_active += u  # a view of tau's active block, made once
         else:
             tau[self._active_arr] += u
         if force is not None:
             tau += self.handle_jacobian(q).T @ force
-        return pin.aba(self._model, self._data, q, v, tau).copy()
+        return pin.aba(self._model, self._data, q, v, tau)  # a fresh array (eigenpy copies)
 
     def forward_dynamics_tau(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """q̈ = M⁻¹(τ − h − D q̇) for a full joint-space torque ``τ`` (n,) [N·m] (no handle force)."""
         t = self._tau
         np.multiply(self._D, v, out=t)
         np.subtract(tau, t, out=t)
-        return pin.aba(self._model, self._data, q, v, t).copy()
+        return pin.aba(self._model, self._data, q, v, t)
 
     def kinetic_energy(self, q: np.ndarray, v: np.ndarray) -> float:
         """½ q̇ᵀ M(q) q̇ [J]."""
+        q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
         return float(pin.computeKineticEnergy(self._model, self._data, q, v))
 
     def potential_energy(self, q: np.ndarray) -> float:
         """Gravitational potential energy [J] (zero at the world origin's height)."""
+        q = np.asarray(q, dtype=float)
         return float(pin.computePotentialEnergy(self._model, self._data, q))
 
     # ------------------------------------------------------------------ #
@@ -604,23 +616,27 @@ class PlanarArm:
     # ------------------------------------------------------------------ #
     def handle_position(self, q: np.ndarray) -> np.ndarray:
         """In-plane position [m] of the interaction point (2,)."""
+        q = np.asarray(q, dtype=float)
         pin.framesForwardKinematics(self._model, self._data, q)
         p = self._data.oMf[self._handle_id].translation
         return self._basisT @ (p - self._plane.origin)
 
     def handle_jacobian(self, q: np.ndarray) -> np.ndarray:
         """In-plane Jacobian J(q) (2 × n) of the interaction point: ẋ = J q̇ (its passive column is 0)."""
+        q = np.asarray(q, dtype=float)
         j6 = pin.computeFrameJacobian(self._model, self._data, q, self._handle_id, _LWA)
         return self._basisT @ j6[:3]
 
     def handle_velocity(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """In-plane velocity [m/s] of the interaction point (2,)."""
+        q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
         pin.forwardKinematics(self._model, self._data, q, v)
         vel = pin.getFrameVelocity(self._model, self._data, self._handle_id, _LWA).linear
         return self._basisT @ vel
 
     def handle_acceleration(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """In-plane (classical) acceleration [m/s²] of the interaction point (2,): J q̈ + J̇ q̇."""
+        q, v, a = (np.asarray(x, dtype=float) for x in (q, v, a))
         pin.forwardKinematics(self._model, self._data, q, v, a)
         acc = pin.getFrameClassicalAcceleration(self._model, self._data, self._handle_id, _LWA).linear
         return self._basisT @ acc

@@ -1,0 +1,121 @@
+"""Subcommands about robot models: ``comanip check``.
+
+Also the robot options shared by every command that loads a URDF (``URDF``, ``--passive``, ``--handle``,
+``--handle-offset``, ``--lock``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+import warnings
+
+import numpy as np
+
+from comanip.data import penducobot_urdf
+from comanip.exceptions import ComanipWarning, InvalidParameter
+from comanip.robot import PlanarArm
+
+__all__ = ["add_robot_arguments", "arm_from_args", "parse_angles", "register"]
+
+_ANGLE = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(deg|rad)?\s*$")
+
+
+def parse_angles(text: str) -> list[float]:
+    """Comma-separated angles in radians, or in degrees with a ``deg`` suffix: ``"-45deg,0.3"``."""
+    out = []
+    for item in text.split(","):
+        m = _ANGLE.match(item)
+        if not m:
+            raise InvalidParameter("angle", item, "a number in rad, or with a 'deg' suffix, e.g. -45deg or 0.3")
+        value = float(m.group(1))
+        out.append(math.radians(value) if m.group(2) == "deg" else value)
+    return out
+
+
+def _floats(text: str, what: str) -> list[float]:
+    try:
+        return [float(x) for x in text.split(",")]
+    except ValueError:
+        raise InvalidParameter(what, text, "comma-separated numbers, e.g. 0,0,0.1") from None
+
+
+def add_robot_arguments(parser: argparse.ArgumentParser, *, urdf_required: bool = False) -> None:
+    """The options that say which robot to load."""
+    if urdf_required:
+        parser.add_argument("urdf", metavar="URDF", help="the robot's URDF file")
+    else:
+        parser.add_argument("urdf", metavar="URDF", nargs="?", help="the robot's URDF file (default: the penducobot)")
+    parser.add_argument("--passive", metavar="NAME", help="the passive (load) joint (default: the one with effort 0)")
+    parser.add_argument("--handle", metavar="FRAME", default="handle", help="the interaction frame (default: handle)")
+    parser.add_argument(
+        "--handle-offset", metavar="X,Y,Z", help="offset [m] of the interaction point in the handle frame"
+    )
+    parser.add_argument("--lock", metavar="NAME[,NAME…]", help="joints to lock at their neutral position")
+
+
+def arm_from_args(args: argparse.Namespace) -> PlanarArm:
+    """Build the arm that the robot options describe."""
+    path = args.urdf or penducobot_urdf()
+    offset = _floats(args.handle_offset, "--handle-offset") if args.handle_offset else None
+    lock = [n for n in (args.lock or "").split(",") if n]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ComanipWarning)
+        arm = PlanarArm.from_urdf(path, passive=args.passive, handle=args.handle, handle_offset=offset, lock=lock)
+    for w in caught:
+        print(f"comanip: warning: {w.message}", file=sys.stderr)
+    return arm
+
+
+def _check(args: argparse.Namespace) -> int:
+    arm = arm_from_args(args)
+    lo = np.where(np.isfinite(arm.lower_limit), arm.lower_limit, -np.pi)
+    hi = np.where(np.isfinite(arm.upper_limit), arm.upper_limit, np.pi)
+    act = list(arm.active_indices)
+    degenerate = np.array([lo[i] >= hi[i] or hi[i] - lo[i] > 1e9 for i in act])
+    mid = np.where(degenerate, 0.0, 0.5 * (lo[act] + hi[act]))
+    eq = arm.hanging_equilibrium(mid)
+    report = {
+        "robot": arm.model.name,
+        "source": str(path_of(args)),
+        "active_joints": list(arm.active_names),
+        "passive_joint": arm.passive_name,
+        "handle_frame": arm.handle_frame,
+        "plane": {k: getattr(arm.plane, k).tolist() for k in ("origin", "e1", "e2", "normal")},
+        "damping": arm.damping.tolist(),
+        "effort_limit": [e if math.isfinite(e) else None for e in arm.effort_limit.tolist()],
+        "hanging_equilibrium": {
+            "q": eq.q.tolist(),
+            "active_torque": eq.active_torque.tolist(),
+            "stiffness": eq.stiffness,
+            "stable": eq.stable,
+        },
+    }
+    if args.json:
+        print(json.dumps(report, indent=2, allow_nan=False))
+        return 0
+    print(arm.summary())
+    qs = ", ".join(f"{n} {math.degrees(x):.2f}°" for n, x in zip(arm.joint_names, eq.q))
+    print(f"equilibrium  at {qs}: load hanging, {'stable' if eq.stable else 'UNSTABLE'} "
+          f"(∂²V/∂q_p² = {eq.stiffness:.4g} N·m/rad), holding torque "
+          + ", ".join(f"{t:.4g}" for t in eq.active_torque) + " N·m")
+    return 0
+
+
+def path_of(args: argparse.Namespace) -> str:
+    return str(args.urdf or penducobot_urdf())
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "check",
+        help="describe a robot model, or say why it is refused",
+        description="Load a planar URDF with one passive joint and print what comanip makes of it: active "
+        "and passive joints, motion plane, interaction frame, hanging equilibrium.",
+    )
+    add_robot_arguments(p)
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.set_defaults(func=_check)

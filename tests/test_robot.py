@@ -1,0 +1,223 @@
+"""PlanarArm against independent references: the paper's closed-form penducobot, finite differences."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from comanip.data import example_robot_data_urdf, penducobot_urdf
+from comanip.exceptions import ComanipWarning
+from comanip.robot import PlanarArm
+
+# Penducobot parameters (paper §4.5) and the closed form of §4.2, written from the paper.
+m, mu, l, L, h, g0 = 10.0, 2.0, 4.0, 5.0, 0.5, 9.81  # noqa: E741 (the paper's notation)
+f_O = f_A = 0.8
+J_th = m * L**2 / 3 + mu * l**2
+J_at = mu * l * h
+J_a = mu * h**2
+gam_th = m * L / 2 + mu * l
+gam_a = mu * h
+# (θ̇, α̇) = P (θ̇, φ̇) since α = θ + φ + 3π/2
+P = np.array([[1.0, 0.0], [1.0, 1.0]])
+
+
+def paper_model(q, v):
+    """M, C q̇, g and W_f of the paper in (θ, α) coordinates, mapped to (θ, φ) by P."""
+    th, phi = q
+    al = th + phi + 1.5 * np.pi
+    dth, dphi = v
+    dal = dth + dphi
+    xi, eta = np.cos(th - al), np.sin(th - al)
+    M_a = np.array([[J_th, J_at * xi], [J_at * xi, J_a]])
+    C_a = np.array([[0.0, J_at * dal * eta], [-J_at * dth * eta, 0.0]])
+    g_a = np.array([gam_th * g0 * np.cos(th), gam_a * g0 * np.cos(al)])
+    # friction: C_fO = −f_O θ̇ acts on the arm at O; C_fA = f_A φ̇ is the bar's reaction on the arm at A
+    C_fO, C_fA = -f_O * dth, f_A * dphi
+    W_a = np.array([C_fA + C_fO, -C_fA])
+    cqd_a = C_a @ np.array([dth, dal])
+    return P.T @ M_a @ P, P.T @ cqd_a, P.T @ g_a, P.T @ W_a
+
+
+@pytest.fixture(scope="module")
+def penducobot() -> PlanarArm:
+    return PlanarArm.from_urdf(penducobot_urdf())
+
+
+@pytest.fixture(scope="module")
+def pendubot() -> PlanarArm:
+    path = example_robot_data_urdf("double_pendulum_description", "double_pendulum_simple.urdf")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ComanipWarning)
+        return PlanarArm.from_urdf(path, passive="joint2", handle="link1", handle_offset=(0.0, 0.0, 0.1))
+
+
+def random_states(n_states: int, n: int, seed: int):
+    rng = np.random.default_rng(seed)
+    for _ in range(n_states):
+        yield rng.uniform(-np.pi, np.pi, n), rng.uniform(-2.0, 2.0, n)
+
+
+def rel_err(a, b):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return np.max(np.abs(a - b)) / max(1.0, np.max(np.abs(b)))
+
+
+def test_penducobot_structure(penducobot):
+    assert penducobot.active_names == ("theta",)
+    assert penducobot.passive_name == "phi"
+    assert penducobot.handle_frame == "handle"
+    np.testing.assert_allclose(np.abs(penducobot.plane.normal), [0, 1, 0], atol=1e-15)
+    np.testing.assert_allclose(penducobot.plane.e2, [0, 0, 1], atol=1e-15)  # up, against gravity
+    np.testing.assert_allclose(penducobot.damping, [f_O, f_A])
+
+
+def test_penducobot_matches_paper_closed_form(penducobot):
+    """M, C q̇, g and friction at 200 seeded random states, relative 1e-9."""
+    worst = 0.0
+    for q, v in random_states(200, 2, seed=1):
+        M_ref, cqd_ref, g_ref, W_ref = paper_model(q, v)
+        M = penducobot.mass_matrix(q)
+        g = penducobot.gravity(q)
+        cqd = penducobot.nonlinear_effects(q, v) - g
+        W = -penducobot.damping_torque(v)
+        worst = max(worst, rel_err(M, M_ref), rel_err(cqd, cqd_ref), rel_err(g, g_ref), rel_err(W, W_ref))
+    assert worst < 1e-9, worst
+
+
+def test_penducobot_angle_convention(penducobot):
+    """θ = 0 is horizontal along +x, positive θ lifts the handle; φ = 0 puts the bar on the arm's right."""
+    np.testing.assert_allclose(penducobot.handle_position([0.0, 0.0]), [L, 0.0], atol=1e-12)
+    p = penducobot.handle_position([0.3, 0.0])
+    np.testing.assert_allclose(p, [L * np.cos(0.3), L * np.sin(0.3)], atol=1e-12)
+    model, data = penducobot.model, penducobot.data
+    pin.framesForwardKinematics(model, data, np.array([-np.pi / 4, np.pi / 4]))
+    load = data.oMf[model.getFrameId("load")].translation
+    # load straight below A
+    np.testing.assert_allclose(load, [l * np.cos(np.pi / 4), 0.0, -l * np.sin(np.pi / 4) - h], atol=1e-12)
+
+
+def central_jacobian(fun, x, eps):
+    cols = []
+    for i in range(len(x)):
+        dx = np.zeros_like(x)
+        dx[i] = eps
+        cols.append((fun(x + dx) - fun(x - dx)) / (2 * eps))
+    return np.column_stack(cols)
+
+
+@pytest.mark.parametrize("robot", ["penducobot", "pendubot"])
+def test_handle_jacobian_and_acceleration_finite_differences(robot, request):
+    arm = request.getfixturevalue(robot)
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        q = rng.uniform(-np.pi, np.pi, arm.n)
+        v = rng.uniform(-1.5, 1.5, arm.n)
+        a = rng.uniform(-3.0, 3.0, arm.n)
+        J = arm.handle_jacobian(q)
+        J_fd = central_jacobian(arm.handle_position, q, 1e-6)
+        np.testing.assert_allclose(J, J_fd, atol=1e-8)  # central differences: O(eps²) + roundoff
+        assert np.all(J[:, arm.passive_index] == 0.0)
+        np.testing.assert_allclose(arm.handle_velocity(q, v), J @ v, atol=1e-12)
+
+        # classical acceleration = d/dt (J q̇) along q(t) = q + v t + a t²/2
+        def vel_at(t, q=q, v=v, a=a):
+            return arm.handle_velocity(q + v * t + 0.5 * a * t * t, v + a * t)
+
+        eps = 1e-5
+        acc_fd = (vel_at(eps) - vel_at(-eps)) / (2 * eps)
+        np.testing.assert_allclose(arm.handle_acceleration(q, v, a), acc_fd, atol=1e-7)
+
+
+@pytest.mark.parametrize("robot", ["penducobot", "pendubot"])
+def test_forward_dynamics_matches_separate_computation(robot, request):
+    arm = request.getfixturevalue(robot)
+    for q, v in random_states(50, arm.n, seed=3):
+        rng = np.random.default_rng(int(1000 * abs(q[0])))
+        u = rng.uniform(-50, 50, len(arm.active_indices))
+        F = rng.uniform(-20, 20, 2)
+        M = arm.mass_matrix(q)
+        hq = arm.nonlinear_effects(q, v)
+        tau = arm.joint_torque(u) - arm.damping * v + arm.handle_jacobian(q).T @ F
+        ref = np.linalg.solve(M, tau - hq)
+        assert rel_err(arm.forward_dynamics(q, v, u, F), ref) < 1e-9
+        ref0 = np.linalg.solve(M, arm.joint_torque(u) - arm.damping * v - hq)
+        assert rel_err(arm.forward_dynamics(q, v, u), ref0) < 1e-9
+        assert rel_err(arm.forward_dynamics_tau(q, v, arm.joint_torque(u)), ref0) < 1e-9
+
+
+def test_penducobot_forward_dynamics_matches_paper(penducobot):
+    for q, v in random_states(100, 2, seed=11):
+        u = np.array([150.0 * np.sin(q[0])])
+        F = np.array([3.0, -4.0])
+        M_ref, cqd_ref, g_ref, W_ref = paper_model(q, v)
+        th = q[0]
+        # handle at L (cos θ, sin θ): J = L (−sin θ, cos θ; 0 0)ᵀ, torque on θ only
+        tau_h = np.array([L * (-np.sin(th) * F[0] + np.cos(th) * F[1]), 0.0])
+        ref = np.linalg.solve(M_ref, np.array([u[0], 0.0]) + W_ref + tau_h - cqd_ref - g_ref)
+        assert rel_err(penducobot.forward_dynamics(q, v, u, F), ref) < 1e-9
+
+
+@pytest.mark.parametrize("theta_deg", [-80.0, -45.0, 0.0, 30.0, 75.0])
+def test_hanging_equilibrium_is_a_potential_minimum(penducobot, theta_deg):
+    th = np.radians(theta_deg)
+    eq = penducobot.hanging_equilibrium(th)
+    # paper §4.4: stable when α = 3π/2 (the bar hangs straight down), i.e. φ = −θ
+    np.testing.assert_allclose(eq.q_passive, -th, atol=1e-12)
+    assert eq.stable and eq.stiffness > 0
+    np.testing.assert_allclose(eq.stiffness, gam_a * g0, rtol=1e-9)  # ∂²V/∂φ² = μ h g at the bottom
+    np.testing.assert_allclose(eq.active_torque, [gam_th * g0 * np.cos(th)], rtol=1e-9)
+    V0 = penducobot.potential_energy(eq.q)
+    for dphi in np.linspace(-np.pi, np.pi, 37):
+        if dphi == 0.0:
+            continue
+        q = eq.q.copy()
+        q[1] += dphi
+        assert penducobot.potential_energy(q) > V0
+    assert abs(penducobot.gravity(eq.q)[1]) < 1e-12
+
+
+def test_pendubot_from_example_robot_data(pendubot):
+    assert pendubot.active_names == ("joint1",)
+    assert pendubot.passive_name == "joint2"
+    # interaction point at the tip of link 1 (0.1 m along its z axis), which joint2 does not move
+    np.testing.assert_allclose(pendubot.handle_position(np.zeros(2)), [0.0, 0.1], atol=1e-12)
+    np.testing.assert_allclose(pendubot.handle_position([0.0, 1.0]), [0.0, 0.1], atol=1e-12)
+    # joint1's effort limit of 0 is taken as unlimited once the passive joint is named
+    assert np.isinf(pendubot.effort_limit[0])
+    eq = pendubot.hanging_equilibrium(0.3)
+    assert eq.stable
+    # link 2's COM is on its +z axis: hanging means its absolute angle is π
+    np.testing.assert_allclose((0.3 + eq.q_passive) % (2 * np.pi), np.pi, atol=1e-12)
+
+
+def test_pendubot_warns_about_zero_effort():
+    path = example_robot_data_urdf("double_pendulum_description", "double_pendulum_simple.urdf")
+    with pytest.warns(ComanipWarning, match=r"joint1.*effort limit 0.*unlimited"):
+        PlanarArm.from_urdf(path, passive="joint2", handle="link1")
+
+
+def test_exposed_state_is_read_only(penducobot):
+    for arr in (penducobot.damping, penducobot.effort_limit, penducobot.plane.normal, penducobot.selection,
+                penducobot.lower_limit, penducobot.upper_limit, penducobot.velocity_limit):
+        with pytest.raises(ValueError, match="read-only"):
+            arr[0] = 1.0
+    eq = penducobot.hanging_equilibrium(0.0)
+    with pytest.raises(ValueError, match="read-only"):
+        eq.q[0] = 1.0
+    with pytest.raises(AttributeError):
+        penducobot.plane = None  # type: ignore[misc]
+
+
+def test_results_do_not_alias_internal_buffers(penducobot):
+    q, v = np.array([0.1, 0.2]), np.array([0.3, -0.4])
+    a1 = penducobot.forward_dynamics(q, v, np.array([10.0]))
+    a1_copy = a1.copy()
+    penducobot.forward_dynamics(q, -v, np.array([-10.0]))
+    np.testing.assert_array_equal(a1, a1_copy)
+    M1 = penducobot.mass_matrix(q)
+    M1_copy = M1.copy()
+    penducobot.mass_matrix(-q)
+    np.testing.assert_array_equal(M1, M1_copy)
