@@ -1,0 +1,57 @@
+"""The README's quick start, .ci/run and the console script agree with each other."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import comanip
+from comanip.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def readme_command(marker: str) -> str:
+    text = (ROOT / "README.md").read_text()
+    m = re.search(rf"<!-- {marker} -->\s*```bash\n(.+?)\n```", text, re.S)
+    assert m, f"README.md has no ```bash block after <!-- {marker} -->"
+    lines = [ln for ln in m.group(1).splitlines() if ln.strip()]
+    assert len(lines) == 1, "each quick-start step is one command"
+    return lines[0]
+
+
+def test_ci_runs_the_readme_test_command_verbatim():
+    ci = (ROOT / ".ci" / "run").read_text().splitlines()
+    assert readme_command("quickstart-test") in ci
+
+
+def test_quickstart_run_installs_and_runs_comanip():
+    cmd = readme_command("quickstart-run")
+    assert "pip install" in cmd and "comanip " in cmd
+
+
+def test_version_everywhere():
+    out = subprocess.run([sys.executable, "-m", "comanip.cli", "--version"], capture_output=True, text=True)
+    assert out.stdout.strip() == f"comanip {comanip.__version__}"
+    assert f'__version__ = "{comanip.__version__}"' in (ROOT / "comanip" / "__init__.py").read_text()
+
+
+def test_check_prints_the_penducobot(capsys):
+    assert main(["check"]) == 0
+    out = capsys.readouterr().out
+    assert "active theta; passive phi" in out and "stable" in out
+
+
+def test_check_reports_errors_without_traceback(capsys, tmp_path):
+    assert main(["check", str(tmp_path / "missing.urdf")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("comanip: error: URDF file not found") and "Traceback" not in err
+    assert main(["check", "--passive", "nope"]) == 2
+    assert "valid joint names are: 'theta', 'phi'" in capsys.readouterr().err
+
+
+def test_changelog_follows_keep_a_changelog():
+    text = (ROOT / "CHANGELOG.md").read_text()
+    assert "## [Unreleased]" in text and "keepachangelog.com" in text
