@@ -1,0 +1,315 @@
+"""Models of the human operator: open-loop force profiles and a closed-loop virtual operator.
+
+An operator is called once per control period with the time and what it sees of the handle, and returns the
+force [N] it applies there, as in-plane components in the basis of the arm's plane::
+
+    fx, fy = operator.force(t, position, velocity, tangent)
+
+``position`` [m] and ``velocity`` [m/s] are the handle's, ``tangent`` the unit vector along which the handle
+moves when the first active joint turns positively (the paper's V_θ for a one-joint arm).
+
+Open-loop profiles give a signed magnitude ``f(t)`` applied along a direction: ``"tangent"`` (the paper's
+case: the operator pushes across the arm, C_h = L‖F_h‖), a fixed in-plane unit vector, or a direction turning
+at a constant rate.
+"""
+
+from __future__ import annotations
+
+import bisect
+import csv
+import math
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from comanip.exceptions import InvalidParameter
+
+__all__ = [
+    "CSVForce",
+    "Direction",
+    "Operator",
+    "PiecewiseLinearForce",
+    "RampForce",
+    "SineForce",
+    "StepForce",
+    "VirtualOperator",
+]
+
+
+def _finite(name: str, value: float, *, positive: bool = False, nonneg: bool = False) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise InvalidParameter(name, value, "a number") from None
+    if not math.isfinite(x):
+        raise InvalidParameter(name, value, "a finite number")
+    if positive and not x > 0:
+        raise InvalidParameter(name, value, "must be > 0")
+    if nonneg and x < 0:
+        raise InvalidParameter(name, value, "must be ≥ 0")
+    return x
+
+
+@dataclass(frozen=True)
+class Direction:
+    """Where an open-loop force points.
+
+    Attributes:
+        kind: ``"tangent"`` (along the handle's tangent, the paper's case), ``"fixed"`` (the in-plane unit
+            vector at ``angle``), or ``"rotating"`` (starting at ``angle`` and turning at ``rate``).
+        angle: [rad] from the plane's e1 axis towards e2.
+        rate: [rad/s] turning rate for ``"rotating"``.
+    """
+
+    kind: str = "tangent"
+    angle: float = 0.0
+    rate: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("tangent", "fixed", "rotating"):
+            raise InvalidParameter("direction", self.kind, "one of 'tangent', 'fixed', 'rotating'")
+        _finite("direction.angle", self.angle)
+        _finite("direction.rate", self.rate)
+
+    def unit(self, t: float, tangent: Sequence[float]) -> tuple[float, float]:
+        if self.kind == "tangent":
+            return float(tangent[0]), float(tangent[1])
+        a = self.angle + (self.rate * t if self.kind == "rotating" else 0.0)
+        return math.cos(a), math.sin(a)
+
+
+class Operator:
+    """Base class: ``force(t, position, velocity, tangent) -> (fx, fy)`` [N]; ``reset()`` before a run."""
+
+    def force(
+        self, t: float, position: Sequence[float], velocity: Sequence[float], tangent: Sequence[float]
+    ) -> tuple[float, float]:
+        raise NotImplementedError
+
+    def reset(self) -> None:
+        """Forget any state (called before each run)."""
+
+
+@dataclass
+class _Profile(Operator):
+    direction: Direction = field(default_factory=Direction)
+
+    def magnitude(self, t: float) -> float:
+        raise NotImplementedError
+
+    def force(self, t, position, velocity, tangent):  # type: ignore[no-untyped-def]
+        f = self.magnitude(t)
+        ux, uy = self.direction.unit(t, tangent)
+        return f * ux, f * uy
+
+
+@dataclass
+class SineForce(_Profile):
+    """f(t) = offset + amplitude · sin(2π t / period + phase) [N] (the paper's Figure 7)."""
+
+    amplitude: float = 10.0
+    period: float = 10.0
+    phase: float = 0.0
+    offset: float = 0.0
+
+    def __post_init__(self) -> None:
+        _finite("operator.amplitude", self.amplitude)
+        _finite("operator.period", self.period, positive=True)
+        _finite("operator.phase", self.phase)
+        _finite("operator.offset", self.offset)
+
+    def magnitude(self, t: float) -> float:
+        return self.offset + self.amplitude * math.sin(2.0 * math.pi * t / self.period + self.phase)
+
+
+@dataclass
+class StepForce(_Profile):
+    """``level`` [N] between ``t_on`` and ``t_off`` [s], 0 elsewhere."""
+
+    level: float = 10.0
+    t_on: float = 1.0
+    t_off: float = math.inf
+
+    def __post_init__(self) -> None:
+        _finite("operator.level", self.level)
+        _finite("operator.t_on", self.t_on, nonneg=True)
+        if not self.t_off > self.t_on:
+            raise InvalidParameter("operator.t_off", self.t_off, f"must be after t_on = {self.t_on} s")
+
+    def magnitude(self, t: float) -> float:
+        return self.level if self.t_on <= t < self.t_off else 0.0
+
+
+@dataclass
+class RampForce(_Profile):
+    """From 0 at ``t_start`` to ``level`` at ``t_start + rise`` [s], held until ``t_end``, then 0."""
+
+    level: float = 10.0
+    t_start: float = 1.0
+    rise: float = 1.0
+    t_end: float = math.inf
+
+    def __post_init__(self) -> None:
+        _finite("operator.level", self.level)
+        _finite("operator.t_start", self.t_start, nonneg=True)
+        _finite("operator.rise", self.rise, positive=True)
+        if not self.t_end >= self.t_start + self.rise:
+            raise InvalidParameter("operator.t_end", self.t_end, "must be at or after t_start + rise")
+
+    def magnitude(self, t: float) -> float:
+        if t < self.t_start or t >= self.t_end:
+            return 0.0
+        return self.level * min(1.0, (t - self.t_start) / self.rise)
+
+
+@dataclass
+class PiecewiseLinearForce(_Profile):
+    """Linear interpolation of a table of times [s] and signed magnitudes [N]; held at both ends."""
+
+    times: Sequence[float] = (0.0, 1.0)
+    values: Sequence[float] = (0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        self.times = [_finite("operator.times", t) for t in self.times]
+        self.values = [_finite("operator.values", v) for v in self.values]
+        if len(self.times) != len(self.values) or len(self.times) < 1:
+            raise InvalidParameter(
+                "operator.values", len(self.values), f"one value per time ({len(self.times)} times given)"
+            )
+        if any(b <= a for a, b in zip(self.times, self.times[1:])):
+            raise InvalidParameter("operator.times", self.times, "strictly increasing times")
+
+    def magnitude(self, t: float) -> float:
+        ts, vs = self.times, self.values
+        if t <= ts[0]:
+            return vs[0]
+        if t >= ts[-1]:
+            return vs[-1]
+        i = bisect.bisect_right(ts, t) - 1
+        w = (t - ts[i]) / (ts[i + 1] - ts[i])
+        return vs[i] + w * (vs[i + 1] - vs[i])
+
+
+class CSVForce(Operator):
+    """A recorded force: a CSV file with a header and columns ``time`` [s] and either ``fx, fy`` [N]
+    (in-plane components) or ``f`` [N] (a signed magnitude along ``direction``). Linear interpolation,
+    zero before the first and after the last sample."""
+
+    def __init__(self, path: str | Path, direction: Direction | None = None) -> None:
+        self.path = Path(path)
+        self.direction = direction or Direction()
+        if not self.path.is_file():
+            raise InvalidParameter("operator.path", str(path), "an existing CSV file (time, fx, fy) or (time, f)")
+        with self.path.open(newline="") as fh:
+            reader = csv.DictReader(fh)
+            cols = [c.strip() for c in (reader.fieldnames or [])]
+            if "time" not in cols or not ({"fx", "fy"} <= set(cols) or "f" in cols):
+                raise InvalidParameter(
+                    "operator.path", str(path), f"a header with 'time' and 'fx','fy' (or 'f'); found {cols}"
+                )
+            self.planar = {"fx", "fy"} <= set(cols)
+            rows = []
+            for lineno, row in enumerate(reader, start=2):
+                row = {k.strip(): v for k, v in row.items() if k is not None}
+                try:
+                    vals = [float(row["time"])] + (
+                        [float(row["fx"]), float(row["fy"])] if self.planar else [float(row["f"])]
+                    )
+                except (TypeError, ValueError):
+                    raise InvalidParameter(f"{path}: line {lineno}", row, "numbers in every column") from None
+                if not all(math.isfinite(v) for v in vals):
+                    raise InvalidParameter(f"{path}: line {lineno}", row, "finite numbers")
+                rows.append(vals)
+        if len(rows) < 2:
+            raise InvalidParameter("operator.path", str(path), "at least two samples")
+        self.times = [r[0] for r in rows]
+        if any(b <= a for a, b in zip(self.times, self.times[1:])):
+            raise InvalidParameter("operator.path", str(path), "strictly increasing times")
+        self.samples = [r[1:] for r in rows]
+
+    def force(self, t, position, velocity, tangent):  # type: ignore[no-untyped-def]
+        ts = self.times
+        if t < ts[0] or t > ts[-1]:
+            return 0.0, 0.0
+        i = min(bisect.bisect_right(ts, t) - 1, len(ts) - 2)
+        w = (t - ts[i]) / (ts[i + 1] - ts[i])
+        a, b = self.samples[i], self.samples[i + 1]
+        vals = [x + w * (y - x) for x, y in zip(a, b)]
+        if self.planar:
+            return vals[0], vals[1]
+        ux, uy = self.direction.unit(t, tangent)
+        return vals[0] * ux, vals[0] * uy
+
+
+class VirtualOperator(Operator):
+    """A person who pushes the handle towards a goal, watching it (the visual loop of the paper's Figure 1).
+
+    F = sat_{f_max}( K (goal − x(t − delay)) − B ẋ(t − delay) ), applied from ``t_start``. The operator lets go
+    (F = 0) once the handle is within ``release_distance`` of the goal and slower than ``release_speed``, and
+    takes hold again only if it drifts beyond ``regrab_distance``.
+
+    Args:
+        goal: the handle's goal position [m], in-plane coordinates.
+        stiffness: K [N/m]; damping: B [N·s/m]; f_max: force saturation [N]; delay: reaction delay [s].
+        dt: the control period [s] (the delay is a whole number of periods).
+    """
+
+    def __init__(
+        self,
+        goal: Sequence[float],
+        *,
+        stiffness: float = 40.0,
+        damping: float = 20.0,
+        f_max: float = 15.0,
+        delay: float = 0.2,
+        release_distance: float = 0.02,
+        release_speed: float = 0.01,
+        regrab_distance: float = 0.1,
+        t_start: float = 0.0,
+        dt: float = 1e-3,
+    ) -> None:
+        if len(goal) != 2:
+            raise InvalidParameter("operator.goal", list(goal), "two in-plane coordinates [m]")
+        self.goal = (_finite("operator.goal", goal[0]), _finite("operator.goal", goal[1]))
+        self.stiffness = _finite("operator.stiffness", stiffness, positive=True)
+        self.damping = _finite("operator.damping", damping, nonneg=True)
+        self.f_max = _finite("operator.f_max", f_max, positive=True)
+        self.delay = _finite("operator.delay", delay, nonneg=True)
+        self.release_distance = _finite("operator.release_distance", release_distance, positive=True)
+        self.release_speed = _finite("operator.release_speed", release_speed, positive=True)
+        self.regrab_distance = _finite("operator.regrab_distance", regrab_distance, positive=True)
+        if self.regrab_distance <= self.release_distance:
+            raise InvalidParameter(
+                "operator.regrab_distance", regrab_distance, f"must exceed release_distance = {release_distance}"
+            )
+        self.t_start = _finite("operator.t_start", t_start, nonneg=True)
+        self.dt = _finite("dt", dt, positive=True)
+        self._lag = round(self.delay / self.dt)
+        self.reset()
+
+    def reset(self) -> None:
+        self._seen: deque[tuple[float, float, float, float]] = deque(maxlen=self._lag + 1)
+        self.holding = True
+        self.released_at: float | None = None
+
+    def force(self, t, position, velocity, tangent):  # type: ignore[no-untyped-def]
+        self._seen.append((float(position[0]), float(position[1]), float(velocity[0]), float(velocity[1])))
+        x, y, vx, vy = self._seen[0]  # what the operator saw `delay` ago
+        if t < self.t_start:
+            return 0.0, 0.0
+        ex, ey = self.goal[0] - x, self.goal[1] - y
+        dist = math.hypot(ex, ey)
+        if self.holding and dist < self.release_distance and math.hypot(vx, vy) < self.release_speed:
+            self.holding = False
+            self.released_at = t
+        elif not self.holding and dist > self.regrab_distance:
+            self.holding = True
+        if not self.holding:
+            return 0.0, 0.0
+        fx = self.stiffness * ex - self.damping * vx
+        fy = self.stiffness * ey - self.damping * vy
+        norm = math.hypot(fx, fy)
+        if norm > self.f_max:
+            fx, fy = fx * self.f_max / norm, fy * self.f_max / norm
+        return fx, fy

@@ -1,0 +1,306 @@
+"""Plants: the nonlinear arm (Pinocchio) and its linearisation, stepped one control period at a time.
+
+Both apply the command with a zero-order hold over the control period ``dt``. The operator's force is held
+constant **in the handle frame** over the period: it is sampled at the start of the period in the plane's
+basis, turned into the handle frame's coordinates, and applied through Pinocchio's ``aba`` with an external
+force on the handle's parent joint. A force along the arm's tangent (the paper's C_h = L‖F_h‖) is therefore
+applied exactly; a force fixed in the world turns with the handle by at most ``θ̇·dt`` within one period.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+import scipy.linalg
+
+from comanip.exceptions import DivergenceError, InvalidParameter
+from comanip.robot import PlanarArm
+
+__all__ = ["DivergenceLimits", "LinearPlant", "NonlinearPlant"]
+
+
+@dataclass(frozen=True)
+class DivergenceLimits:
+    """When a run stops as diverged.
+
+    Attributes:
+        max_velocity: |q̇| [rad/s] above which any joint counts as runaway.
+        max_excursion: |q − q(0)| [rad] above which the active joints count as runaway (a co-manipulated
+            arm moves slowly; several turns mean the loop is unstable).
+    """
+
+    max_velocity: float = 50.0
+    max_excursion: float = 4.0 * math.pi
+
+    def __post_init__(self) -> None:
+        for name in ("max_velocity", "max_excursion"):
+            value = getattr(self, name)
+            if not value > 0:
+                raise InvalidParameter(f"divergence.{name}", value, "must be > 0")
+
+
+class _Scatter:
+    """``view[:] = values`` for a non-contiguous set of indices."""
+
+    def __init__(self, target: np.ndarray, idx: np.ndarray) -> None:
+        self.target, self.idx = target, idx
+
+    def __setitem__(self, key: slice, values: object) -> None:
+        self.target[self.idx] = values
+
+
+class NonlinearPlant:
+    """The arm's full dynamics, M q̈ + h = S u − D q̇ + Jᵀ F, integrated by fixed-step RK4.
+
+    Args:
+        arm: the plant's model (may differ from the controller's: model mismatch).
+        dt: control period [s]; one :meth:`step` advances the state by ``dt``.
+        substeps: RK4 steps per control period.
+        saturate: clip the active torques to the arm's effort limits (the actuators' own limits).
+        limits: when the run counts as diverged.
+    """
+
+    def __init__(
+        self,
+        arm: PlanarArm,
+        dt: float,
+        *,
+        substeps: int = 1,
+        saturate: bool = True,
+        limits: DivergenceLimits | None = None,
+    ) -> None:
+        if not (dt > 0 and math.isfinite(dt)):
+            raise InvalidParameter("dt", dt, "the control period must be a finite number of seconds > 0")
+        if not (isinstance(substeps, int) and substeps >= 1):
+            raise InvalidParameter("substeps", substeps, "an integer ≥ 1 (RK4 steps per control period)")
+        self.arm = arm
+        self.dt = float(dt)
+        self.substeps = substeps
+        self.limits = limits or DivergenceLimits()
+        self._h = self.dt / substeps
+        n = arm.n
+        self._n = n
+        self._model = arm.model
+        self._data = arm.model.createData()
+        self._negD = -np.asarray(arm.damping, dtype=float)
+        act = np.asarray(arm.active_indices)
+        self._act = act
+        self._passive = arm.passive_index
+        self._umax = np.asarray(arm.effort_limit, dtype=float)[act] if saturate else None
+        self._umaxl = None if self._umax is None else self._umax.tolist()
+        self._Su = np.zeros(n)
+        # a view of Su's active entries: a contiguous block when the passive joint is first or last
+        contiguous = list(act) == list(range(int(act[0]), int(act[0]) + len(act)))
+        self._Su_act = self._Su[int(act[0]) : int(act[0]) + len(act)] if contiguous else _Scatter(self._Su, act)
+        self._tau = np.zeros(n)
+        # external force on the handle's parent joint, in that joint's frame
+        frame = arm.model.frames[arm.handle_frame_id]
+        self._fjoint = frame.parentJoint
+        # G: in-plane force, in the handle frame's orientation at q = 0, -> spatial force on the parent joint
+        model, data = arm.model, arm.model.createData()
+        q_zero = np.zeros(n)
+        pin.framesForwardKinematics(model, data, q_zero)
+        jMf = frame.placement
+        x_act = np.zeros((6, 3))
+        x_act[:3] = jMf.rotation
+        x_act[3:] = pin.skew(jMf.translation) @ jMf.rotation
+        self._G = x_act @ data.oMf[arm.handle_frame_id].rotation.T @ np.asarray(arm.plane.basis)
+        jac = pin.computeFrameJacobian(model, data, q_zero, arm.handle_frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        self._chain_sign = np.round(np.asarray(arm.plane.normal) @ jac[3:]).tolist()  # ±1 in the chain, else 0
+        self._frot = np.zeros(2)
+        self._fext = pin.StdVec_Force()
+        for _ in range(arm.model.njoints):
+            self._fext.append(pin.Force.Zero())
+        self._zero_force = pin.Force.Zero()
+        self._x = np.zeros(2 * n)  # the state (q, v); q and v below are views of it
+        self._xs = np.zeros(2 * n)
+        self._tmp = np.zeros(2 * n)
+        self._xs_q, self._xs_v = self._xs[:n], self._xs[n:]
+        self._ks = [np.zeros(2 * n) for _ in range(4)]
+        self._kqs = [k[:n] for k in self._ks]
+        self._kvs = [k[n:] for k in self._ks]
+        self.q = self._x[:n]
+        self.v = self._x[n:]
+        self.t = 0.0
+        self._q0l = [0.0] * n
+        self._actl = [int(i) for i in act]
+        self.saturated = False
+        self.applied_torque = np.zeros(len(act))
+        self.applied_force = np.zeros(2)
+
+    def reset(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> None:
+        """Set the state: angles ``q`` [rad], velocities ``v`` [rad/s] (default 0), time ``t`` [s]."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self._n,) or not np.all(np.isfinite(q)):
+            raise InvalidParameter("q", q.tolist(), f"{self._n} finite joint angles [rad]")
+        v = np.zeros(self._n) if v is None else np.asarray(v, dtype=float)
+        if v.shape != (self._n,) or not np.all(np.isfinite(v)):
+            raise InvalidParameter("v", v.tolist(), f"{self._n} finite joint velocities [rad/s]")
+        self.q[:] = q
+        self.v[:] = v
+        self._q0l = q.tolist()
+        self.t = float(t)
+
+    def _set_force(self, force: np.ndarray | None) -> None:
+        if force is None:
+            self._fext[self._fjoint] = self._zero_force
+            self.applied_force[:] = 0.0
+            return
+        f0, f1 = float(force[0]), float(force[1])
+        self.applied_force[:] = (f0, f1)
+        # The handle frame turns about the plane's normal by ψ = Σ s_k q_k (all axes are parallel), so the
+        # in-plane force seen in it is the force turned by −ψ; G maps that to the parent joint's spatial force.
+        psi = sum(s * q for s, q in zip(self._chain_sign, self.q.tolist()))
+        c, sn = math.cos(psi), math.sin(psi)
+        self._frot[0] = c * f0 + sn * f1
+        self._frot[1] = -sn * f0 + c * f1
+        self._fext[self._fjoint] = pin.Force(self._G @ self._frot)
+
+    def step(self, u: np.ndarray, force: np.ndarray | None = None) -> None:
+        """Advance one control period with active torques ``u`` [N·m] and the operator's in-plane force [N]."""
+        ul = u.tolist() if isinstance(u, np.ndarray) else [float(x) for x in u]
+        if self._umaxl is not None:
+            clipped = [min(max(x, -m), m) for x, m in zip(ul, self._umaxl)]
+            self.saturated = clipped != ul
+            ul = clipped
+        else:
+            self.saturated = False
+        self.applied_torque[:] = ul
+        self._Su_act[:] = ul  # Su is zero on the passive joint
+        self._set_force(force)
+        model, data, fext, negD, tau = self._model, self._data, self._fext, self._negD, self._tau
+        x, xs, xs_q, xs_v, tmp = self._x, self._xs, self._xs_q, self._xs_v, self._tmp
+        ks, kqs, kvs = self._ks, self._kqs, self._kvs
+        Su, h = self._Su, self._h
+        aba, mul, add = pin.aba, np.multiply, np.add
+        for _ in range(self.substeps):
+            # classic RK4 on x = (q, v): k_i = (v_i, a_i), every array preallocated
+            xs[:] = x
+            for i, c in enumerate((0.5 * h, 0.5 * h, h, 0.0)):
+                mul(negD, xs_v, out=tau)
+                add(tau, Su, out=tau)
+                kvs[i][:] = aba(model, data, xs_q, xs_v, tau, fext)
+                kqs[i][:] = xs_v
+                if c:
+                    mul(ks[i], c, out=tmp)
+                    add(x, tmp, out=xs)
+            k1, k2, k3, k4 = ks
+            add(k2, k3, out=tmp)
+            mul(tmp, 2.0, out=tmp)
+            add(tmp, k1, out=tmp)
+            add(tmp, k4, out=tmp)
+            mul(tmp, h / 6.0, out=tmp)
+            add(x, tmp, out=x)
+        self.t += self.dt
+        self._check()
+
+    def _check(self) -> None:
+        xl = self._x.tolist()
+        n, lim = self._n, self.limits
+        if not all(map(math.isfinite, xl)):
+            raise DivergenceError(
+                self.t, xl,
+                "the state is no longer finite: the integration blew up (raise plant substeps, or check the "
+                "torques the controller sends)",
+            )
+        vl = xl[n:]
+        vmax = max(map(abs, vl))
+        if vmax > lim.max_velocity:
+            j = max(range(n), key=lambda i: abs(vl[i]))
+            raise DivergenceError(
+                self.t, xl,
+                f"joint {self.arm.joint_names[j]!r} turns at {vl[j]:.3g} rad/s (> {lim.max_velocity:g}): the "
+                "closed loop is unstable — check the LQR weights, the gain schedule's range and the model "
+                "mismatch; or raise plant.divergence.max_velocity if this speed is meant",
+            )
+        q0 = self._q0l
+        for i in self._actl:
+            if abs(xl[i] - q0[i]) > lim.max_excursion:
+                raise DivergenceError(
+                    self.t, xl,
+                    f"joint {self.arm.joint_names[i]!r} moved {abs(xl[i] - q0[i]):.3g} rad from its start "
+                    f"(> {lim.max_excursion:g}): the arm is running away — check the controller's sign "
+                    "convention and gains",
+                )
+
+    def energy(self) -> float:
+        """Total mechanical energy [J] of the current state (kinetic + gravitational)."""
+        return self.arm.kinetic_energy(self.q, self.v) + self.arm.potential_energy(self.q)
+
+
+class LinearPlant:
+    """The model linearised about an equilibrium, ż = A z + B w + B_F F, discretised exactly (ZOH).
+
+    ``z = (q − q₀, q̇)`` in the model's joint order, ``w = u − u₀`` the active torques' deviation from the
+    holding torque ``u₀`` and ``F`` the operator's in-plane force (its joint torque ``J(q₀)ᵀ F`` frozen at
+    the equilibrium). The discretisation over ``dt`` is exact for inputs held over the period.
+
+    Args:
+        A: (2n × 2n) state matrix; B: (2n × n_active) torque input; B_F: (2n × 2) force input.
+        q0: equilibrium angles [rad]; u0: holding torque [N·m]; dt: control period [s].
+    """
+
+    def __init__(
+        self, A: np.ndarray, B: np.ndarray, B_F: np.ndarray, q0: np.ndarray, u0: np.ndarray, dt: float,
+        *, effort_limit: np.ndarray | None = None, limits: DivergenceLimits | None = None,
+        joint_names: tuple[str, ...] | None = None,
+    ) -> None:
+        if not (dt > 0 and math.isfinite(dt)):
+            raise InvalidParameter("dt", dt, "the control period must be a finite number of seconds > 0")
+        A, B, B_F = (np.asarray(x, dtype=float) for x in (A, B, B_F))
+        n2 = A.shape[0]
+        nu = B.shape[1]
+        big = np.zeros((n2 + nu + 2, n2 + nu + 2))
+        big[:n2, :n2] = A
+        big[:n2, n2 : n2 + nu] = B
+        big[:n2, n2 + nu :] = B_F
+        e = scipy.linalg.expm(big * dt)
+        self.Ad = e[:n2, :n2]
+        self.Bd = e[:n2, n2 : n2 + nu]
+        self.BFd = e[:n2, n2 + nu :]
+        self.dt = float(dt)
+        self.n = n2 // 2
+        self.q0 = np.asarray(q0, dtype=float).copy()
+        self.u0 = np.asarray(u0, dtype=float).copy()
+        self._umax = None if effort_limit is None else np.asarray(effort_limit, dtype=float)
+        self.limits = limits or DivergenceLimits()
+        self.joint_names = joint_names or tuple(f"q{i}" for i in range(self.n))
+        self.z = np.zeros(n2)
+        self.t = 0.0
+        self.saturated = False
+        self.applied_torque = np.zeros(nu)
+        self.applied_force = np.zeros(2)
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.q0 + self.z[: self.n]
+
+    @property
+    def v(self) -> np.ndarray:
+        return self.z[self.n :]
+
+    def reset(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> None:
+        self.z[: self.n] = np.asarray(q, dtype=float) - self.q0
+        self.z[self.n :] = 0.0 if v is None else np.asarray(v, dtype=float)
+        self.t = float(t)
+
+    def step(self, u: np.ndarray, force: np.ndarray | None = None) -> None:
+        if self._umax is not None:
+            np.clip(u, -self._umax, self._umax, out=self.applied_torque)
+            self.saturated = bool(np.any(np.abs(u) > self._umax))
+        else:
+            self.applied_torque[:] = u
+        z = self.Ad @ self.z + self.Bd @ (self.applied_torque - self.u0)
+        if force is not None:
+            z += self.BFd @ force
+            self.applied_force[:] = force
+        self.z[:] = z
+        self.t += self.dt
+        if not np.all(np.isfinite(z)) or float(np.max(np.abs(z[self.n :]))) > self.limits.max_velocity:
+            raise DivergenceError(
+                self.t, np.concatenate([self.q, self.v]),
+                "the linearised closed loop is unstable (check the LQR weights and the sign convention)",
+            )

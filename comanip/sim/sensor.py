@@ -1,0 +1,119 @@
+"""The force sensor at the handle: bias, seeded noise, first-order low-pass, dropouts, latency, faults."""
+
+from __future__ import annotations
+
+import math
+import random
+from collections import deque
+from dataclasses import dataclass
+
+from comanip.exceptions import InvalidParameter
+
+__all__ = ["ForceSensor", "SensorFault", "SensorParams"]
+
+
+@dataclass(frozen=True)
+class SensorFault:
+    """A fault injected between ``t_start`` and ``t_end`` [s]: ``"nan"`` (the sensor outputs NaN) or
+    ``"dropout"`` (no sample arrives: the last one goes stale)."""
+
+    t_start: float
+    t_end: float
+    kind: str = "nan"
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("nan", "dropout"):
+            raise InvalidParameter("sensor.faults.kind", self.kind, "one of 'nan', 'dropout'")
+        if not (math.isfinite(self.t_start) and self.t_end > self.t_start):
+            raise InvalidParameter("sensor.faults", (self.t_start, self.t_end), "t_end must be after t_start")
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """What the sensor does to the true force.
+
+    Attributes:
+        noise: standard deviation [N] of white Gaussian noise on each in-plane component.
+        bias: constant offset [N] on each in-plane component.
+        cutoff: cut-off frequency [Hz] of a first-order low-pass (0: none).
+        dropout: probability that a sample is lost (the previous one is then stale).
+        latency: delay [s] between the force and its measurement (rounded to whole periods).
+        seed: seed of the noise and dropout draws (runs are reproducible).
+        faults: injected faults.
+    """
+
+    noise: float = 0.0
+    bias: tuple[float, float] = (0.0, 0.0)
+    cutoff: float = 0.0
+    dropout: float = 0.0
+    latency: float = 0.0
+    seed: int = 0
+    faults: tuple[SensorFault, ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in ("noise", "cutoff", "latency"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise InvalidParameter(f"sensor.{name}", v, "a finite number ≥ 0")
+        if not 0.0 <= self.dropout < 1.0:
+            raise InvalidParameter("sensor.dropout", self.dropout, "a probability in [0, 1)")
+        if len(self.bias) != 2 or not all(math.isfinite(b) for b in self.bias):
+            raise InvalidParameter("sensor.bias", self.bias, "two finite numbers [N]")
+
+
+class ForceSensor:
+    """Samples the true in-plane force once per control period.
+
+    ``measure(t, fx, fy)`` returns ``(fx_m, fy_m, fresh)``: the measurement and whether a new sample
+    arrived this period (``False`` after a dropout: the values are then the last sample's).
+    """
+
+    def __init__(self, params: SensorParams, dt: float) -> None:
+        if not dt > 0:
+            raise InvalidParameter("dt", dt, "must be > 0")
+        self.params = params
+        self.dt = float(dt)
+        self._lag = round(params.latency / self.dt)
+        if params.cutoff > 0:
+            rc = 1.0 / (2.0 * math.pi * params.cutoff)
+            self._alpha = self.dt / (rc + self.dt)
+        else:
+            self._alpha = 1.0
+        self.reset()
+
+    def reset(self) -> None:
+        self._rng = random.Random(self.params.seed)
+        self._queue: deque[tuple[float, float]] = deque(maxlen=self._lag + 1)
+        self._filtered: list[float] | None = None
+        self._last = (0.0, 0.0)
+
+    def _fault(self, t: float) -> str | None:
+        for f in self.params.faults:
+            if f.t_start <= t < f.t_end:
+                return f.kind
+        return None
+
+    def measure(self, t: float, fx: float, fy: float) -> tuple[float, float, bool]:
+        p = self.params
+        self._queue.append((fx, fy))
+        x, y = self._queue[0]  # latency
+        if p.noise > 0:
+            x += self._rng.gauss(0.0, p.noise)
+            y += self._rng.gauss(0.0, p.noise)
+        x += p.bias[0]
+        y += p.bias[1]
+        if self._filtered is None:
+            self._filtered = [x, y]
+        else:
+            a = self._alpha
+            self._filtered[0] += a * (x - self._filtered[0])
+            self._filtered[1] += a * (y - self._filtered[1])
+        lost = p.dropout > 0 and self._rng.random() < p.dropout
+        fault = self._fault(t) if p.faults else None
+        if fault == "nan":
+            return math.nan, math.nan, True
+        if lost or fault == "dropout":
+            return self._last[0], self._last[1], False
+        self._last = (self._filtered[0], self._filtered[1])
+        return self._last[0], self._last[1], True
+
