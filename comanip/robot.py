@@ -627,6 +627,14 @@ class PlanarArm:
         j6 = pin.computeFrameJacobian(self._model, self._data, q, self._handle_id, _LWA)
         return self._basisT @ j6[:3]
 
+    def handle_kinematics(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position [m], velocity [m/s] (both (2,)) and Jacobian (2 × n) of the interaction point, from one
+        Pinocchio call (per-cycle code: float64 arrays expected)."""
+        j6 = pin.computeFrameJacobian(self._model, self._data, q, self._handle_id, _LWA)
+        jac = self._basisT @ j6[:3]
+        pos = self._basisT @ (self._data.oMf[self._handle_id].translation - self._plane.origin)
+        return pos, jac @ v, jac
+
     def handle_velocity(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """In-plane velocity [m/s] of the interaction point (2,)."""
         q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)

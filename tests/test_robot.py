@@ -121,6 +121,10 @@ def test_handle_jacobian_and_acceleration_finite_differences(robot, request):
         np.testing.assert_allclose(J, J_fd, atol=1e-8)  # central differences: O(eps²) + roundoff
         assert np.all(J[:, arm.passive_index] == 0.0)
         np.testing.assert_allclose(arm.handle_velocity(q, v), J @ v, atol=1e-12)
+        pos, vel, jac = arm.handle_kinematics(q, v)
+        np.testing.assert_allclose(pos, arm.handle_position(q), atol=1e-12)
+        np.testing.assert_allclose(vel, J @ v, atol=1e-12)
+        np.testing.assert_allclose(jac, J, atol=1e-12)
 
         # classical acceleration = d/dt (J q̇) along q(t) = q + v t + a t²/2
         def vel_at(t, q=q, v=v, a=a):
