@@ -1,0 +1,82 @@
+"""The signals of a run, one row per control period, preallocated before the run starts."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["PHASES", "STATES", "Event", "Recording"]
+
+PHASES = ("STOP", "RISE", "CRUISE", "FALL")  # recorded phase codes 0..3 (paper Figure 3)
+STATES = ("IMMOBILITY", "MOTION")  # recorded motion-state codes 0..1 (paper Figure 2)
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something that happened at time ``t`` [s]: an OTG event, a fault, a saturation, the end of a run.
+
+    ``level`` follows foxglove.Log: 1 debug, 2 info, 3 warning, 4 error, 5 fatal.
+    """
+
+    t: float
+    name: str
+    message: str
+    level: int = 2
+
+
+@dataclass
+class Recording:
+    """Preallocated signals of a run (``rows`` periods of ``dt`` [s]); ``count`` rows are filled.
+
+    Joint-space arrays are in the model's joint order (``joint_names``); active-joint arrays in the order of
+    ``active_names``. In-plane vectors are in the basis (e1, e2) of the arm's plane.
+
+    Attributes:
+        t: time [s]. q, v: measured joint angles [rad] and velocities [rad/s]. q_ref, v_ref: reference.
+        u_ff: feedforward torque [N·m]; tau_cmd: controller's command; tau: torque applied (after saturation).
+        force: the operator's true force [N]; force_meas: what the sensor reported (NaN during a NaN fault).
+        handle_pos, handle_vel: the handle's position [m] and velocity [m/s]; ref_speed: the OTG's speed [m/s].
+        phase, state: OTG phase and motion state codes (:data:`PHASES`, :data:`STATES`).
+        saturated: a torque was clipped; fault: the OTG's fault flag; fresh: a new force sample arrived.
+    """
+
+    dt: float
+    rows: int
+    joint_names: tuple[str, ...]
+    active_names: tuple[str, ...]
+    count: int = 0
+    events: list[Event] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        n, na, r = len(self.joint_names), len(self.active_names), self.rows
+        self.t = np.zeros(r)
+        self.q = np.zeros((r, n))
+        self.v = np.zeros((r, n))
+        self.q_ref = np.zeros((r, n))
+        self.v_ref = np.zeros((r, n))
+        self.u_ff = np.zeros((r, na))
+        self.tau_cmd = np.zeros((r, na))
+        self.tau = np.zeros((r, na))
+        self.force = np.zeros((r, 2))
+        self.force_meas = np.zeros((r, 2))
+        self.handle_pos = np.zeros((r, 2))
+        self.handle_vel = np.zeros((r, 2))
+        self.ref_speed = np.zeros(r)
+        self.phase = np.zeros(r, dtype=np.int8)
+        self.state = np.zeros(r, dtype=np.int8)
+        self.saturated = np.zeros(r, dtype=bool)
+        self.fault = np.zeros(r, dtype=bool)
+        self.fresh = np.ones(r, dtype=bool)
+
+    ARRAYS = (
+        "t", "q", "v", "q_ref", "v_ref", "u_ff", "tau_cmd", "tau", "force", "force_meas", "handle_pos",
+        "handle_vel", "ref_speed", "phase", "state", "saturated", "fault", "fresh",
+    )
+
+    def trimmed(self) -> Recording:
+        """A copy holding only the filled rows."""
+        out = Recording(self.dt, self.count, self.joint_names, self.active_names, self.count, list(self.events))
+        for name in self.ARRAYS:
+            setattr(out, name, getattr(self, name)[: self.count].copy())
+        return out
