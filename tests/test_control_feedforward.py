@@ -1,0 +1,157 @@
+"""Feedforward consistency: the plant driven by U_d alone follows the whole reference.
+
+The plant is the simulator's :class:`comanip.sim.plant.NonlinearPlant` — an independent RK4 integration of
+the damped arm (4 substeps per period, far below 1e-9 rad of integration error here) that holds each command
+over the control period, exactly as it will be driven by the controller. It starts at the reference's
+initial state and receives U_d only (no feedback), so any inconsistency between U_d and the reference
+shows up as drift.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from comanip.chains import planar_chain_urdf
+from comanip.control.feedforward import Feedforward
+from comanip.control.ik import ArcIK
+from comanip.control.linearize import linearize
+from comanip.data import penducobot_urdf
+from comanip.exceptions import InvalidParameter
+from comanip.otg import OTG1D, OTGParams
+from comanip.robot import PlanarArm
+from comanip.sim.plant import NonlinearPlant
+
+DT = 1e-3
+THETA0 = math.radians(-45.0)
+
+
+def operator_force(t: float) -> float:
+    """A sine like the paper's Fig. 7 (amplitude and period are not given there: 8 N, 4 s)."""
+    return 8.0 * math.sin(2.0 * math.pi * t / 4.0)
+
+
+def otg_reference(T: float = 10.0, v0: float = 0.25):
+    """θ_d, θ̇_d, θ̈_d of the penducobot from the 1-D OTG (arc of the IP, r = 5 m) over T seconds."""
+    arm = PlanarArm.from_urdf(penducobot_urdf())
+    otg = OTG1D(OTGParams(v0=v0, dt=DT))
+    ik = ArcIK(arm, THETA0)
+    n = round(T / DT)
+    ref = np.zeros((n + 1, 3))
+    phases = set()
+    for k in range(n + 1):
+        out = otg.update(k * DT, operator_force(k * DT))
+        ref[k] = ik.solve(out.s, out.v, out.a)
+        phases.add(out.phase.name)
+    return arm, ref, phases
+
+
+def drive(arm, q0, v0, commands):
+    plant = NonlinearPlant(arm, DT, substeps=4, saturate=False)
+    plant.reset(q0, v0)
+    traj = [plant.q.copy()]
+    for u in commands[:-1]:
+        plant.step(np.atleast_1d(u))
+        traj.append(plant.q.copy())
+    return np.array(traj)
+
+
+def test_penducobot_follows_a_10s_otg_reference_on_feedforward_alone():
+    arm, ref, phases = otg_reference()
+    assert phases == {"STOP", "RISE", "CRUISE", "FALL"}
+    ff = Feedforward(arm, DT)
+    ff.reset(-THETA0)  # the load hangs straight down at φ = 45°
+    u, qp = np.zeros(len(ref)), np.zeros(len(ref))
+    for k, (th, dth, ddth) in enumerate(ref):
+        u[k] = ff.update1(th, dth, ddth)
+        qp[k] = ff.q_ref[1]
+    assert np.ptp(qp) > 0.05  # the load does swing (rad)
+    assert np.ptp(ref[:, 0]) > 0.04  # and the arm moves (rad): 0.2 m of arc each way
+    q = drive(arm, np.array([THETA0, -THETA0]), np.zeros(2), u)
+    err_active = np.max(np.abs(q[:, 0] - ref[:, 0]))
+    err_passive = np.max(np.abs(q[:, 1] - qp))
+    assert err_active <= 1e-6, err_active
+    assert err_passive <= 1e-6, err_passive
+
+
+def test_holding_the_sample_point_torque_is_not_enough():
+    """Why the midpoint scheme: the inverse dynamics at the sample, held over the period (Euler for the
+    passive row), written here independently, lags the reference by half a period."""
+    arm, ref, _ = otg_reference()
+    model, data = arm.model, arm.data
+    D = np.asarray(arm.damping)
+    qp, vp = -THETA0, 0.0
+    u, qps = np.zeros(len(ref)), np.zeros(len(ref))
+    for k, (th, dth, ddth) in enumerate(ref):
+        q, v = np.array([th, qp]), np.array([dth, vp])
+        tau0 = pin.rnea(model, data, q, v, np.array([ddth, 0.0])) + D * v
+        M = pin.crba(model, data, q)
+        ap = -tau0[1] / M[1, 1]
+        u[k], qps[k] = tau0[0] + M[0, 1] * ap, qp
+        vp += DT * ap
+        qp += DT * vp
+    q = drive(arm, np.array([THETA0, -THETA0]), np.zeros(2), u)
+    assert np.max(np.abs(q[:, 0] - ref[:, 0])) > 1e-5
+    assert np.max(np.abs(q[:, 1] - qps)) > 1e-5
+
+
+def test_one_joint_fast_path_equals_the_general_path():
+    arm, ref, _ = otg_reference(T=3.0)
+    a, b = Feedforward(arm, DT), Feedforward(arm, DT)
+    a.reset(0.8)
+    b.reset(0.8)
+    for th, dth, ddth in ref:
+        ua = a.update1(th, dth, ddth)
+        ub = b.update(np.array([th]), np.array([dth]), np.array([ddth]))
+        assert ua == pytest.approx(float(ub[0]), rel=1e-13, abs=1e-10)
+        np.testing.assert_allclose(a.q_ref, b.q_ref, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(a.v_ref, b.v_ref, rtol=0, atol=1e-14)
+
+
+def test_three_joint_arm_follows_a_joint_space_reference_on_feedforward_alone():
+    """Feedforward alone can only be checked where the open loop is stable (links below the horizontal):
+    above it, with the torque held, any rounding error grows exponentially and only feedback helps."""
+    arm = PlanarArm.from_xml(planar_chain_urdf(3, link_lengths=[1.0, 0.8, 0.6], masses=[6.0, 4.0, 2.0]))
+    q0 = np.array([-1.0, -0.3, -0.2])
+    for qa in (q0, q0 + 2 * np.array([0.3, -0.2, 0.25])):
+        assert np.all(linearize(arm, qa).open_loop_poles.real < 0)
+    amp, w = np.array([0.3, -0.2, 0.25]), np.array([0.8, 1.3, 1.1])
+    n = 5000
+    ff = Feedforward(arm, DT)
+    eq = arm.hanging_equilibrium(q0)
+    ff.reset(eq.q_passive)
+    u = np.zeros((n + 1, 3))
+    qref = np.zeros((n + 1, 4))
+    for k in range(n + 1):
+        t = k * DT
+        # q = q0 + amp (1 − cos ωt): starts at rest, smooth
+        qa = q0 + amp * (1 - np.cos(w * t))
+        va = amp * w * np.sin(w * t)
+        aa = amp * w * w * np.cos(w * t)
+        u[k] = ff.update(qa, va, aa)
+        qref[k] = ff.q_ref
+    q = drive(arm, np.array(eq.q), np.zeros(4), u)
+    err = np.max(np.abs(q - qref), axis=0)
+    assert np.ptp(qref[:, 3]) > 0.05
+    assert np.all(err <= 1e-6), err
+
+
+def test_holding_torque_at_rest():
+    """At rest at a hanging equilibrium the feedforward is the holding torque and nothing moves."""
+    arm = PlanarArm.from_urdf(penducobot_urdf())
+    ff = Feedforward(arm, DT)
+    eq = arm.hanging_equilibrium([THETA0])
+    ff.reset(eq.q_passive)
+    for _ in range(100):
+        u = ff.update1(THETA0, 0.0, 0.0)
+    assert u == pytest.approx(float(eq.active_torque[0]), rel=1e-12)
+    assert ff.q_ref[1] == pytest.approx(eq.q_passive, abs=1e-12)
+    assert ff.v_ref[1] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_invalid_period():
+    with pytest.raises(InvalidParameter):
+        Feedforward(PlanarArm.from_urdf(penducobot_urdf()), 0.0)
