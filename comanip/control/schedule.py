@@ -1,0 +1,421 @@
+"""Gain scheduling: LQR gains precomputed on a grid over the active joints, interpolated in the cycle.
+
+The linearised model depends on the arm's configuration (the load hangs below wherever the arm is), so
+one gain is only right near one point. :class:`GainSchedule` solves the Riccati equation at the points of a
+tensor grid over the active joints — before the control loop, never inside it — and the cycle interpolates
+the gains multilinearly (linearly in each active joint) at the current active reference.
+
+**Grid.** Each axis has sorted breakpoints, uniform to start with, then refined adaptively: an interval
+is split (on that axis, for every combination of the other axes' breakpoints) while the gain at its
+midpoint differs from the linear interpolation of its ends by more than ``tol`` (relative, Frobenius
+norm). The paper's single design point is the special case of a one-point grid
+(:meth:`ScheduleSpec.single`). Outside the grid the scheduling variable is clamped to it (and
+:attr:`GainSchedule.clamped` says so).
+
+Why refine: with the paper's (Q1, R1) the penducobot's gains change by a factor of ten within ±20° of
+the horizontal (the arm becomes open-loop unstable above it, and φ is barely weighted), while with (Q2, R2)
+they hardly change at all; a uniform grid fine enough for the first is wasteful for the second.
+
+**Cost.** One Riccati solve costs ~0.5–1 ms with python-control (scipy backend); a schedule of a few
+hundred points is built in well under a second. BLAS is limited to one thread while building when
+``threadpoolctl`` is installed (multi-threaded BLAS makes these tiny solves ~15× slower on 2 cores).
+"""
+
+from __future__ import annotations
+
+import bisect
+import contextlib
+import itertools
+import math
+import warnings
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from comanip.control.linearize import (
+    WARN_BELOW,
+    check_controllability,
+    describe_configuration,
+    linear_matrices,
+    state_names,
+    zoh,
+)
+from comanip.control.lqr import lqr_gain, weight_matrix
+from comanip.exceptions import ComanipWarning, ControllabilityError, InvalidParameter
+from comanip.robot import PlanarArm
+
+__all__ = ["DEFAULT_RANGE", "GainSchedule", "ScheduleSpec", "default_points", "exact_gain"]
+
+#: Range [rad] used for an active joint whose URDF limits are missing, zero or unbounded.
+DEFAULT_RANGE = (-math.pi, math.pi)
+_MAX_GRID_DIM = 4  # beyond this, the default schedule is a single point
+
+
+def default_points(n_active: int) -> int:
+    """Initial breakpoints per axis of the default grid (before refinement): 33, 9, 5, 4 for 1–4 joints."""
+    return {1: 33, 2: 9, 3: 5, 4: 4}.get(n_active, 1)
+
+
+@contextlib.contextmanager
+def _one_blas_thread() -> Iterator[None]:
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # optional: without it the build is only slower on multi-core machines
+        yield
+        return
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
+
+
+@dataclass(frozen=True)
+class ScheduleSpec:
+    """How to build a :class:`GainSchedule`.
+
+    Attributes:
+        points: initial breakpoints per active joint (one number for all, or one per joint); ``None``
+            takes :func:`default_points`; 1 on an axis freezes that joint's value at ``at`` (or its range's
+            middle).
+        lower, upper: grid range [rad] per active joint; ``None`` takes the URDF limits, or
+            :data:`DEFAULT_RANGE` where they are missing, zero or unbounded.
+        at: the design configuration [rad] of a one-point schedule (see :meth:`single`), or the value of
+            axes with one point.
+        tol: refinement tolerance (relative Frobenius error of the interpolated gain at interval
+            midpoints); ``None`` disables refinement.
+        max_points: cap on the total number of grid points (refinement stops there, with a warning); at
+            ~1.5 ms per Riccati solve the default 2000 bounds a build to a few seconds.
+    """
+
+    points: int | Sequence[int] | None = None
+    lower: Sequence[float] | None = None
+    upper: Sequence[float] | None = None
+    at: Sequence[float] | None = None
+    tol: float | None = 2e-3
+    max_points: int = 2000
+
+    @classmethod
+    def single(cls, at: Sequence[float] | float | None = None) -> ScheduleSpec:
+        """The paper's case: one design point at the active angles ``at`` [rad] (default: the controller's
+        initial configuration)."""
+        return cls(points=1, at=None if at is None else tuple(np.atleast_1d(np.asarray(at, dtype=float))),
+                   tol=None)
+
+    def __post_init__(self) -> None:
+        if self.tol is not None and not (isinstance(self.tol, (int, float)) and 0.0 < self.tol < 1.0):
+            raise InvalidParameter("schedule.tol", self.tol, "a relative tolerance in (0, 1), or None")
+        if not (isinstance(self.max_points, int) and self.max_points >= 1):
+            raise InvalidParameter("schedule.max_points", self.max_points, "an integer >= 1")
+
+
+def _axis_ranges(arm: PlanarArm, spec: ScheduleSpec) -> tuple[list[float], list[float]]:
+    act = list(arm.active_indices)
+    na = len(act)
+    lo_urdf, hi_urdf = np.asarray(arm.lower_limit)[act], np.asarray(arm.upper_limit)[act]
+    lower, upper = [], []
+    for k in range(na):
+        lo, hi = float(lo_urdf[k]), float(hi_urdf[k])
+        if not (math.isfinite(lo) and math.isfinite(hi)) or hi - lo <= 0.0 or hi - lo > 4 * math.pi:
+            lo, hi = DEFAULT_RANGE
+        lower.append(lo)
+        upper.append(hi)
+    for name, given, dest in (("lower", spec.lower, lower), ("upper", spec.upper, upper)):
+        if given is not None:
+            g = np.atleast_1d(np.asarray(given, dtype=float))
+            if g.shape != (na,) or not np.all(np.isfinite(g)):
+                raise InvalidParameter(f"schedule.{name}", given, f"{na} finite angles [rad], one per active joint")
+            dest[:] = g.tolist()
+    for k in range(na):
+        if not lower[k] <= upper[k]:
+            raise InvalidParameter("schedule range", (lower[k], upper[k]),
+                                   f"lower <= upper for {arm.active_names[k]!r}")
+    return lower, upper
+
+
+class GainSchedule:
+    """LQR gains on a tensor grid over the active joints (see the module docstring).
+
+    Build it with :meth:`build`. In the control cycle, :meth:`gain1` (one active joint, plain floats) or
+    :meth:`gain_into` (any number, into a preallocated array) interpolate the gain at the active angles;
+    neither solves a Riccati equation.
+
+    Sign convention: as :class:`~comanip.control.lqr.LQRResult`, ``U = U_d + K (x − x_d)`` on the control
+    order state ``(q_active…, q_passive, q̇_active…, q̇_passive)``.
+
+    Attributes:
+        axes: breakpoints [rad] of each active joint's axis.
+        gains: the gains at the grid points, shape ``(*len(axes), n_active, 2n)``.
+        discrete: designed on the zero-order-hold model at ``dt``.
+        dt: the period [s] of a discrete design, else ``None``.
+        clamped: the last interpolation was outside the grid (clamped to it).
+        max_midpoint_error: largest relative error of the interpolated gain at the midpoints of the final
+            grid's intervals (checked in the last refinement round; an estimate of the interpolation error;
+            ``None`` without refinement).
+    """
+
+    def __init__(self, axes: Sequence[Sequence[float]], gains: np.ndarray, *, state_names: tuple[str, ...],
+                 discrete: bool, dt: float | None, max_midpoint_error: float | None = None) -> None:
+        self.axes = tuple(np.asarray(a, dtype=float) for a in axes)
+        for a in self.axes:
+            a.setflags(write=False)
+        g = np.array(gains, dtype=float)
+        shape = tuple(len(a) for a in self.axes)
+        if g.shape[: len(shape)] != shape:
+            raise InvalidParameter("gains", g.shape, f"a grid of shape {shape} followed by (n_active, 2n)")
+        g.setflags(write=False)
+        self.gains = g
+        self.state_names = state_names
+        self.discrete = bool(discrete)
+        self.dt = dt
+        self.max_midpoint_error = max_midpoint_error
+        self.clamped = False
+        self.na = len(self.axes)
+        self.n_in, self.n_x = g.shape[-2], g.shape[-1]
+        # interpolation tables
+        self._axl = [a.tolist() for a in self.axes]
+        self._flat = np.ascontiguousarray(g.reshape(-1, self.n_in * self.n_x))
+        self._strides = [int(np.prod(shape[i + 1:])) for i in range(self.na)]
+        self._live = [i for i in range(self.na) if len(self.axes[i]) > 1]
+        nc = 1 << len(self._live)
+        self._corner_idx = np.zeros(nc, dtype=np.intp)
+        self._corner_w = np.zeros(nc)
+        self._buf = np.zeros((nc, self.n_in * self.n_x))
+        if self.na == 1:
+            self._rows1 = [tuple(row) for row in self._flat.tolist()]
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(len(a) for a in self.axes)
+
+    @property
+    def size(self) -> int:
+        """Number of grid points (= Riccati solves of the build)."""
+        return int(np.prod(self.shape))
+
+    def __repr__(self) -> str:
+        kind = f"discrete dt={self.dt:g} s" if self.discrete else "continuous"
+        return f"GainSchedule(shape={self.shape}, {kind})"
+
+    # ------------------------------------------------------------------ per cycle
+    def _locate(self, axis: int, x: float) -> tuple[int, float]:
+        br = self._axl[axis]
+        n = len(br)
+        if x <= br[0]:
+            self.clamped = x < br[0]
+            return 0, 0.0
+        if x >= br[-1]:
+            self.clamped = x > br[-1]
+            return n - 2, 1.0
+        i = bisect.bisect_right(br, x) - 1
+        return i, (x - br[i]) / (br[i + 1] - br[i])
+
+    def gain1(self, theta: float) -> tuple[float, ...]:
+        """The interpolated gain of a one-active-joint schedule at ``theta`` [rad], as a tuple of floats
+        ``(K_θ, K_φ, K_θ̇, K_φ̇)`` (the row of the 1 × 4 gain)."""
+        rows = self._rows1
+        if len(rows) == 1:
+            return rows[0]
+        self.clamped = False
+        i, w = self._locate(0, theta)
+        r0, r1 = rows[i], rows[i + 1]
+        return tuple(a + w * (b - a) for a, b in zip(r0, r1))
+
+    def gain_into(self, q_active: Sequence[float], out: np.ndarray) -> np.ndarray:
+        """Interpolate the gain at the active angles ``q_active`` [rad] into ``out`` (n_active × 2n)."""
+        flat_out = out.reshape(-1)
+        if not self._live:
+            flat_out[:] = self._flat[0]
+            return out
+        self.clamped = False
+        base = 0
+        ws: list[tuple[int, float]] = []
+        clamped = False
+        for ax in range(self.na):
+            if ax in self._live:
+                i, w = self._locate(ax, float(q_active[ax]))
+                clamped |= self.clamped
+                base += i * self._strides[ax]
+                ws.append((self._strides[ax], w))
+        self.clamped = clamped
+        idx, cw = self._corner_idx, self._corner_w
+        for c in range(len(idx)):
+            off, weight = base, 1.0
+            for bit, (stride, w) in enumerate(ws):
+                if (c >> bit) & 1:
+                    off += stride
+                    weight *= w
+                else:
+                    weight *= 1.0 - w
+            idx[c] = off
+            cw[c] = weight
+        np.take(self._flat, idx, axis=0, out=self._buf)
+        np.dot(cw, self._buf, out=flat_out)
+        return out
+
+    def gain(self, q_active: Sequence[float] | float) -> np.ndarray:
+        """The interpolated gain (n_active × 2n) at ``q_active`` [rad] (allocates; for use outside the cycle)."""
+        out = np.empty((self.n_in, self.n_x))
+        return self.gain_into(np.atleast_1d(np.asarray(q_active, dtype=float)), out)
+
+    # ------------------------------------------------------------------ build
+    @classmethod
+    def build(
+        cls,
+        arm: PlanarArm,
+        Q: float | Sequence[float] | np.ndarray,
+        R: float | Sequence[float] | np.ndarray,
+        *,
+        spec: ScheduleSpec | None = None,
+        dt: float | None = None,
+        discrete: bool = False,
+        at: Sequence[float] | None = None,
+        warn_below: float = WARN_BELOW,
+    ) -> GainSchedule:
+        """Solve the LQR problem on a grid over the active joints.
+
+        Args:
+            arm: the arm.
+            Q, R: weights on the control-order state and on the inputs (as :func:`~comanip.control.lqr.lqr`).
+            spec: the grid (default :class:`ScheduleSpec()`: the URDF limits, refined).
+            dt: control period [s]; required when ``discrete``.
+            discrete: design each gain on the zero-order-hold model at ``dt``.
+            at: active angles [rad] used for a one-point schedule without ``spec.at`` and for axes with one
+                point (e.g. the controller's initial configuration).
+            warn_below: controllability margin under which a warning is issued (once for the whole grid).
+
+        Raises:
+            InvalidParameter: bad weights, range or period.
+            ControllabilityError: some grid point is not stabilisable (the message names it).
+            LQRDesignError: the Riccati equation failed at some grid point.
+        """
+        spec = spec or ScheduleSpec()
+        na = arm.n - 1
+        n = arm.n
+        Qm = weight_matrix("Q", Q, 2 * n, definite=False)
+        Rm = weight_matrix("R", R, na, definite=True)
+        if discrete and not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
+            raise InvalidParameter("dt", dt, "a control period > 0 [s] for a discrete design")
+        lower, upper = _axis_ranges(arm, spec)
+        pts = spec.points if spec.points is not None else default_points(na)
+        per_axis = [int(pts)] * na if isinstance(pts, (int, np.integer)) else [int(p) for p in pts]
+        if len(per_axis) != na or any(p < 1 for p in per_axis):
+            raise InvalidParameter("schedule.points", spec.points, f"integers >= 1, one or {na} of them")
+        centre = spec.at if spec.at is not None else at
+        if centre is not None:
+            centre_l = [float(c) for c in np.atleast_1d(np.asarray(centre, dtype=float))]
+            if len(centre_l) != na:
+                raise InvalidParameter("schedule.at", centre, f"{na} active angles [rad]")
+        else:
+            centre_l = [0.5 * (lower[k] + upper[k]) for k in range(na)]
+        axes: list[list[float]] = []
+        for k in range(na):
+            if per_axis[k] == 1:
+                axes.append([centre_l[k]])
+            else:
+                axes.append(np.linspace(lower[k], upper[k], per_axis[k]).tolist())
+        if int(np.prod([len(a) for a in axes])) > spec.max_points:
+            raise InvalidParameter("schedule.points", per_axis,
+                                   f"at most max_points = {spec.max_points} grid points in all")
+
+        names = state_names(arm)
+        weak: list[tuple[float, str]] = []
+
+        def solve(qa: Sequence[float]) -> np.ndarray:
+            eq = arm.hanging_equilibrium(list(qa))
+            A, B, _ = linear_matrices(arm, np.asarray(eq.q))
+            ctrb = check_controllability(A, B)
+            where = describe_configuration(arm, np.asarray(eq.q))
+            if not ctrb.stabilizable:
+                raise ControllabilityError(
+                    f"grid point {where}", ctrb.rank, ctrb.n,
+                    "No gain stabilises it (paper Remark 4.2: a frictionless passive joint with the arm "
+                    "horizontal). Narrow the schedule's range (ScheduleSpec(lower=..., upper=...)) or add "
+                    "damping at the passive joint.",
+                )
+            if ctrb.margin < warn_below:
+                weak.append((ctrb.margin, where))
+            if discrete:
+                A, B = zoh(A, B, float(dt))  # type: ignore[arg-type]
+            K, _, _ = lqr_gain(A, B, Qm, Rm, discrete=discrete, where=where)
+            return K
+
+        cache: dict[tuple[float, ...], np.ndarray] = {}
+
+        def gain_at(qa: tuple[float, ...]) -> np.ndarray:
+            if qa not in cache:
+                cache[qa] = solve(qa)
+            return cache[qa]
+
+        max_err: float | None = None
+        with _one_blas_thread():
+            for point in itertools.product(*axes):
+                gain_at(point)
+            if spec.tol is not None:
+                while True:
+                    max_err = 0.0  # of this round: after the last round, the estimate for the final grid
+                    changed, stop = False, False
+                    for k in range(na):
+                        if len(axes[k]) < 2:
+                            continue
+                        others = [axes[j] if j != k else [0.0] for j in range(na)]
+                        new: list[float] = []
+                        for i in range(len(axes[k]) - 1):
+                            a, b = axes[k][i], axes[k][i + 1]
+                            if b - a < 1e-6:
+                                continue
+                            m = 0.5 * (a + b)
+                            worst = 0.0
+                            for combo in itertools.product(*others):
+                                pa = tuple(a if j == k else combo[j] for j in range(na))
+                                pb = tuple(b if j == k else combo[j] for j in range(na))
+                                pm = tuple(m if j == k else combo[j] for j in range(na))
+                                Km = gain_at(pm)
+                                err = float(np.linalg.norm(0.5 * (gain_at(pa) + gain_at(pb)) - Km))
+                                worst = max(worst, err / max(float(np.linalg.norm(Km)), 1e-300))
+                            max_err = max(max_err, worst)
+                            if worst > spec.tol:
+                                new.append(m)
+                        if not new:
+                            continue
+                        size = int(np.prod([len(a) for a in axes]))
+                        if size // len(axes[k]) * (len(axes[k]) + len(new)) > spec.max_points:
+                            warnings.warn(
+                                f"gain schedule refinement stopped at {size} points (max_points = "
+                                f"{spec.max_points}); the interpolation error may reach {max_err:.2g} "
+                                f"(tol {spec.tol:g}): raise max_points or narrow the range",
+                                ComanipWarning, stacklevel=2,
+                            )
+                            stop = True
+                            break
+                        axes[k] = sorted(axes[k] + new)
+                        changed = True
+                    if stop or not changed:
+                        break
+        shape = tuple(len(a) for a in axes)
+        gains = np.empty((*shape, na, 2 * n))
+        for index in itertools.product(*(range(s) for s in shape)):
+            gains[index] = gain_at(tuple(axes[j][index[j]] for j in range(na)))
+        if weak:
+            margin, where = min(weak)
+            warnings.warn(
+                f"{len(weak)} of the gain schedule's points are close to losing controllability (smallest margin "
+                f"{margin:.2g} < {warn_below:g} at {where}). As in paper Remark 4.2, the arm's torque barely moves "
+                "the load there: expect large gains; narrow the schedule's range or add damping at the passive "
+                "joint.",
+                ComanipWarning, stacklevel=2,
+            )
+        return cls(axes, gains, state_names=names, discrete=discrete, dt=float(dt) if discrete else None,
+                   max_midpoint_error=max_err)
+
+
+def exact_gain(arm: PlanarArm, q_active: Sequence[float] | float, Q: float | Sequence[float] | np.ndarray,
+               R: float | Sequence[float] | np.ndarray, *, dt: float | None = None,
+               discrete: bool = False) -> np.ndarray:
+    """The LQR gain solved at exactly this configuration (for checks; solves a Riccati equation)."""
+    na = arm.n - 1
+    Qm = weight_matrix("Q", Q, 2 * arm.n, definite=False)
+    Rm = weight_matrix("R", R, na, definite=True)
+    eq = arm.hanging_equilibrium(list(np.atleast_1d(np.asarray(q_active, dtype=float))))
+    A, B, _ = linear_matrices(arm, np.asarray(eq.q))
+    if discrete:
+        A, B = zoh(A, B, float(dt))  # type: ignore[arg-type]
+    return lqr_gain(A, B, Qm, Rm, discrete=discrete)[0]

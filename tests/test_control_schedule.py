@@ -1,0 +1,140 @@
+"""Gain schedules: interpolated gains against LQR designs solved exactly at off-grid configurations."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from comanip.chains import planar_chain_urdf
+from comanip.control import GainSchedule, ScheduleSpec, linearize, lqr
+from comanip.control.schedule import DEFAULT_RANGE
+from comanip.data import example_robot_data_urdf, penducobot_urdf
+from comanip.exceptions import ComanipWarning, ControllabilityError, InvalidParameter
+from comanip.robot import PlanarArm
+
+Q1, R1 = (1.0, 1e-11, 1e-8, 1e-1), 1e-9
+Q2, R2 = (1e4, 1e-6, 1e-3, 1e-3), 1e-9
+DT = 1e-3
+
+
+def exact(arm, qa, Q, R, discrete):
+    """The gain designed at exactly this configuration through the public API (linearize + lqr)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ComanipWarning)
+        lin = linearize(arm, qa, dt=DT if discrete else None)
+    return lqr(lin, Q, R, discrete=discrete).K
+
+
+def rel(a, b):
+    return float(np.linalg.norm(a - b) / np.linalg.norm(b))
+
+
+@pytest.fixture(scope="module")
+def penducobot():
+    return PlanarArm.from_urdf(penducobot_urdf())
+
+
+@pytest.mark.parametrize("Q, R", [(Q1, R1), (Q2, R2)], ids=["Q1R1", "Q2R2"])
+@pytest.mark.parametrize("discrete", [False, True], ids=["continuous", "discrete"])
+def test_penducobot_schedule_off_grid_within_one_percent(penducobot, Q, R, discrete):
+    sched = GainSchedule.build(penducobot, Q, R, dt=DT, discrete=discrete)
+    # default grid: the URDF limits of theta, ±90°
+    assert sched.axes[0][0] == pytest.approx(-math.pi / 2) and sched.axes[0][-1] == pytest.approx(math.pi / 2)
+    rng = np.random.default_rng(7)
+    grid = sched.axes[0]
+    worst = 0.0
+    for th in rng.uniform(-math.pi / 2, math.pi / 2, 40):
+        assert np.min(np.abs(grid - th)) > 0  # off-grid
+        K = np.array(sched.gain1(th))[None, :]
+        worst = max(worst, rel(K, exact(penducobot, [th], Q, R, discrete)))
+        np.testing.assert_allclose(K, sched.gain([th]), rtol=1e-14)  # both interpolation paths agree
+    assert worst < 0.01, worst
+
+
+def test_q1_needs_a_refined_grid_near_the_horizontal(penducobot):
+    """(Q1, R1): the gains change tenfold within ±20° of the horizontal; refinement puts points there."""
+    sched = GainSchedule.build(penducobot, Q1, R1)
+    spacing = np.diff(sched.axes[0])
+    near = spacing[np.abs(sched.axes[0][:-1]) < math.radians(20)]
+    far = spacing[np.abs(sched.axes[0][:-1]) > math.radians(60)]
+    assert near.min() < far.min() / 3
+    assert sched.max_midpoint_error is not None and sched.max_midpoint_error <= 2e-3
+
+
+def test_three_joint_arm_schedule_off_grid_within_one_percent():
+    arm = PlanarArm.from_xml(planar_chain_urdf(3))
+    Q, R = [100.0, 100.0, 100.0, 1.0, 1.0, 1.0, 1.0, 1.0], [1e-3, 1e-3, 1e-3]
+    centre = np.array([-0.6, -0.3, 0.3])
+    spec = ScheduleSpec(points=3, lower=centre - 0.3, upper=centre + 0.3, tol=5e-3)
+    sched = GainSchedule.build(arm, Q, R, spec=spec)
+    assert sched.gains.shape[-2:] == (3, 8)
+    rng = np.random.default_rng(3)
+    out = np.zeros((3, 8))
+    worst = 0.0
+    for qa in rng.uniform(centre - 0.3, centre + 0.3, (25, 3)):
+        worst = max(worst, rel(sched.gain_into(qa, out), exact(arm, qa, Q, R, False)))
+        assert not sched.clamped
+    assert worst < 0.01, worst
+
+
+def test_multilinear_interpolation_at_nodes_and_cell_centres():
+    axes = [[0.0, 1.0, 3.0], [-1.0, 1.0]]
+    rng = np.random.default_rng(0)
+    gains = rng.standard_normal((3, 2, 2, 6))
+    sched = GainSchedule(axes, gains, state_names=tuple("abcdef"), discrete=False, dt=None)
+    out = np.zeros((2, 6))
+    for i, x in enumerate(axes[0]):
+        for j, y in enumerate(axes[1]):
+            np.testing.assert_allclose(sched.gain_into([x, y], out), gains[i, j], atol=1e-15)
+    centre = gains[1:, :].mean(axis=(0, 1))  # cell [1, 3] × [−1, 1]
+    np.testing.assert_allclose(sched.gain_into([2.0, 0.0], out), centre, atol=1e-14)
+    # outside the grid: clamped to the boundary, and said so
+    np.testing.assert_allclose(sched.gain_into([5.0, -3.0], out), gains[2, 0], atol=1e-15)
+    assert sched.clamped
+    sched.gain_into([0.5, 0.5], out)
+    assert not sched.clamped
+
+
+def test_one_point_schedule_is_the_papers_single_design(penducobot):
+    th0 = math.radians(-45.0)
+    sched = GainSchedule.build(penducobot, Q2, R2, spec=ScheduleSpec.single([th0]))
+    assert sched.shape == (1,)
+    K = exact(penducobot, [th0], Q2, R2, False)
+    np.testing.assert_allclose(np.array(sched.gain1(0.7))[None, :], K, rtol=1e-12)  # the same everywhere
+    np.testing.assert_allclose(sched.gain([-1.2]), K, rtol=1e-12)
+
+
+def test_default_range_where_urdf_limits_are_zero():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ComanipWarning)
+        arm = PlanarArm.from_urdf(
+            example_robot_data_urdf("double_pendulum_description", "double_pendulum_simple.urdf"),
+            passive="joint2", handle="link1", handle_offset=(0, 0, 0.1),
+        )
+    sched = GainSchedule.build(arm, [1.0, 1.0, 0.1, 0.1], 0.01, spec=ScheduleSpec(points=9, tol=None))
+    assert tuple(sched.axes[0][[0, -1]]) == pytest.approx(DEFAULT_RANGE)
+
+
+def test_uncontrollable_grid_point_is_named():
+    xml = penducobot_urdf().read_text().replace('damping="0.8"', 'damping="0"')
+    arm = PlanarArm.from_xml(xml)
+    with pytest.raises(ControllabilityError, match="grid point theta = 0°"):
+        GainSchedule.build(arm, Q1, R1, spec=ScheduleSpec(points=3, lower=[-0.5], upper=[0.5], tol=None))
+    with pytest.warns(ComanipWarning, match="close to losing controllability"):
+        GainSchedule.build(arm, Q2, R2, spec=ScheduleSpec(points=2, lower=[-0.5], upper=[1e-3], tol=None))
+
+
+def test_spec_validation(penducobot):
+    with pytest.raises(InvalidParameter):
+        ScheduleSpec(tol=0.0)
+    with pytest.raises(InvalidParameter):
+        GainSchedule.build(penducobot, Q1, R1, spec=ScheduleSpec(lower=[1.0], upper=[0.0]))
+    with pytest.raises(InvalidParameter):
+        GainSchedule.build(penducobot, Q1, R1, spec=ScheduleSpec(points=[3, 3]))
+    with pytest.raises(InvalidParameter):
+        GainSchedule.build(penducobot, Q1, R1, discrete=True)  # no dt
+    with pytest.raises(InvalidParameter):
+        GainSchedule.build(penducobot, Q1, R1, spec=ScheduleSpec(points=50, max_points=10))
