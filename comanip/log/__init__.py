@@ -1,0 +1,57 @@
+"""MCAP logs of co-manipulation runs, for Foxglove-style viewers (Foxglove, Lichtblick) and for comanip's tools.
+
+- :class:`McapLogger` writes a run while it runs (state, /tf, arrows, events, URDF, scenario, metrics);
+- :func:`finish_on_signals` turns SIGINT/SIGTERM into a stop request so that the file is finished properly;
+- :func:`read_log` reads a finished log back (every topic decoded, the state as numpy arrays);
+- :func:`recover` rewrites every complete message of a truncated or unfinished file into a valid indexed file;
+- :func:`layout_path` is the shipped Foxglove layout (classic ``configById``/``layout`` JSON).
+
+Topics and schemas: :mod:`comanip.log.schemas`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from comanip.log.reader import LogData, LogSummary, read_log, summarize_log
+from comanip.log.recover import RecoveryReport, recover
+from comanip.log.schemas import (
+    ARROWS_TOPIC,
+    EVENTS_TOPIC,
+    METRICS_TOPIC,
+    ROBOT_DESCRIPTION_TOPIC,
+    SCENARIO_TOPIC,
+    STATE_TOPIC,
+    TF_TOPIC,
+    viewer_rule_violations,
+)
+from comanip.log.writer import LogError, McapLogger, RunInterrupted, StopRequest, finish_on_signals, part_path
+
+__all__ = [
+    "ARROWS_TOPIC",
+    "EVENTS_TOPIC",
+    "METRICS_TOPIC",
+    "ROBOT_DESCRIPTION_TOPIC",
+    "SCENARIO_TOPIC",
+    "STATE_TOPIC",
+    "TF_TOPIC",
+    "LogData",
+    "LogError",
+    "LogSummary",
+    "McapLogger",
+    "RecoveryReport",
+    "RunInterrupted",
+    "StopRequest",
+    "finish_on_signals",
+    "layout_path",
+    "part_path",
+    "read_log",
+    "recover",
+    "summarize_log",
+    "viewer_rule_violations",
+]
+
+
+def layout_path() -> Path:
+    """The Foxglove layout shipped with comanip (``comanip/log/layout.json``)."""
+    return Path(__file__).resolve().parent / "layout.json"

@@ -1,0 +1,188 @@
+"""Recovering a log that was never finished (a killed run, a full disk, a copy taken while it was written).
+
+An MCAP file is a sequence of records; the summary and indexes at its end are what indexed readers need, and
+what a writer killed before ``finish()`` never wrote. :func:`recover` reads the file from the start with
+``mcap``'s stream reader, keeps every record that is complete (schemas, channels, metadata, attachments, and the
+messages of every complete chunk), stops at the first record that is truncated or corrupt (the chunk that was
+being written when the process died), and writes all of it into a new, finished, indexed file.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from comanip import __version__
+from comanip.log.writer import LogError, part_path
+
+__all__ = ["RecoveryReport", "recover"]
+
+
+@dataclass(frozen=True)
+class RecoveryReport:
+    """What :func:`recover` kept.
+
+    Attributes:
+        kept: messages written to the new file; per_topic: the same by topic.
+        complete: the input was a finished file (it had its footer): nothing was lost.
+        bytes_read: bytes of the input up to the end of the last complete record; bytes_total: its size.
+        reason: why reading stopped early (None when the input was complete).
+        first_ns, last_ns: log times of the first and last message kept.
+        skipped: messages dropped because their channel record was lost.
+    """
+
+    source: Path
+    out: Path
+    kept: int
+    per_topic: dict[str, int] = field(default_factory=dict)
+    complete: bool = False
+    bytes_read: int = 0
+    bytes_total: int = 0
+    reason: str | None = None
+    first_ns: int = 0
+    last_ns: int = 0
+    schemas: int = 0
+    channels: int = 0
+    metadata: int = 0
+    attachments: int = 0
+    skipped: int = 0
+
+    @property
+    def bytes_lost(self) -> int:
+        return self.bytes_total - self.bytes_read
+
+    def summary(self) -> str:
+        span = f"{self.first_ns * 1e-9:.3f}–{self.last_ns * 1e-9:.3f} s" if self.kept else "no messages"
+        lines = [f"kept {self.kept} messages ({span}) from {self.source} into {self.out}"]
+        for topic, n in sorted(self.per_topic.items()):
+            lines.append(f"  {topic:<24} {n}")
+        if self.complete:
+            lines.append("the input was a finished file: nothing was lost")
+        else:
+            lines.append(f"the input ends in an incomplete record after byte {self.bytes_read} of {self.bytes_total} "
+                         f"({self.bytes_lost} bytes dropped: {self.reason})")
+        if self.skipped:
+            lines.append(f"{self.skipped} messages dropped: their channel record was lost")
+        return "\n".join(lines)
+
+
+def recover(broken: str | os.PathLike[str], out: str | os.PathLike[str]) -> RecoveryReport:
+    """Rewrite every complete message (with its schemas, channels and metadata) of ``broken`` into ``out``,
+    a finished and indexed MCAP file. ``broken`` may be truncated anywhere, or finished (then it is copied)."""
+    from mcap.exceptions import InvalidMagic
+    from mcap.records import Attachment, Channel, DataEnd, Footer, Header, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+    from mcap.writer import CompressionType, IndexType, Writer
+
+    src, dst = Path(broken), Path(out)
+    if not src.is_file():
+        raise LogError(f"file to recover not found: {str(broken)!r}")
+    if dst.exists() and dst.resolve() == src.resolve():
+        raise LogError(f"recover writes a new file: OUT must differ from the input {str(broken)!r}")
+    if not dst.parent.is_dir():
+        raise LogError(f"cannot write {str(out)!r}: directory {str(dst.parent)!r} does not exist")
+    total = src.stat().st_size
+    if total == 0:
+        raise LogError(f"{str(broken)!r} is empty: the writer was killed before its first flush (nothing to "
+                       "recover). Run comanip with a SIGTERM/SIGINT handler (comanip simulate has one) or let it "
+                       "flush at least once.")
+
+    tmp = part_path(dst)
+    schemas: dict[int, int] = {}
+    channels: dict[int, tuple[int, str]] = {}
+    per_topic: dict[str, int] = {}
+    kept = skipped = n_meta = n_att = 0
+    first_ns = last_ns = 0
+    complete = False
+    reason: str | None = None
+    header_seen = False
+    good_offset = 0
+
+    with open(src, "rb") as fin:
+        reader = StreamReader(fin, validate_crcs=True, record_size_limit=total + 1)
+        records = reader.records
+        with open(tmp, "wb") as fout:
+            writer = Writer(fout, compression=CompressionType.ZSTD, index_types=IndexType.ALL)
+            started = False
+
+            def ensure_started(profile: str = "", library: str = "") -> None:
+                nonlocal started
+                if not started:
+                    lib = f"comanip {__version__} recover" + (f" (from {library})" if library else "")
+                    writer.start(profile=profile, library=lib)
+                    started = True
+
+            while True:
+                try:
+                    rec = next(records)
+                except StopIteration:
+                    break
+                except InvalidMagic as e:
+                    if not header_seen:
+                        fout.close()
+                        tmp.unlink(missing_ok=True)
+                        raise LogError(f"{str(broken)!r} is not an MCAP file (no MCAP magic at its start)") from e
+                    reason = f"{type(e).__name__}: {e}"
+                    break
+                except Exception as e:  # truncated or corrupt record: everything before it is kept
+                    reason = _describe(e)
+                    break
+                if isinstance(rec, Header):
+                    header_seen = True
+                    ensure_started(rec.profile, rec.library)
+                elif isinstance(rec, Schema):
+                    ensure_started()
+                    if rec.id not in schemas:
+                        schemas[rec.id] = writer.register_schema(rec.name, rec.encoding, rec.data)
+                elif isinstance(rec, Channel):
+                    ensure_started()
+                    if rec.id not in channels:
+                        sid = schemas.get(rec.schema_id, 0)
+                        channels[rec.id] = (writer.register_channel(rec.topic, rec.message_encoding, sid,
+                                                                    dict(rec.metadata)), rec.topic)
+                elif isinstance(rec, Message):
+                    ensure_started()
+                    ch = channels.get(rec.channel_id)
+                    if ch is None:
+                        skipped += 1
+                        continue
+                    writer.add_message(ch[0], rec.log_time, rec.data, rec.publish_time, rec.sequence)
+                    if kept == 0:
+                        first_ns = last_ns = rec.log_time
+                    first_ns, last_ns = min(first_ns, rec.log_time), max(last_ns, rec.log_time)
+                    kept += 1
+                    per_topic[ch[1]] = per_topic.get(ch[1], 0) + 1
+                elif isinstance(rec, Metadata):
+                    ensure_started()
+                    writer.add_metadata(rec.name, dict(rec.metadata))
+                    n_meta += 1
+                elif isinstance(rec, Attachment):
+                    ensure_started()
+                    writer.add_attachment(rec.create_time, rec.log_time, rec.name, rec.media_type, rec.data)
+                    n_att += 1
+                elif isinstance(rec, DataEnd):
+                    pass
+                elif isinstance(rec, Footer):
+                    complete = True
+                good_offset = fin.tell()
+            if complete:
+                good_offset = total
+            ensure_started()
+            writer.finish()
+    os.replace(tmp, dst)
+    return RecoveryReport(
+        source=src, out=dst, kept=kept, per_topic=per_topic, complete=complete, bytes_read=min(good_offset, total),
+        bytes_total=total, reason=None if complete else (reason or "the file ends without a footer"),
+        first_ns=first_ns, last_ns=last_ns, schemas=len(schemas), channels=len(channels), metadata=n_meta,
+        attachments=n_att, skipped=skipped,
+    )
+
+
+def _describe(e: Exception) -> str:
+    name = type(e).__name__
+    if name == "EndOfFile":
+        return "the file ends in the middle of a record"
+    if name == "CRCValidationError":
+        return f"a corrupt chunk ({e})"
+    return f"{name}: {e}" if str(e) else name

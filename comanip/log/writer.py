@@ -1,0 +1,891 @@
+"""The MCAP log of a run, written while it runs, that replays in Foxglove-style viewers (Foxglove, Lichtblick).
+
+Use::
+
+    with McapLogger("run.mcap", arm, tf_rate=100.0, scenario=scenario.to_dict()) as log:
+        ...                                   # the simulator fills Recording rows
+        log.write_rows(rec, flushed, rec.count)   # about every simulated second, and at the end
+        ...
+        log.finish(metrics.to_dict(), status="completed")
+
+What is written (topics and schemas in :mod:`comanip.log.schemas`):
+
+- ``/robot_description`` (``std_msgs/String``): the URDF, once, at log time 0 (with a warning event instead when
+  the arm was not loaded from URDF text).
+- ``/comanip/scenario`` (``comanip.Scenario``): the scenario, at log time 0, so that even a recovered file has it.
+- ``/comanip/state`` (``comanip.State``): one message per Recording row, at the row's time.
+- ``/tf`` (``foxglove.FrameTransforms``): at ``tf_rate`` [Hz] of simulated time, the transform of every URDF link
+  relative to its parent link from Pinocchio's forward kinematics, under one root ``world`` (the URDF's root
+  link hangs from ``world`` by the identity); every transform's timestamp equals the message's log time.
+- ``/comanip/arrows`` (``foxglove.SceneUpdate``): at the same instants, the operator's force (red, ``force_scale``
+  [m/N]) and the handle's velocity (blue, ``velocity_scale`` [m per m/s]) as arrows from the handle, in ``world``.
+- ``/comanip/events`` (``foxglove.Log``): the Recording's events (OTG events, faults, saturations, end of run).
+- ``/comanip/metrics`` (``comanip.Metrics``): the metrics, once, at the last row's time, when :meth:`finish` gets them.
+- MCAP metadata records: ``comanip`` (versions, robot, joint names, plane, options, the caller's ``metadata``)
+  at the start, and ``comanip.status`` (``status``, rows, end time) at the end.
+
+Numbers: state numbers are written with 10 significant digits (5e-11 relative), transforms with 17 (exact),
+arrows with 9.
+JSON never contains NaN or Infinity: a non-finite measured force (a sensor NaN fault) is written as 0 with
+``force_valid: false``; any other non-finite number of a row is written as 0 (NaN) or ±1e308
+(±∞) with ``finite: false``.
+
+Nothing is lost: the file is written under ``<path>.part`` and renamed to ``path`` when finished; every
+:meth:`write_rows` call ends with a flush (the chunk is finalised, compressed and handed to the OS), and a call that
+spans more than ``flush_every`` simulated seconds is flushed inside as well, so a process killed outright loses
+at most the rows since the last flush (``comanip recover`` restores the rest). :func:`finish_on_signals` turns
+SIGINT and SIGTERM into a request the run loop polls, so that the file is finished and indexed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import logging
+import math
+import os
+import signal
+import struct
+import threading
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
+
+from comanip import __version__
+from comanip.exceptions import ComanipError, InvalidParameter
+from comanip.log.schemas import (
+    ARROWS_TOPIC,
+    EVENTS_TOPIC,
+    METRICS_TOPIC,
+    ROBOT_DESCRIPTION_TOPIC,
+    SCENARIO_TOPIC,
+    SCHEMAS,
+    STATE_FIELDS,
+    STATE_TOPIC,
+    TF_TOPIC,
+    TOPICS,
+    metrics_schema,
+)
+from comanip.robot import PlanarArm
+from comanip.sim.recording import PHASES, STATES, Recording
+
+__all__ = [
+    "LogError",
+    "McapLogger",
+    "RunInterrupted",
+    "StopRequest",
+    "finish_on_signals",
+    "json_text",
+    "part_path",
+]
+
+_log = logging.getLogger("comanip")
+
+STATE_NUMBER_FORMAT = "%.10g"  # 10 significant digits: 5e-11 relative
+EXACT_NUMBER_FORMAT = "%.17g"  # round-trips every double exactly
+_HUGE = 1e308  # stands for ±inf: exact in 10 digits, unlike the largest double (which would round up to inf)
+_ROOT = "world"
+_FORCE_COLOR = b'{"r":0.9,"g":0.15,"b":0.15,"a":1}'
+_VELOCITY_COLOR = b'{"r":0.15,"g":0.45,"b":1,"a":1}'
+_TF_HEAD = b'{"timestamp":{"sec":%d,"nsec":%d},'
+# one transform after its _TF_HEAD: parent, child (JSON strings), translation, quaternion x y z w
+_TF_BODY = (
+    b'"parent_frame_id":%s,"child_frame_id":%s,'
+    b'"translation":{"x":%.17g,"y":%.17g,"z":%.17g},"rotation":{"x":%.17g,"y":%.17g,"z":%.17g,"w":%.17g}}'
+)
+# one arrow: position, orientation x y z w, shaft length, head length, color
+_ARROW = (
+    b'{"pose":{"position":{"x":%.9g,"y":%.9g,"z":%.9g},"orientation":{"x":%.9g,"y":%.9g,"z":%.9g,"w":%.9g}},'
+    b'"shaft_length":%.9g,"shaft_diameter":0.03,"head_length":%.9g,"head_diameter":0.09,"color":%s}'
+)
+# one scene entity after its _TF_HEAD: id, magnitude, arrow (or nothing)
+_ENTITY = (
+    b'"frame_id":"world","id":"%s","lifetime":{"sec":0,"nsec":0},"frame_locked":false,'
+    b'"metadata":[{"key":"magnitude","value":"%.4g"}],"arrows":[%s]}'
+)
+
+
+class LogError(ComanipError):
+    """A log cannot be written, read or recovered; the message says why and what to do."""
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """A second SIGINT/SIGTERM arrived while a run was already asked to stop: stop now.
+
+    It derives from :class:`KeyboardInterrupt` so that ``except Exception`` in a run loop does not swallow it.
+    """
+
+    def __init__(self, signum: int) -> None:
+        self.signum = int(signum)
+        super().__init__(f"interrupted by {signal.Signals(signum).name}")
+
+
+def part_path(path: str | os.PathLike[str]) -> Path:
+    """The temporary name a log is written under until it is finished: ``<path>.part``."""
+    p = Path(path)
+    return p.with_name(p.name + ".part")
+
+
+def _clean(value: Any) -> Any:
+    """JSON-ready data: non-finite floats become the strings "inf", "-inf", "nan"; tuples lists; others str."""
+    if isinstance(value, bool) or value is None or isinstance(value, int | str):
+        return value
+    if isinstance(value, float | np.floating):
+        x = float(value)
+        if math.isfinite(x):
+            return x
+        return "nan" if math.isnan(x) else ("inf" if x > 0 else "-inf")
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.ndarray):
+        return _clean(value.tolist())
+    if isinstance(value, Mapping):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple | set | frozenset):
+        return [_clean(v) for v in value]
+    return str(value)
+
+
+def json_text(value: Any) -> str:
+    """Compact JSON that a viewer accepts (raises ValueError on NaN/Infinity rather than writing them)."""
+    return json.dumps(value, allow_nan=False, separators=(",", ":"), ensure_ascii=False)
+
+
+def _metrics_message(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """Metrics as a message of :func:`metrics_schema`: undefined values left out, odd shapes in ``extra``."""
+    out: dict[str, Any] = {}
+    extra: dict[str, Any] = {}
+    for k, v in metrics.items():
+        c = _clean(v)
+        if c is None or (c in ("nan", "inf", "-inf") and isinstance(v, float)):
+            continue
+        if isinstance(c, list) and any(not isinstance(x, int | float) or isinstance(x, bool) for x in c) and not all(
+            isinstance(x, str) for x in c
+        ):
+            extra[str(k)] = c
+            continue
+        if isinstance(c, dict):
+            extra[str(k)] = c
+            continue
+        out[str(k)] = c
+    if extra:
+        out["extra"] = json_text(extra)
+    return out
+
+
+# --------------------------------------------------------------------------- #
+# signals                                                                      #
+# --------------------------------------------------------------------------- #
+@dataclass
+class StopRequest:
+    """Set by :func:`finish_on_signals` when SIGINT or SIGTERM arrives; the run loop polls ``requested``."""
+
+    requested: bool = False
+    signum: int | None = None
+    count: int = 0
+    _logger: McapLogger | None = field(default=None, repr=False)
+
+    @property
+    def signal_name(self) -> str:
+        return signal.Signals(self.signum).name if self.signum is not None else ""
+
+
+@contextlib.contextmanager
+def finish_on_signals(
+    logger: McapLogger | None = None, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)
+) -> Iterator[StopRequest]:
+    """Turn SIGINT/SIGTERM into a stop request for the run loop, so that the log is finished properly.
+
+    The first signal only sets ``stop.requested`` (and ``stop.signum``): the loop must check it once per
+    control period, leave the loop, write the remaining rows and call ``logger.finish(..., status="interrupted")``
+    as on a normal end. A second signal raises :class:`RunInterrupted` at once (for a loop that does not poll),
+    deferred to the end of the logger's current write when ``logger`` is given, so that the MCAP writer is never
+    left half-way through a record; an enclosing ``with logger:`` then finishes the file via :meth:`McapLogger.abort`.
+    The previous handlers are restored on exit. Outside the main thread (where Python cannot install signal
+    handlers) nothing is installed and ``requested`` stays false.
+    """
+    stop = StopRequest(_logger=logger)
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        stop.count += 1
+        if not stop.requested:
+            stop.requested, stop.signum = True, signum
+            _log.warning("%s received: the run stops at the end of this control period and the log is finished "
+                         "(send it again to stop at once)", signal.Signals(signum).name)
+            return
+        if logger is not None and logger._busy:
+            logger._pending_signal = signum
+            return
+        raise RunInterrupted(signum)
+
+    previous = {}
+    for s in signals:
+        previous[s] = signal.getsignal(s)
+        signal.signal(s, handler)
+    try:
+        yield stop
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h if h is not None else signal.SIG_DFL)
+
+
+# --------------------------------------------------------------------------- #
+# the logger                                                                   #
+# --------------------------------------------------------------------------- #
+def _quat(r: Any) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of a rotation matrix."""
+    qu = pin.Quaternion(np.asarray(r, dtype=float))
+    return float(qu.x), float(qu.y), float(qu.z), float(qu.w)
+
+
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise Hamilton product of quaternions stored (x, y, z, w)."""
+    av, aw = a[:, :3], a[:, 3:4]
+    bv, bw = b[:, :3], b[:, 3:4]
+    v = aw * bv + bw * av + np.cross(av, bv)
+    w = aw * bw - np.einsum("ij,ij->i", av, bv)[:, None]
+    return np.hstack([v, w])
+
+
+class _PackedMessageIndex(MessageIndex):
+    """A MessageIndex record written with one struct call instead of two per message (the same bytes)."""
+
+    def write(self, stream: Any) -> None:
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4(len(self.records) * 16)
+        flat = [x for pair in self.records for x in pair]
+        stream.write(struct.pack(f"<{len(flat)}Q", *flat))
+        stream.finish_record()
+
+
+class _BatchMessages:
+    """Adds many messages at once to the current chunk of an ``mcap.writer.Writer``.
+
+    ``Writer.add_message`` costs ~7–10 µs per message in Python (a record object, a dozen small writes, the
+    index and statistics updated one message at a time), more than formatting a state message. This does the
+    same updates for a whole batch: the Message records (opcode, length, channel id, sequence 0, log time,
+    publish time, data) are packed with one precompiled struct, the chunk's message index and time range, the
+    writer's statistics, then the writer's own check for a full chunk. It uses the writer's private state, so it
+    attaches only to a writer that has exactly the state it expects (mcap 1.x), and the logger falls back to
+    ``add_message`` otherwise; ``tests/test_log_writer.py`` checks that both produce byte-identical files.
+    """
+
+    _HEADER = struct.Struct("<BQHIQQ")
+
+    def __init__(self, writer: Any, chunk: Any, stats: Any, finalize: Any) -> None:
+        self._writer, self._chunk, self._stats, self._finalize = writer, chunk, stats, finalize
+
+    @classmethod
+    def attach(cls, writer: Any) -> _BatchMessages | None:
+        try:
+            chunk = writer._Writer__chunk_builder
+            stats = writer._Writer__statistics
+            finalize = writer._Writer__maybe_finalize_chunk
+            rw = chunk.record_writer
+            ok = (
+                Opcode.MESSAGE == 5
+                and Opcode.MESSAGE_INDEX == 7
+                and isinstance(getattr(rw, "_buffer", None), io.BytesIO)
+                and isinstance(chunk.message_indices, dict)
+                and all(hasattr(chunk, a) for a in ("num_messages", "message_start_time", "message_end_time"))
+                and all(hasattr(stats, a) for a in ("message_count", "message_start_time", "message_end_time",
+                                                    "channel_message_counts"))
+                and callable(finalize)
+            )
+        except (AttributeError, ImportError):
+            return None
+        return cls(writer, chunk, stats, finalize) if ok else None
+
+    def add(self, out: list[tuple[int, int, bytes]]) -> None:
+        chunk, stats = self._chunk, self._stats
+        buf = chunk.record_writer._buffer
+        offset = buf.tell()
+        pack = self._HEADER.pack
+        indices = chunk.message_indices
+        counts = stats.channel_message_counts
+        parts = []
+        lo = hi = out[0][1]
+        for cid, ns, data in out:
+            idx = indices.get(cid)
+            if idx is None:
+                idx = indices[cid] = _PackedMessageIndex(channel_id=cid, records=[])
+            idx.records.append((ns, offset))
+            counts[cid] += 1
+            header = pack(5, 22 + len(data), cid, 0, ns, ns)
+            parts.append(header)
+            parts.append(data)
+            offset += 31 + len(data)
+            if ns < lo:
+                lo = ns
+            elif ns > hi:
+                hi = ns
+        buf.write(b"".join(parts))
+        k = len(out)
+        if chunk.num_messages == 0:
+            chunk.message_start_time, chunk.message_end_time = lo, hi
+        else:
+            chunk.message_start_time = min(chunk.message_start_time, lo)
+            chunk.message_end_time = max(chunk.message_end_time, hi)
+        chunk.num_messages += k
+        if stats.message_count == 0:
+            stats.message_start_time, stats.message_end_time = lo, hi
+        else:
+            stats.message_start_time = min(stats.message_start_time, lo)
+            stats.message_end_time = max(stats.message_end_time, hi)
+        stats.message_count += k
+        self._finalize()
+
+
+class McapLogger:
+    """Writes a run's MCAP log while it runs (see the module documentation for what is written).
+
+    Args:
+        path: the log file to produce; written as ``<path>.part`` until :meth:`finish`/:meth:`abort`.
+        arm: the controller's arm (its URDF text, kinematics, joint names and plane).
+        tf_rate: rate [Hz] of simulated time of ``/tf`` and the arrows (default 100; viewers keep ~10k
+            transforms per frame, so 50–100 Hz, not the control rate).
+        scenario: the scenario as data (``Scenario.to_dict()``), written on ``/comanip/scenario``.
+        metadata: extra key/value pairs for the ``comanip`` metadata record (values turned into strings).
+        flush_every: at most this much simulated time [s] between two flushes.
+        force_scale: arrow length per newton [m/N]; velocity_scale: arrow length per m/s [m·s/m].
+        compression: ``"zstd"`` (default), ``"lz4"`` or ``"none"``.
+        chunk_size: bytes after which the writer closes a chunk by itself (between flushes).
+        batch: add each flush's messages to the chunk in one go (:class:`_BatchMessages`; the same bytes as
+            ``Writer.add_message``, 5–10× cheaper per message); False: one ``add_message`` call per message.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        arm: PlanarArm,
+        *,
+        tf_rate: float = 100.0,
+        scenario: Mapping[str, Any] | None = None,
+        metadata: Mapping[str, Any] | None = None,
+        flush_every: float = 1.0,
+        force_scale: float = 0.1,
+        velocity_scale: float = 5.0,
+        compression: str = "zstd",
+        chunk_size: int = 16 * 1024 * 1024,
+        batch: bool = True,
+    ) -> None:
+        for name, value in (("tf_rate", tf_rate), ("flush_every", flush_every), ("force_scale", force_scale),
+                            ("velocity_scale", velocity_scale)):
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise InvalidParameter(name, value, "a finite number > 0")
+        if compression not in ("zstd", "lz4", "none"):
+            raise InvalidParameter("compression", compression, "'zstd', 'lz4' or 'none'")
+        self.path = Path(path)
+        self.part = part_path(self.path)
+        self.arm = arm
+        self.tf_rate = float(tf_rate)
+        self.flush_every = float(flush_every)
+        self.force_scale = float(force_scale)
+        self.velocity_scale = float(velocity_scale)
+        self.scenario = dict(scenario) if scenario is not None else None
+        self.metadata = {str(k): str(v) for k, v in (metadata or {}).items()}
+        self.compression = compression
+        self.chunk_size = int(chunk_size)
+        self.batch = bool(batch)
+        self._batch: _BatchMessages | None = None
+        self._topic_of: dict[int, str] = {}
+
+        self._state = "new"  # new -> open -> closed
+        self._busy = 0
+        self._pending_signal: int | None = None
+        self._file: Any = None
+        self._writer: Any = None
+        self._ch: dict[str, int] = {}
+        self._rec: Recording | None = None
+        self._next_row = 0
+        self._next_event = 0
+        self._last_tf_k: int | None = None
+        self._last_ns = 0
+        self._rows = 0
+        self._suffix: dict[int, bytes] = {}
+        self.message_counts: dict[str, int] = {}
+        self._prepare_kinematics()
+
+    # ------------------------------------------------------------------ #
+    # set-up                                                              #
+    # ------------------------------------------------------------------ #
+    def _prepare_kinematics(self) -> None:
+        """The link tree (world -> URDF root link -> ... every link) and, for each parent -> child pair, either
+        the constant transform (both on one joint) or the constants of ``A · Rot(axis, q_j) · B`` across the one
+        revolute joint ``j`` between them (A = parent frame⁻¹ · joint placement, B = child frame in joint j)."""
+        arm = self.arm
+        model = arm.model
+        self._model = model
+        self._data = model.createData()  # our own: the simulator's arm.data is its scratch space
+        body = pin.FrameType.BODY
+        frames = model.frames
+        links = [i for i in range(len(frames)) if frames[i].type == body]
+
+        def parent_link(fid: int) -> int | None:
+            p = frames[fid].parentFrame
+            seen = 0
+            while p != 0 and frames[p].type != body and seen < len(frames):
+                p = frames[p].parentFrame
+                seen += 1
+            return None if p == 0 or frames[p].type != body else p
+
+        data = self._data
+        pin.framesForwardKinematics(model, data, pin.neutral(model))
+        # pairs: ("const", tail) or ("rev", pj, cj, idx_q, axis, qA, RA, tA, qB, tB) or ("fk", par, fid, pj, cj)
+        self._pairs: list[tuple[Any, ...]] = []
+        self._links: list[tuple[int | None, int]] = []
+        names = {fid: frames[fid].name for fid in links}
+        for fid in links:
+            par = parent_link(fid)
+            child_name = names[fid]
+            if par is None and child_name == _ROOT:
+                continue  # the URDF's root link is itself called "world"
+            parent_name = names[par] if par is not None else _ROOT
+            self._links.append((par, fid))
+            pj = json.dumps(parent_name).encode()
+            cj = json.dumps(child_name).encode()
+            pjoint = frames[par].parentJoint if par is not None else 0
+            j = frames[fid].parentJoint
+            if j == pjoint:
+                o = data.oMf
+                m = o[fid] if par is None else o[par].actInv(o[fid])
+                self._pairs.append(("const", _TF_BODY % (pj, cj, *m.translation, *_quat(m.rotation))))
+            elif model.parents[j] == pjoint and model.joints[j].nq == 1:
+                pa = frames[par].placement if par is not None else pin.SE3.Identity()
+                a_ = pa.inverse() * model.jointPlacements[j]
+                b_ = frames[fid].placement
+                axis = np.asarray(data.joints[j].S, dtype=float).ravel()[3:6]
+                linear = np.asarray(data.joints[j].S, dtype=float).ravel()[:3]
+                if np.linalg.norm(linear) > 0 or abs(np.linalg.norm(axis) - 1) > 1e-12:
+                    self._pairs.append(("fk", par, fid, pj, cj))
+                    continue
+                self._pairs.append(("rev", pj, cj, model.joints[j].idx_q, axis, np.array(_quat(a_.rotation)),
+                                    np.array(a_.rotation), np.array(a_.translation), np.array(_quat(b_.rotation)),
+                                    np.array(b_.translation)))
+            else:
+                self._pairs.append(("fk", par, fid, pj, cj))
+        self._link_names = [names[f] for _, f in self._links]
+        pl = arm.plane
+        self._basis = np.asarray(pl.basis, dtype=float)
+        self._origin = np.asarray(pl.origin, dtype=float)
+        self._normal = np.asarray(pl.normal, dtype=float)
+        self._origin2 = (0.0, 0.0)  # the first joint's axis is the plane's origin (in-plane coordinates)
+
+    def _transforms(self, q: np.ndarray) -> list[list[bytes]]:
+        """For each row of ``q`` (K × n), the transform bodies (after their timestamp head) of every link."""
+        k = q.shape[0]
+        cols: list[list[bytes]] = []
+        for pair in self._pairs:
+            kind = pair[0]
+            if kind == "const":
+                cols.append([pair[1]] * k)
+            elif kind == "rev":
+                _, pj, cj, iq, ax, qa, ra, ta, qb, tb = pair
+                th = q[:, iq]
+                c, s_ = np.cos(th), np.sin(th)
+                h_c, h_s = np.cos(0.5 * th), np.sin(0.5 * th)
+                qj = np.column_stack([ax[0] * h_s, ax[1] * h_s, ax[2] * h_s, h_c])
+                quat = _qmul(_qmul(np.broadcast_to(qa, (k, 4)), qj), np.broadcast_to(qb, (k, 4)))
+                rtb = (np.outer(c, tb) + np.outer(s_, np.cross(ax, tb)) + np.outer((1.0 - c) * float(ax @ tb), ax))
+                tr = ta + rtb @ ra.T
+                vals = np.hstack([tr, quat]).tolist()
+                cols.append([_TF_BODY % (pj, cj, *v) for v in vals])
+            else:
+                _, par, fid, pj, cj = pair
+                col = []
+                model, data = self._model, self._data
+                for row in q:
+                    pin.framesForwardKinematics(model, data, row)
+                    o = data.oMf
+                    m = o[fid] if par is None else o[par].actInv(o[fid])
+                    col.append(_TF_BODY % (pj, cj, *m.translation, *_quat(m.rotation)))
+                cols.append(col)
+        return [list(r) for r in zip(*cols)]
+
+    def _arrows(self, hp: np.ndarray, f: np.ndarray, hv: np.ndarray) -> list[tuple[bytes, bytes]]:
+        """For each row, the force and velocity scene entities (after their timestamp head)."""
+        pos = self._origin + hp @ self._basis.T
+        out = []
+        ents = []
+        for vec, scale, name, color in ((f, self.force_scale, b"force", _FORCE_COLOR),
+                                        (hv, self.velocity_scale, b"velocity", _VELOCITY_COLOR)):
+            w = vec @ self._basis.T
+            mag = np.sqrt(np.einsum("ij,ij->i", w, w))
+            length = mag * scale
+            show = np.isfinite(length) & (length > 1e-6) & np.isfinite(pos).all(axis=1)
+            d = w / np.where(show, mag, 1.0)[:, None]
+            qw = 1.0 + d[:, 0]
+            qv = np.column_stack([np.zeros_like(qw), -d[:, 2], d[:, 1], qw])
+            flip = qw < 1e-12
+            if flip.any():  # d = -x: half a turn about an axis orthogonal to x
+                ax = self._normal.copy()
+                ax[0] = 0.0
+                ax = ax / np.linalg.norm(ax) if np.linalg.norm(ax) > 1e-9 else np.array([0.0, 0.0, 1.0])
+                qv[flip] = [ax[0], ax[1], ax[2], 0.0]
+            qv /= np.linalg.norm(qv, axis=1)[:, None]
+            head_len = np.minimum(0.2, 0.4 * length)
+            vals = np.column_stack([pos, qv, length - head_len, head_len])
+            vals = np.nan_to_num(vals).tolist()
+            mags = np.nan_to_num(mag, nan=0.0, posinf=0.0, neginf=0.0).tolist()
+            shows = show.tolist()
+            ents.append([_ENTITY % (name, mags[i], _ARROW % (*vals[i], color) if shows[i] else b"")
+                         for i in range(len(vals))])
+        out = list(zip(ents[0], ents[1]))
+        return out
+
+    def _build_state_format(self) -> bytes:
+        n, na = self.arm.n, len(self.arm.active_indices)
+        f = STATE_NUMBER_FORMAT
+        sizes = {"number": 0, "joints": n, "active": na, "plane": 2}
+        parts = []
+        for name, kind, _ in STATE_FIELDS:
+            if kind not in sizes:
+                continue
+            k = sizes[kind]
+            parts.append(f'"{name}":{f}' if k == 0 else f'"{name}":[' + ",".join([f] * k) + "]")
+        return ("{" + ",".join(parts) + ",%s}").encode()
+
+    def _make_suffix(self, code: int) -> bytes:
+        phase, flags = code >> 8, code & 0xFF
+        pname = PHASES[phase] if 0 <= phase < len(PHASES) else "UNKNOWN"
+        state = flags & 0x3
+        sname = STATES[state] if state < len(STATES) else "UNKNOWN"
+
+        def b(bit: int) -> str:
+            return "true" if flags & bit else "false"
+
+        s = (f'"force_valid":{b(64)},"phase":{phase},"phase_name":"{pname}","state":{state},'
+             f'"state_name":"{sname}","saturated":{b(4)},"fault":{b(8)},"fresh":{b(16)},"finite":{b(32)}').encode()
+        self._suffix[code] = s
+        return s
+
+    # ------------------------------------------------------------------ #
+    # life cycle                                                          #
+    # ------------------------------------------------------------------ #
+    def __enter__(self) -> McapLogger:
+        self.start()
+        return self
+
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        if self._state != "open":
+            return
+        if exc_type is None:
+            self.finish(None)
+        else:
+            reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"stopped by an error: {exc!r}"
+            self.abort(reason)
+
+    @property
+    def closed(self) -> bool:
+        return self._state == "closed"
+
+    def start(self) -> None:
+        """Create ``<path>.part``, register the schemas and channels, write the URDF, the scenario and the
+        ``comanip`` metadata record, and flush."""
+        from mcap.writer import CompressionType, IndexType, Writer
+
+        if self._state != "new":
+            raise LogError(f"the log {str(self.path)!r} was already started; make a new McapLogger for a new run")
+        parent = self.path.parent
+        if not parent.is_dir():
+            raise LogError(f"cannot write the log {str(self.path)!r}: directory {str(parent)!r} does not exist; "
+                           "create it or choose another --out")
+        try:
+            self._file = open(self.part, "wb")
+        except OSError as e:
+            raise LogError(f"cannot write the log {str(self.path)!r}: {e.strerror or e}") from e
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+        self._writer = Writer(self._file, chunk_size=self.chunk_size, compression=comp[self.compression],
+                              index_types=IndexType.ALL)
+        w = self._writer
+        w.start(profile="", library=f"comanip {__version__}")
+        schema_ids = {name: w.register_schema(name, "jsonschema", json_text(s).encode()) for name, s in SCHEMAS.items()}
+        arm = self.arm
+        names_meta = {"joint_names": json_text(list(arm.joint_names)),
+                      "active_names": json_text(list(arm.active_names))}
+        for topic, schema in TOPICS.items():
+            if schema not in schema_ids:
+                continue  # metrics: registered at the end, from the metric names
+            if topic == ROBOT_DESCRIPTION_TOPIC and arm.urdf is None:
+                continue
+            meta = names_meta if topic == STATE_TOPIC else {}
+            self._ch[topic] = w.register_channel(topic, "json", schema_ids[schema], meta)
+        self._state_fmt = self._build_state_format()
+        self._topic_of = {cid: topic for topic, cid in self._ch.items()}
+        self._batch = _BatchMessages.attach(w) if self.batch else None
+        pl = arm.plane
+        info = {
+            "comanip_version": __version__,
+            "robot": str(arm.model.name),
+            "source": str(arm.source),
+            "joint_names": json_text(list(arm.joint_names)),
+            "active_names": json_text(list(arm.active_names)),
+            "passive_name": arm.passive_name,
+            "handle_frame": arm.handle_frame,
+            "links": json_text(self._link_names),
+            "plane": json_text({"origin": pl.origin.tolist(), "e1": pl.e1.tolist(), "e2": pl.e2.tolist(),
+                                "normal": pl.normal.tolist()}),
+            "tf_rate": repr(self.tf_rate),
+            "flush_every": repr(self.flush_every),
+            "force_scale": repr(self.force_scale),
+            "velocity_scale": repr(self.velocity_scale),
+            "state_number_format": STATE_NUMBER_FORMAT,
+        }
+        info.update(self.metadata)
+        w.add_metadata("comanip", info)
+        self._state = "open"
+        if arm.urdf is not None:
+            self._add(ROBOT_DESCRIPTION_TOPIC, 0, json_text({"data": arm.urdf}))
+        else:
+            msg = (f"no URDF text for {arm.model.name!r} (the arm was built from a pinocchio.Model): "
+                   "/robot_description is not written, the 3D panel shows the /tf frames only")
+            _log.warning("%s", msg)
+            self._log_event(0, "no_urdf", msg, 3)
+        if self.scenario is not None:
+            sc = _clean(self.scenario)
+            self._add(SCENARIO_TOPIC, 0, json_text({
+                "name": str(sc.get("name", "")), "description": str(sc.get("description", "")),
+                "json": json_text(sc)}))
+        self._flush()
+
+    def _add(self, topic: str, ns: int, text: str) -> None:
+        self._writer.add_message(self._ch[topic], ns, text.encode(), ns)
+        self.message_counts[topic] = self.message_counts.get(topic, 0) + 1
+
+    def _emit(self, out: list[tuple[int, int, bytes]]) -> None:
+        """Add (channel id, log time, data) messages to the writer, in order (publish time = log time)."""
+        if not out:
+            return
+        if self._batch is not None:
+            self._batch.add(out)
+        else:
+            add = self._writer.add_message
+            for cid, ns, data in out:
+                add(cid, ns, data, ns)
+        counts = self.message_counts
+        topics = self._topic_of
+        for cid, _, _ in out:
+            t = topics[cid]
+            counts[t] = counts.get(t, 0) + 1
+
+    def _log_event(self, ns: int, name: str, message: str, level: int,
+                   out: list[tuple[int, int, bytes]] | None = None) -> None:
+        lvl = int(level) if isinstance(level, int | np.integer) and 0 <= int(level) <= 5 else 0
+        self._last_ns = max(self._last_ns, ns)
+        text = json_text({"timestamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}, "level": lvl,
+                          "message": str(message), "name": str(name), "file": "", "line": 0})
+        if out is None:
+            self._add(EVENTS_TOPIC, ns, text)
+        else:
+            out.append((self._ch[EVENTS_TOPIC], ns, text.encode()))
+
+    def _flush(self) -> None:
+        self._writer.flush()
+
+    def _check_pending_signal(self) -> None:
+        if self._pending_signal is not None and not self._busy:
+            s, self._pending_signal = self._pending_signal, None
+            raise RunInterrupted(s)
+
+    # ------------------------------------------------------------------ #
+    # rows                                                                #
+    # ------------------------------------------------------------------ #
+    def write_rows(self, rec: Recording, start: int, stop: int) -> None:
+        """Write rows ``[start, stop)`` of ``rec`` (state, /tf and arrows at ``tf_rate``, the events up to the
+        last row's period), then flush. Rows already written are skipped; rows must be complete (below
+        ``rec.count``)."""
+        if self._state != "open":
+            raise LogError(f"the log {str(self.path)!r} is not open (call start() first; after finish() or "
+                           "abort() nothing more can be written)")
+        if rec.joint_names != self.arm.joint_names:
+            raise LogError(f"the recording's joints {list(rec.joint_names)} are not the logged arm's "
+                           f"{list(self.arm.joint_names)}")
+        self._rec = rec
+        start = max(int(start), self._next_row)
+        stop = min(int(stop), rec.count)
+        self._busy += 1
+        try:
+            t = rec.t
+            i = start
+            while i < stop:
+                limit = t[i] + self.flush_every * (1.0 - 1e-9)
+                j = i + int(np.searchsorted(t[i:stop], limit, side="left"))
+                j = max(j, i + 1)
+                self._segment(rec, i, j)
+                self._flush()
+                i = j
+            if stop > start:
+                self._next_row = stop
+        except OSError as e:
+            raise LogError(f"cannot write the log {str(self.part)!r}: {e.strerror or e}") from e
+        finally:
+            self._busy -= 1
+        self._check_pending_signal()
+
+    def _segment(self, rec: Recording, a: int, b: int) -> None:
+        t = rec.t[a:b]
+        q, v, qr, vr = rec.q[a:b], rec.v[a:b], rec.q_ref[a:b], rec.v_ref[a:b]
+        f, fm = rec.force[a:b], rec.force_meas[a:b]
+        hp, hv = rec.handle_pos[a:b], rec.handle_vel[a:b]
+        fvalid = np.isfinite(fm).all(axis=1)
+        if not fvalid.all():
+            fm = np.where(fvalid[:, None], fm, 0.0)
+        rx, ry = hp[:, 0] - self._origin2[0], hp[:, 1] - self._origin2[1]
+        r = np.hypot(rx, ry)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ft = np.where(r > 0, (rx * f[:, 1] - ry * f[:, 0]) / np.where(r > 0, r, 1.0), 0.0)
+        block = np.column_stack([
+            t, q, v, qr, vr, q - qr, v - vr, rec.u_ff[a:b], rec.tau_cmd[a:b], rec.tau[a:b], f, fm, hp, hv,
+            np.hypot(hv[:, 0], hv[:, 1]), rec.ref_speed[a:b], np.hypot(f[:, 0], f[:, 1]), ft,
+        ])
+        finite = np.isfinite(block).all(axis=1)
+        if not finite.all():
+            block = np.nan_to_num(block, nan=0.0, posinf=_HUGE, neginf=-_HUGE)
+        ns = np.rint(np.maximum(t, 0.0) * 1e9).astype(np.int64)
+        codes = ((rec.phase[a:b].astype(np.int64) << 8) | (rec.state[a:b].astype(np.int64) & 0x3)
+                 | (rec.saturated[a:b].astype(np.int64) << 2) | (rec.fault[a:b].astype(np.int64) << 3)
+                 | (rec.fresh[a:b].astype(np.int64) << 4) | (finite.astype(np.int64) << 5)
+                 | (fvalid.astype(np.int64) << 6))
+        # /tf instants: the first row of each 1/tf_rate slot of simulated time
+        slot = np.floor(t * self.tf_rate + 1e-6).astype(np.int64)
+        prev = np.empty_like(slot)
+        prev[0] = self._last_tf_k if self._last_tf_k is not None else slot[0] - 1
+        prev[1:] = slot[:-1]
+        tf_rows = np.flatnonzero((slot != prev) & np.isfinite(q).all(axis=1))
+        self._last_tf_k = int(slot[-1])
+        tf_at: dict[int, tuple[list[bytes], tuple[bytes, bytes]]] = {}
+        if len(tf_rows):
+            tfs = self._transforms(q[tf_rows])
+            arrows = self._arrows(hp[tf_rows], f[tf_rows], hv[tf_rows])
+            tf_at = dict(zip(tf_rows.tolist(), zip(tfs, arrows)))
+        # events up to this segment's end (before the next row's time)
+        t_end = rec.t[b] if b < rec.count else t[-1] + rec.dt * (1.0 - 1e-9)
+        events: dict[int, list[Any]] = {}
+        evs = rec.events
+        while self._next_event < len(evs) and evs[self._next_event].t < t_end:
+            ev = evs[self._next_event]
+            events.setdefault(int(np.searchsorted(t, ev.t, side="right")), []).append(ev)
+            self._next_event += 1
+
+        rows = block.tolist()
+        times = ns.tolist()
+        codes_l = codes.tolist()
+        fmt = self._state_fmt
+        suffix = self._suffix
+        cid = self._ch[STATE_TOPIC]
+        tf_cid, ar_cid = self._ch[TF_TOPIC], self._ch[ARROWS_TOPIC]
+        out: list[tuple[int, int, bytes]] = []
+        push = out.append
+        for i in range(b - a):
+            if i in events:
+                self._write_events(events.pop(i), out)
+            c = codes_l[i]
+            row = rows[i]
+            row.append(suffix.get(c) or self._make_suffix(c))
+            n = times[i]
+            push((cid, n, fmt % tuple(row)))
+            if i in tf_at:
+                body, (fe, ve) = tf_at[i]
+                head = _TF_HEAD % (n // 1_000_000_000, n % 1_000_000_000)
+                push((tf_cid, n, b'{"transforms":[' + b",".join([head + x for x in body]) + b"]}"))
+                push((ar_cid, n, b'{"deletions":[],"entities":[' + head + fe + b"," + head + ve + b"]}"))
+        for rest in events.values():
+            self._write_events(rest, out)
+        self._emit(out)
+        k = b - a
+        self._rows += k
+        self._last_ns = max(self._last_ns, times[-1])
+
+    def _write_events(self, evs: list[Any], out: list[tuple[int, int, bytes]] | None = None) -> None:
+        for ev in evs:
+            t = float(ev.t)
+            ns = round(max(t, 0.0) * 1e9) if math.isfinite(t) else self._last_ns
+            self._log_event(ns, ev.name, ev.message, ev.level, out)
+
+    # ------------------------------------------------------------------ #
+    # the end                                                             #
+    # ------------------------------------------------------------------ #
+    def _write_remaining_events(self) -> None:
+        rec = self._rec
+        if rec is None:
+            return
+        evs = rec.events
+        rest = evs[self._next_event:]
+        self._next_event = len(evs)
+        self._write_events(rest)
+
+    def _close(self, status: str, extra: Mapping[str, str] | None = None) -> None:
+        w = self._writer
+        info = {"status": str(status), "rows": str(self._rows), "t_end_ns": str(self._last_ns)}
+        info.update(extra or {})
+        w.add_metadata("comanip.status", info)
+        w.finish()
+        self._file.close()
+        os.replace(self.part, self.path)
+        self._state = "closed"
+
+    def finish(self, metrics: Mapping[str, Any] | None = None, *, status: str = "completed") -> Path:
+        """Write the remaining events and the metrics, finish the file (summary and indexes) and rename it to
+        ``path``; ``status`` ("completed", "diverged", "interrupted", ...) goes into the ``comanip.status``
+        metadata record. Returns the path. A second call does nothing."""
+        if self._state == "closed":
+            return self.path
+        if self._state != "open":
+            raise LogError(f"the log {str(self.path)!r} was never started")
+        self._busy += 1
+        try:
+            self._write_remaining_events()
+            if metrics is not None:
+                msg = _metrics_message(metrics)
+                sid = self._writer.register_schema("comanip.Metrics", "jsonschema",
+                                                   json_text(metrics_schema(metrics)).encode())
+                self._ch[METRICS_TOPIC] = self._writer.register_channel(METRICS_TOPIC, "json", sid, {})
+                self._add(METRICS_TOPIC, self._last_ns, json_text(msg))
+            self._close(status)
+        except OSError as e:
+            raise LogError(f"cannot finish the log {str(self.part)!r}: {e.strerror or e}") from e
+        finally:
+            self._busy -= 1
+        _log.info("log written: %s", self.path)
+        self._check_pending_signal()
+        return self.path
+
+    def abort(self, reason: str = "aborted") -> Path | None:
+        """Finish the file with what it has so far (plus the Recording's complete rows not yet written), with a
+        warning event saying why, so that it is still a valid indexed file at ``path``. Never raises: if even
+        that fails, the ``.part`` file is left for ``comanip recover`` and None is returned."""
+        if self._state != "open":
+            return self.path if self._state == "closed" else None
+        self._busy += 1
+        try:
+            rec = self._rec
+            if rec is not None and rec.count > self._next_row:
+                with contextlib.suppress(Exception):
+                    self._segment(rec, self._next_row, rec.count)
+                    self._next_row = rec.count
+            self._write_remaining_events()
+            self._log_event(self._last_ns, "log_aborted", f"the log ends here: {reason}", 3)
+            self._close("aborted", {"reason": str(reason)})
+            _log.warning("the log was finished early (%s): %s", reason, self.path)
+            return self.path
+        except Exception as e:  # the exception that brought us here matters more
+            _log.error("could not finish the log %s (%s); recover it with `comanip recover %s OUT`",
+                       self.part, e, self.part)
+            with contextlib.suppress(Exception):
+                self._file.close()
+            self._state = "closed"
+            return None
+        finally:
+            self._busy -= 1
+            self._pending_signal = None
