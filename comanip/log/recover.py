@@ -118,14 +118,13 @@ def recover(broken: str | os.PathLike[str], out: str | os.PathLike[str]) -> Reco
                     rec = next(records)
                 except StopIteration:
                     break
-                except InvalidMagic as e:
+                except Exception as e:  # truncated or corrupt record: everything before it is kept
                     if not header_seen:
                         fout.close()
                         tmp.unlink(missing_ok=True)
-                        raise LogError(f"{str(broken)!r} is not an MCAP file (no MCAP magic at its start)") from e
-                    reason = f"{type(e).__name__}: {e}"
-                    break
-                except Exception as e:  # truncated or corrupt record: everything before it is kept
+                        what = "no MCAP magic at its start" if isinstance(e, InvalidMagic) else _describe(e)
+                        raise LogError(f"{str(broken)!r} is not an MCAP file, or ends before its header ({what}): "
+                                       "nothing to recover") from e
                     reason = _describe(e)
                     break
                 if isinstance(rec, Header):

@@ -1,0 +1,240 @@
+"""Nothing is lost: recovery of truncated files, and runs killed with SIGKILL, SIGINT and SIGTERM.
+
+The killed runs are a synthetic driver (a subprocess that logs a 10 s Recording one simulated second per
+``write_rows`` call, sleeping between calls, and polls :func:`finish_on_signals` as the simulator does): it
+exercises the logger's flush and signal paths without depending on the simulator's speed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.data_stream import ReadDataStream
+from mcap.reader import make_reader
+from mcap.records import Chunk, Message
+from mcap.stream_reader import breakup_chunk
+
+from comanip.data import penducobot_urdf
+from comanip.log import (
+    STATE_TOPIC,
+    TF_TOPIC,
+    LogError,
+    McapLogger,
+    RunInterrupted,
+    finish_on_signals,
+    part_path,
+    read_log,
+    recover,
+)
+from comanip.robot import PlanarArm
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from test_log_writer import SCENARIO, synthetic_recording, write_log  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return PlanarArm.from_urdf(penducobot_urdf())
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory, arm):
+    path = tmp_path_factory.mktemp("rec") / "full.mcap"
+    rec = synthetic_recording(arm, duration=4.0)
+    write_log(path, arm, rec, scenario=SCENARIO, metrics={"peak_speed": 1.0})
+    return path, rec
+
+
+def _messages(path):
+    with open(path, "rb") as f:
+        return [(ch.topic, m.log_time, m.data) for _, ch, m in make_reader(f).iter_messages(log_time_order=False)]
+
+
+def _chunk_ends_and_counts(path):
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+        out = []
+        for ci in summary.chunk_indexes:
+            f.seek(ci.chunk_start_offset + 9)
+            chunk = Chunk.read(ReadDataStream(f))
+            n = sum(isinstance(r, Message) for r in breakup_chunk(chunk))
+            out.append((ci.chunk_start_offset + ci.chunk_length, n))
+    return out
+
+
+def test_a_finished_file_is_copied_whole(finished, tmp_path):
+    path, _ = finished
+    report = recover(path, tmp_path / "copy.mcap")
+    assert report.complete and report.reason is None and report.bytes_lost == 0
+    assert _messages(tmp_path / "copy.mcap") == _messages(path)
+    assert report.kept == len(_messages(path))
+    a, b = read_log(path), read_log(tmp_path / "copy.mcap")
+    assert a.metadata == b.metadata and a.scenario == b.scenario and a.joint_names == b.joint_names
+
+
+def test_truncation_anywhere_keeps_every_complete_chunk(finished, tmp_path):
+    path, _ = finished
+    data = path.read_bytes()
+    chunks = _chunk_ends_and_counts(path)
+    all_msgs = _messages(path)
+    cuts = sorted({*np.linspace(40, len(data) - 1, 23).astype(int).tolist(), *(end for end, _ in chunks),
+                   *(end - 1 for end, _ in chunks), *(end + 5 for end, _ in chunks)})
+    for cut in cuts:
+        broken = tmp_path / "broken.mcap"
+        broken.write_bytes(data[:cut])
+        out = tmp_path / "fixed.mcap"
+        report = recover(broken, out)
+        expected = sum(n for end, n in chunks if end <= cut)
+        assert report.kept == expected, cut
+        got = _messages(out)  # a valid, indexed file
+        assert got == all_msgs[: len(got)] or sorted(got) == sorted(all_msgs[: len(got)])
+        assert report.reason if not report.complete else cut > len(data) - 8 - 30  # only the magic is missing
+        assert report.bytes_read <= cut
+
+
+def test_recover_refuses_what_it_cannot_do(tmp_path, finished):
+    path, _ = finished
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    with pytest.raises(LogError, match="empty"):
+        recover(empty, tmp_path / "o.mcap")
+    junk = tmp_path / "junk.bin"
+    junk.write_bytes(b"not an mcap file at all")
+    with pytest.raises(LogError, match="not an MCAP"):
+        recover(junk, tmp_path / "o.mcap")
+    with pytest.raises(LogError, match="not found"):
+        recover(tmp_path / "nope.mcap", tmp_path / "o.mcap")
+    with pytest.raises(LogError, match="differ"):
+        recover(path, path)
+    assert not (tmp_path / "o.mcap").exists() and not part_path(tmp_path / "o.mcap").exists()
+
+
+# --------------------------------------------------------------------------- #
+# killed runs                                                                  #
+# --------------------------------------------------------------------------- #
+DRIVER = r"""
+import sys, time
+sys.path.insert(0, {tests!r})
+from test_log_writer import SCENARIO, synthetic_recording
+from comanip.data import penducobot_urdf
+from comanip.log import McapLogger, finish_on_signals
+from comanip.robot import PlanarArm
+
+arm = PlanarArm.from_urdf(penducobot_urdf())
+rec = synthetic_recording(arm, duration=10.0)
+with McapLogger({path!r}, arm, scenario=SCENARIO) as log, finish_on_signals(log) as stop:
+    status = "completed"
+    print("started", flush=True)
+    for s in range(0, rec.count, 1000):
+        if stop.requested:
+            status = "interrupted"
+            break
+        log.write_rows(rec, s, s + 1000)
+        print("flushed", s + 1000, flush=True)
+        time.sleep(0.08)
+    log.finish(None, status=status)
+print("finished", status, flush=True)
+"""
+
+
+def _start(path: Path) -> subprocess.Popen:
+    code = DRIVER.format(tests=str(HERE), path=str(path))
+    return subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for(proc: subprocess.Popen, rows: int) -> list[str]:
+    lines = []
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line.strip())
+        if line.startswith("flushed") and int(line.split()[1]) >= rows:
+            return lines
+    proc.kill()
+    raise AssertionError(f"the driver did not get to {rows} rows: {lines} {proc.stderr.read()}")
+
+
+def _last_flushed(lines: list[str]) -> int:
+    return max(int(x.split()[1]) for x in lines if x.startswith("flushed"))
+
+
+def test_sigkill_half_way_loses_at_most_the_second_in_progress(tmp_path):
+    path = tmp_path / "killed.mcap"
+    proc = _start(path)
+    lines = _wait_for(proc, 5000)
+    proc.send_signal(signal.SIGKILL)
+    out, _ = proc.communicate(timeout=30)
+    lines += out.split("\n")
+    flushed = _last_flushed(lines)
+    assert 5000 <= flushed < 10000
+    assert not path.exists() and part_path(path).exists()
+    with pytest.raises(LogError, match="comanip recover"):
+        read_log(part_path(path))
+    report = recover(part_path(path), tmp_path / "restored.mcap")
+    n_state = report.per_topic[STATE_TOPIC]
+    # every row up to the last flush is back; at most the one second being written after it is lost
+    assert flushed <= n_state <= flushed + 1000
+    log = read_log(tmp_path / "restored.mcap")
+    assert len(log.state["t"]) == n_state and np.all(np.diff(log.state["t"]) > 0)
+    assert log.state["t"][-1] == pytest.approx(n_state * 1e-3 - 1e-3)
+    assert len(log.messages[TF_TOPIC]) == n_state // 10
+    assert log.scenario["name"] == "synthetic" and log.robot_description
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_sigint_and_sigterm_leave_a_finished_indexed_file(tmp_path, sig):
+    path = tmp_path / "stopped.mcap"
+    proc = _start(path)
+    lines = _wait_for(proc, 5000)
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=30)
+    lines += out.split("\n")
+    assert proc.returncode == 0, err
+    assert "finished interrupted" in lines
+    assert signal.Signals(sig).name in err  # the warning says what arrived
+    assert path.exists() and not part_path(path).exists()
+    assert path.read_bytes()[-8:] == b"\x89MCAP0\r\n"
+    log = read_log(path)  # indexed reader
+    n = len(log.state["t"])
+    assert n == _last_flushed(lines) and 5000 <= n < 10000
+    assert log.status["status"] == "interrupted"
+    with open(path, "rb") as f:
+        stats = make_reader(f).get_summary().statistics
+    assert sum(stats.channel_message_counts.values()) == sum(len(v) for v in log.messages.values())
+
+
+def test_a_second_signal_stops_at_once_but_never_inside_a_write(tmp_path, arm):
+    previous = signal.getsignal(signal.SIGTERM)
+    rec = synthetic_recording(arm, duration=2.0, events=False)
+    path = tmp_path / "twice.mcap"
+    with pytest.raises(RunInterrupted) as info, McapLogger(path, arm) as log, finish_on_signals(log) as stop:
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(100):
+            if stop.requested:
+                break
+            time.sleep(0.01)
+        assert stop.requested and stop.signal_name == "SIGTERM"
+        # the second signal arrives while the logger is busy: deferred to the end of that write
+        log._busy += 1
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.05)
+        log._busy -= 1
+        assert log._pending_signal == signal.SIGTERM
+        log.write_rows(rec, 0, 1000)  # completes, then raises
+    assert info.value.signum == signal.SIGTERM
+    assert signal.getsignal(signal.SIGTERM) is previous
+    data = read_log(path)
+    assert len(data.state["t"]) == 2000  # abort() also wrote the complete rows not handed over yet
+    assert data.status["status"] == "aborted"
+    assert json.loads(data.metadata["comanip"]["joint_names"]) == list(arm.joint_names)
