@@ -1,0 +1,103 @@
+"""Subcommands about logs: ``comanip inspect``, ``comanip plot``, ``comanip recover``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from typing import Any
+
+from comanip.log.reader import read_log, summarize_log
+from comanip.log.recover import recover
+
+__all__ = ["register"]
+
+
+def _size(n: int) -> str:
+    for unit in ("B", "kB", "MB", "GB"):
+        if n < 1000 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+    return f"{n} B"  # pragma: no cover
+
+
+def _value(v: Any) -> str:
+    if isinstance(v, float):
+        return "n/a" if not math.isfinite(v) else f"{v:.6g}"
+    if isinstance(v, list):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    return str(v)
+
+
+def _inspect(args: argparse.Namespace) -> int:
+    s = summarize_log(args.file)
+    if args.json:
+        print(json.dumps(s.to_dict(), indent=2, allow_nan=False))
+        return 0
+    info = s.info
+    status = s.status.get("status", "unknown (no comanip.status record)")
+    print(f"file      {s.path}  ({_size(s.size)}, written by {s.library or 'an unknown writer'})")
+    print(f"status    {status}" + (f": {s.status['reason']}" if s.status.get("reason") else ""))
+    if info:
+        joints = ", ".join(json.loads(info.get("joint_names", "[]")))
+        active = ", ".join(json.loads(info.get("active_names", "[]")))
+        print(f"robot     {info.get('robot', '?')}: joints {joints} (active {active}; passive "
+              f"{info.get('passive_name', '?')}), handle {info.get('handle_frame', '?')!r}")
+    print(f"time      {s.start_ns * 1e-9:.3f} – {s.end_ns * 1e-9:.3f} s (duration {s.duration:.3f} s), "
+          f"{s.message_count} messages in {s.chunk_count} chunks")
+    print("topics")
+    width = max((len(t.topic) for t in s.topics), default=5)
+    swidth = max((len(t.schema) for t in s.topics), default=6)
+    for t in s.topics:
+        rate = f"{t.count / s.duration:8.1f} Hz" if s.duration > 0 and t.count > 1 else ""
+        print(f"  {t.topic:<{width}}  {t.schema:<{swidth}}  {t.count:>8}  {rate}")
+    if s.metrics:
+        print("metrics")
+        mw = max(len(k) for k in s.metrics)
+        for k, v in s.metrics.items():
+            print(f"  {k:<{mw}}  {_value(v)}")
+    else:
+        print("metrics   (none: the run did not finish normally)")
+    return 0
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from comanip.log.plot import plot_log
+
+    log = read_log(args.file)
+    out = plot_log(log, args.output, dpi=args.dpi)
+    print(f"wrote {out}")
+    return 0
+
+
+def _recover(args: argparse.Namespace) -> int:
+    report = recover(args.broken, args.out)
+    print(report.summary())
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``inspect``, ``plot`` and ``recover`` to the ``comanip`` command line."""
+    p = subparsers.add_parser("inspect", help="topics, schemas, message counts, duration and metrics of a log",
+                              description="Show what an MCAP log holds: topics with their schemas and message "
+                                          "counts, the time span, the run's status and metrics.")
+    p.add_argument("file", metavar="FILE", help="an MCAP log written by comanip")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=_inspect)
+
+    p = subparsers.add_parser("plot", help="the paper's Figure 7-9 plots from a log alone (needs matplotlib)",
+                              description="Regenerate the Figure 7 (force, reference velocity, thresholds, "
+                                          "phases) and Figures 8-9 (tracking) plots from a log, without "
+                                          "running anything.")
+    p.add_argument("file", metavar="FILE", help="an MCAP log written by comanip")
+    p.add_argument("-o", "--output", metavar="PNG", required=True, help="the image to write (PNG, SVG, PDF)")
+    p.add_argument("--dpi", type=int, default=120, help="resolution of raster images (default: 120)")
+    p.set_defaults(func=_plot)
+
+    p = subparsers.add_parser("recover", help="rewrite a truncated or unfinished log into a valid indexed file",
+                              description="Read BROKEN from its start, keep every complete message (and its "
+                                          "schemas, channels, metadata), and write them into OUT, a finished "
+                                          "and indexed MCAP file. Says how many messages it kept.")
+    p.add_argument("broken", metavar="BROKEN", help="the unfinished file (e.g. run.mcap.part)")
+    p.add_argument("out", metavar="OUT", help="the file to write")
+    p.set_defaults(func=_recover)
