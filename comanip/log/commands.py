@@ -58,6 +58,9 @@ def _inspect(args: argparse.Namespace) -> int:
             print(f"  {k:<{mw}}  {_value(v)}")
     else:
         print("metrics   (none: the run did not finish normally)")
+    from comanip.log import layout_path
+
+    print(f"layout    {layout_path()}  (Foxglove / Lichtblick: Layouts > Import from file)")
     return 0
 
 

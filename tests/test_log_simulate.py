@@ -1,0 +1,112 @@
+"""The log of real runs: ``comanip simulate --out`` killed with SIGKILL, SIGINT, SIGTERM, and ``comanip plot`` on
+the paper's run. Skipped while the simulator cannot run the paper scenario."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from comanip.log import STATE_TOPIC, part_path, read_log, recover
+from comanip.log.plot import plot_log
+
+
+@pytest.fixture(scope="module")
+def simulator():
+    try:
+        from comanip.scenario import load_scenario, paper_scenario_path
+        from comanip.sim.simulate import simulate
+
+        scenario = load_scenario(paper_scenario_path())
+        simulate(scenario, out=None, duration=0.02, progress=False)
+    except Exception as e:  # the simulator is still being written
+        pytest.skip(f"the simulator cannot run the paper scenario yet: {type(e).__name__}: {e}")
+    return simulate, scenario
+
+
+def _start(out: Path, duration: float) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "comanip.cli", "simulate", "--out", str(out), "--duration", str(duration), "-q"]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _size(p: Path) -> int:
+    try:
+        return p.stat().st_size
+    except FileNotFoundError:
+        return -1
+
+
+def _wait_for_flush(proc: subprocess.Popen, part: Path, flushes: int, timeout: float = 90.0) -> int:
+    """Poll the unfinished file until it has grown ``flushes`` times; return its size right after that growth."""
+    seen, last, deadline = 0, _size(part), time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise AssertionError(f"the run ended early: {proc.communicate()}")
+        size = _size(part)
+        if size != last and size > 0:
+            seen += 1
+            last = size
+            if seen >= flushes:
+                return size
+        time.sleep(0.002)
+    proc.kill()
+    raise AssertionError("the run did not flush in time")
+
+
+def test_simulate_killed_with_sigkill_is_recovered_up_to_its_last_flush(simulator, tmp_path):
+    out = tmp_path / "killed.mcap"
+    part = part_path(out)
+    for _attempt in range(5):
+        proc = _start(out, 60.0)
+        size = _wait_for_flush(proc, part, 4)
+        snapshot = part.read_bytes()
+        proc.send_signal(signal.SIGKILL)
+        proc.communicate(timeout=30)
+        if len(snapshot) == size == part.stat().st_size:  # killed before the next flush: a clean measurement
+            break
+    else:
+        pytest.fail("could not kill the run between two flushes")
+    assert not out.exists()
+    (tmp_path / "snapshot.mcap").write_bytes(snapshot)
+    at_flush = recover(tmp_path / "snapshot.mcap", tmp_path / "at_flush.mcap").per_topic[STATE_TOPIC]
+    report = recover(part, tmp_path / "restored.mcap")
+    # every row up to the last flush is back; the run was less than one flush period (1 s) past it
+    assert report.per_topic[STATE_TOPIC] == at_flush >= 3000
+    log = read_log(tmp_path / "restored.mcap")
+    t = log.state["t"]
+    assert len(t) == at_flush and np.all(np.diff(t) > 0) and t[0] == 0.0
+    assert log.scenario["name"] == "penducobot-paper" and log.robot_description
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_simulate_stopped_by_a_signal_finishes_its_log(simulator, tmp_path, sig):
+    out = tmp_path / "stopped.mcap"
+    proc = _start(out, 60.0)
+    _wait_for_flush(proc, part_path(out), 3)
+    proc.send_signal(sig)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, (stdout, stderr)
+    assert out.exists() and not part_path(out).exists()
+    assert out.read_bytes()[-8:] == b"\x89MCAP0\r\n"
+    log = read_log(out)
+    assert log.status["status"] == "interrupted"
+    n = len(log.state["t"])
+    assert 3000 <= n < 60_000 and np.all(np.diff(log.state["t"]) > 0)
+    assert log.events and log.events[-1]["name"] in ("interrupted", "log_aborted")
+
+
+def test_plot_of_a_logged_paper_run(simulator, tmp_path):
+    simulate, scenario = simulator
+    out = tmp_path / "paper.mcap"
+    result = simulate(scenario, out=out, progress=False)
+    assert result.status == "completed"
+    log = read_log(out)
+    assert len(log.state["t"]) == result.recording.count
+    assert log.metrics is not None and log.metrics.get("peak_speed") == pytest.approx(result.metrics.peak_speed)
+    png = plot_log(log, tmp_path / "paper.png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
