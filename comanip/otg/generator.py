@@ -475,12 +475,14 @@ class OTG2D(_Generator):
     """Event-controlled OTG in a 2-D task space (the motion plane), paper 3.3 c.
 
     The thresholds apply to the magnitude |F| of the (filtered) force, with ``on_pos`` and
-    ``off_pos`` (the negative levels are not used). The velocity is V_p·(cos ψ, sin ψ); the
-    direction ψ follows the force's direction θ_h = atan2(F_y, F_x) with |ψ̇| ≤ Ω =
-    ``turn_rate_max`` and |ψ̈| ≤ Ω̇ = ``turn_accel_max``, by Han's discrete time-optimal
-    tracker ("fhan"), which lands on a constant θ_h exactly and without chattering. A sudden
-    change of direction therefore cannot make the acceleration unbounded:
-    |a| ≤ √(accel² + (V_0 Ω)²), and ψ̇ is continuous, so the acceleration is too.
+    ``off_pos`` (the negative levels are not used); exactly, F_x² + F_y² is compared with the
+    squared levels (on: ≥ on_pos², off: < off_pos²), and F_x² + F_y² ≤ ``force_max``² is valid.
+    The velocity is V_p·(cos ψ, sin ψ); the direction ψ follows the force's direction
+    θ_h = atan2(F_y, F_x) with |ψ̇| ≤ Ω = ``turn_rate_max`` and |ψ̈| ≤ Ω̇ = ``turn_accel_max``,
+    by Han's discrete time-optimal tracker ("fhan"), which lands on a constant θ_h exactly and
+    without chattering. A sudden change of direction therefore cannot make the acceleration
+    unbounded: |a| ≤ √(accel² + (V_0 Ω)²); and ψ̇ changes by at most Ω̇·dt per cycle (it resets
+    to 0 at a standstill only), so |a_{k+1} − a_k| ≤ ``bounds.jerk_2d``·dt.
 
     - At STOP (zero speed) ψ = θ_h at once: a motion always starts along the force.
     - θ_h follows the force while |F| ≥ ``off_pos``; below (e.g. in the FALL after a release)
@@ -692,6 +694,8 @@ class OTG2D(_Generator):
             out.ay = ay
             out.speed = speed
             out.speed_rate = rate
+            out.heading = self._psi
+            out.turn_rate = om
             if turn:
                 self._turn()
         out.t = t
@@ -734,7 +738,10 @@ class OTG2D(_Generator):
         out.turn_rate = 0.0
 
     def _turn(self) -> None:
-        """ψ, ψ̇ at the next sample: x1 = ψ − θ_h, x2 = ψ̇, ψ̈ = fhan(x1, x2, Ω̇, dt), |ψ̇| ≤ Ω."""
+        """ψ, ψ̇ for the next sample (published by the next update).
+
+        x1 = ψ − θ_h, x2 = ψ̇, ψ̈ = fhan(x1, x2, Ω̇, dt), then |ψ̇| ≤ Ω.
+        """
         h = self._dt
         r = self._r
         d = self._d
@@ -772,12 +779,14 @@ class OTG2D(_Generator):
         self._turned = True
         self._psi = psi
         self._om = om
-        self._c = _cos(psi)
-        self._sn = _sin(psi)
+        c = self._c = _cos(psi)
+        sn = self._sn = _sin(psi)
         self._set_sign()
         out = self._out
-        out.heading = psi
-        out.turn_rate = om
+        # keep position = (xb, yb) + s·(cos ψ, sin ψ) valid for the new ψ from this sample on
+        # (the next cycle uses the Hermite rule; a stop within it uses this first-order anchor)
+        self._xb = out.x - out.s * c
+        self._yb = out.y - out.s * sn
 
     def _set_sign(self) -> None:
         """For the collinearity test: the larger component of (cos ψ, sin ψ) gives the sense."""
@@ -810,9 +819,11 @@ class OTG2D(_Generator):
                 out.x = self._xb + s * self._c
                 out.y = self._yb + s * self._sn
                 self._turned = False
+                self._om = 0.0  # no turning at a standstill
                 out.s = s
-                out.vx = out.vy = out.ax = out.ay = out.speed = out.speed_rate = 0.0
-            else:  # CRUISE: velocity and acceleration for the straight fast path (position: update)
+                out.vx = out.vy = out.ax = out.ay = out.speed = out.speed_rate = out.turn_rate = 0.0
+            elif not self._turned:  # CRUISE: velocity for the straight fast path (a turning cycle
+                # computes it in update, and its Hermite rule still needs the previous sample's)
                 v = self._cs
                 cross = v * self._om
                 out.vx = v * self._c

@@ -28,8 +28,9 @@ The speed is the quintic evaluated along a *progress* z ∈ [0, 1]::
              τ = \min\Big(ε_{sw},\; \frac{2 z_e}{Δw}\Big)\ \text{(towards RISE)},
 
   with Δw = |w_target − w_e| and ε_sw = ``eps_switch`` (default min(ε_r, ε_f)/2); then w stays
-  at the target rate until z reaches 0 or 1. Speed and acceleration are continuous at every
-  event, the jerk is bounded (it may jump at an event).
+  at the target rate until z reaches 0 or 1. A switch that reaches its own boundary (z = 0 in a
+  FALL, z = 1 in a RISE; Q' = Q'' = 0 there) ends at rest at that instant. Speed and
+  acceleration are continuous at every event, the jerk is bounded (it may jump at an event).
 
 Guarantees (V_0, ε_r, ε_f, ε_sw as above; W_r = 1/ε_r, W_f = 1/ε_f, W = max(W_r, W_f))
 -------------------------------------------------------------------------------------
@@ -194,6 +195,7 @@ class _ProfileCore:
         "_qa",
         "_qb",
         "_qc",
+        "_rterm",
         "_s0",
         "_s2",
         "_s3",
@@ -232,6 +234,7 @@ class _ProfileCore:
         self._z0 = 0.0
         self._w0 = 0.0
         self._hk = 0.0
+        self._rterm = False
         self._ka = 0.0
         self._wt = 0.0
         self._s0 = s
@@ -276,11 +279,11 @@ class _ProfileCore:
         """End the current segment at its end time ``_t1``; return (t, old, new) if the phase changed."""
         t1 = self._t1
         _, _, _, _, s = self._core_eval(t1)
-        if self._seg == _RAMP:
+        if self._seg == _RAMP and not self._rterm:
             z = self._z0 + (t1 - self._t0) * (self._w0 + self._hk * (t1 - self._t0))
             self._start_lin(t1, 0.0 if z < 0.0 else (1.0 if z > 1.0 else z), s)
             return None
-        # _LIN → _REST at the boundary
+        # _LIN (or a switch that reached its boundary) → _REST at the boundary
         zb = 1.0 if self._up else 0.0
         self._seg = _REST
         self._t0 = t1
@@ -331,12 +334,19 @@ class _ProfileCore:
         tau = self._tsw if self._tsw < lim else lim
         if tau > _MIN_SWITCH:
             k = (wt - w) / tau
+            hk = 0.5 * k
+            # does the switch reach its own boundary (z = 1 rising, z = 0 falling) before it ends?
+            # distance to it: c0 + c1 u − |hk| u² (c0 ≥ 0); its positive root, in a stable form
+            c0, c1 = (1.0 - z, -w) if up else (z, w)
+            sq = math.sqrt(c1 * c1 + 4.0 * abs(hk) * c0)
+            root = (c1 + sq) / (2.0 * abs(hk)) if c1 > 0.0 else 2.0 * c0 / (sq - c1) if sq > c1 else 0.0
+            self._rterm = root < tau
             self._seg = _RAMP
             self._t0 = t
-            self._t1 = t + tau
+            self._t1 = t + (root if self._rterm else tau)
             self._z0 = z
             self._w0 = w
-            self._hk = 0.5 * k
+            self._hk = hk
             self._s0 = s
             sv = self._sg * self._V0
             self._sp = tuple(sv * c for c in _switch_integral(z, w, k))
