@@ -33,12 +33,14 @@ state, follows a 10 s trajectory-generator reference to ~2e-7 rad (active) and ~
 sample-point (Euler) variant misses by 5e-5 / 4e-4 rad; a one-step RK4 prediction of the passive joint gets
 7e-8 rad but costs four more ``aba`` calls per period. The error is O(dt²): at 2 ms it is four times larger.
 
-All per-cycle state is preallocated; ``update`` allocates nothing but Pinocchio's return values.
+All per-cycle state is preallocated; the cycle works on plain floats (lists for several active joints),
+with two Pinocchio calls.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 import pinocchio as pin
@@ -80,23 +82,33 @@ class Feedforward:
         self._dp = float(self._D[self._p])
         self._da1 = float(self._D[self._a1])
         na = n - 1
-        self.q_ref = np.zeros(n)
-        self.v_ref = np.zeros(n)
-        self.u = np.zeros(na)
+        self._ref = np.zeros(2 * n)  # (q_ref, v_ref): one buffer, written at once
+        self.q_ref = self._ref[:n]
+        self.v_ref = self._ref[n:]
+        self._u_l = [0.0] * na
         self.a_passive = 0.0
         # midpoint state
-        self._qm = np.zeros(n)
-        self._vm = np.zeros(n)
-        self._am = np.zeros(n)
-        self._aa_prev = np.zeros(na)
-        self._jerk = np.zeros(na)
-        self._tmp = np.zeros(na)
-        self._tau0 = np.zeros(n)
+        self._mid = np.zeros(3 * n)  # midpoint (q, v, a): one buffer, written at once
+        self._qm = self._mid[:n]
+        self._vm = self._mid[n : 2 * n]
+        self._am = self._mid[2 * n :]
         self._aa_prev1 = 0.0
         self._qp = 0.0
         self._vp = 0.0
         self._ap_prev = 0.0
         self._first = True
+        # plain-float scratch of the general path
+        self._act_l = [int(i) for i in self._act]
+        self._D_l = self._D.tolist()
+        self._mid_l = [0.0] * (3 * n)
+        self._last = self._act_l == list(range(n - 1)) and self._p == n - 1
+        self.ref_list = [0.0] * (2 * n)  # (q_ref, v_ref) of the last update as one list
+        self._aa_prev_l = [0.0] * na
+
+    @property
+    def u(self) -> np.ndarray:
+        """The feedforward torques ``U_d`` [N·m] (n_active,) of the last update."""
+        return np.array(self._u_l)
 
     def reset(self, q_passive: float, v_passive: float = 0.0) -> None:
         """Start the passive reference at ``q_passive`` [rad], ``v_passive`` [rad/s]; forget the jerk history."""
@@ -153,69 +165,96 @@ class Feedforward:
         self.q_ref[p] = qp
         self.v_ref[a1] = va
         self.v_ref[p] = vp
-        self.u[0] = u
+        self._u_l[0] = u
         self.a_passive = ap
         # advance the passive reference over the period with the midpoint acceleration
         self._qp = qp + dt * (vp + 0.5 * dt * ap)
         self._vp = vp + dt * ap
         return u
 
-    def update(self, qa: np.ndarray, va: np.ndarray, aa: np.ndarray, restart: bool = False) -> np.ndarray:
-        """One cycle for any number of active joints; returns ``U_d`` (the preallocated :attr:`u`).
+    def update(self, qa: Sequence[float], va: Sequence[float], aa: Sequence[float],
+               restart: bool = False) -> list[float]:
+        """One cycle for any number of active joints; returns ``U_d`` [N·m] as a list (also :attr:`u`).
+
+        Plain-float arithmetic on lists (numpy's per-call overhead dominates on vectors this small); the
+        reference is written into :attr:`q_ref`, :attr:`v_ref`.
 
         Args:
-            qa, va, aa: the active joints' reference (n_active,) [rad, rad/s, rad/s²].
+            qa, va, aa: the active joints' reference (n_active,) [rad, rad/s, rad/s²], lists or arrays.
             restart: the trajectory generator started a new profile at this sample (no jerk estimate).
         """
+        if isinstance(qa, np.ndarray):
+            qa = qa.tolist()
+        if isinstance(va, np.ndarray):
+            va = va.tolist()
+        if isinstance(aa, np.ndarray):
+            aa = aa.tolist()
         dt = self.dt
         h = 0.5 * dt
-        jerk, tmp = self._jerk, self._tmp
+        hh = 0.5 * h * h
         passes = 1
         if self._first or restart:
-            jerk[:] = 0.0
+            jerk = [0.0] * len(aa)
             passes = 2  # no previous passive acceleration: estimate it by one more evaluation
             self._first = False
         else:
-            np.subtract(aa, self._aa_prev, out=jerk)
-            jerk *= 1.0 / dt
-        self._aa_prev[:] = aa
-        act, p = self._act, self._p
+            inv = 1.0 / dt
+            jerk = [(a - b) * inv for a, b in zip(aa, self._aa_prev_l)]
+        self._aa_prev_l = list(aa)
+        act, p, n = self._act_l, self._p, self.n
         qp, vp = self._qp, self._vp
-        qm, vm, am = self._qm, self._vm, self._am
-        # q_m = qa + h (va + h/2 aa)
-        np.multiply(aa, 0.5 * h, out=tmp)
-        tmp += va
-        tmp *= h
-        tmp += qa
-        qm[act] = tmp
-        # v_m = va + h (aa + h/2 jerk)
-        np.multiply(jerk, 0.5 * h, out=tmp)
-        tmp += aa
-        tmp *= h
-        tmp += va
-        vm[act] = tmp
-        np.multiply(jerk, h, out=tmp)
-        tmp += aa
-        am[act] = tmp
-        am[p] = 0.0
         model, data = self._model, self._data
-        tau0 = self._tau0
-        for _ in range(passes):
-            ap0 = self._ap_prev
-            qm[p] = qp + h * (vp + 0.5 * h * ap0)
-            vm[p] = vp + h * ap0
-            np.multiply(self._D, vm, out=tau0)
-            tau0 += pin.rnea(model, data, qm, vm, am)
-            M = pin.crba(model, data, qm)
-            ap = -float(tau0[p]) / float(M[p, p])
-            self._ap_prev = ap
-        np.multiply(M[act, p], ap, out=self.u)
-        self.u += tau0[act]
-        self.q_ref[act] = qa
-        self.q_ref[p] = qp
-        self.v_ref[act] = va
-        self.v_ref[p] = vp
+        D = self._D_l
+        if self._last:
+            # the usual layout (active joints first, the passive one last): whole-list arithmetic
+            qm_a: list[float] = []
+            vm_a: list[float] = []
+            am_a: list[float] = []
+            pq, pv, pa = qm_a.append, vm_a.append, am_a.append
+            for q, v, a, j in zip(qa, va, aa, jerk):
+                pq(q + h * v + hh * a)
+                pv(v + h * a + hh * j)
+                pa(a + h * j)
+            pa(0.0)
+            for _ in range(passes):
+                ap0 = self._ap_prev
+                vpm = vp + h * ap0
+                self._mid[:] = [*qm_a, qp + h * vp + hh * ap0, *vm_a, vpm, *am_a]
+                tau = pin.rnea(model, data, self._qm, self._vm, self._am).tolist()
+                mcol = pin.crba(model, data, self._qm)[p].tolist()  # row p = column p (symmetric)
+                ap = -(tau[p] + D[p] * vpm) / mcol[p]
+                self._ap_prev = ap
+            u = [t + d * w + m * ap for t, d, w, m in zip(tau, D, vm_a, mcol)]
+            ref = [*qa, qp, *va, vp]
+            self.ref_list = ref
+            self._ref[:] = ref
+        else:
+            mid = self._mid_l  # (q_m, v_m, a_m) as one list
+            for k, i in enumerate(act):
+                a, j = aa[k], jerk[k]
+                mid[i] = qa[k] + h * va[k] + hh * a
+                mid[n + i] = va[k] + h * a + hh * j
+                mid[2 * n + i] = a + h * j
+            mid[2 * n + p] = 0.0
+            for _ in range(passes):
+                ap0 = self._ap_prev
+                mid[p] = qp + h * vp + hh * ap0
+                mid[n + p] = vp + h * ap0
+                self._mid[:] = mid
+                tau = pin.rnea(model, data, self._qm, self._vm, self._am).tolist()
+                mcol = pin.crba(model, data, self._qm)[p].tolist()  # row p = column p (symmetric)
+                ap = -(tau[p] + D[p] * mid[n + p]) / mcol[p]
+                self._ap_prev = ap
+            u = [tau[i] + D[i] * mid[n + i] + mcol[i] * ap for i in act]
+            ref = self.ref_list  # (q_ref, v_ref)
+            for k, i in enumerate(act):
+                ref[i] = qa[k]
+                ref[n + i] = va[k]
+            ref[p] = qp
+            ref[n + p] = vp
+            self._ref[:] = ref
+        self._u_l = u
         self.a_passive = ap
         self._qp = qp + dt * (vp + 0.5 * dt * ap)
         self._vp = vp + dt * ap
-        return self.u
+        return u

@@ -17,7 +17,8 @@ preallocated state and a per-cycle ``solve`` that never returns NaN:
   ``J⁺ = Jᵀ(J Jᵀ + λ² I)⁻¹`` with ``λ`` non-zero only near singularities (then ``singular`` is set); the
   task errors are clamped (``IKParams.max_task_error``) so that an unreachable target cannot wind it up. Its
   state ``(q, q̇)`` is integrated with constant acceleration over each period, so the reference it
-  returns is consistent (``q̈`` is the derivative of ``q̇``, ``q̇`` of ``q``).
+  returns is consistent (``q̈`` is the derivative of ``q̇``, ``q̇`` of ``q``). The kinematics come from
+  :class:`PlanarChain`, plain-float planar forward kinematics of the model's geometry (no Pinocchio call).
 
 Positions are in the plane's coordinates ``(e1, e2)`` of :attr:`PlanarArm.plane` [m].
 """
@@ -34,7 +35,7 @@ import pinocchio as pin
 from comanip.exceptions import ComanipError, InvalidParameter
 from comanip.robot import PlanarArm
 
-__all__ = ["ArcIK", "IKParams", "PlanarIK2", "RedundantIK", "UnsupportedKinematics", "make_ik"]
+__all__ = ["ArcIK", "IKParams", "PlanarChain", "PlanarIK2", "RedundantIK", "UnsupportedKinematics", "make_ik"]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _TWO_PI = 2.0 * math.pi
@@ -136,6 +137,11 @@ class ArcIK:
     def reset(self, theta0: float) -> None:
         """Set the angle [rad] at arc length 0."""
         self.theta0 = float(theta0)
+
+    def geometry(self) -> tuple[float, float, float, float]:
+        """``(σ, dx, dy, r)``: the axis' sign along the plane's normal, the IP's offset from the axis at θ = 0
+        [m] and the radius [m]; the IP is at ``centre + Rot(σθ) (dx, dy)``."""
+        return self._sign, self._d0[0], self._d0[1], self.r
 
     def position(self, theta: float) -> tuple[float, float]:
         """In-plane position [m] of the IP at the joint angle ``theta``."""
@@ -256,8 +262,100 @@ class PlanarIK2:
         return q1, q2, s1 * w1, s2 * w2, s1 * g1, s2 * g2
 
 
+class PlanarChain:
+    """Forward kinematics of the IP in plain floats, from the model's geometry.
+
+    With parallel axes, the IP is ``x = c₁ + Σ_k Rot(Φ_k) d_k`` over the active joints ``k`` that carry it
+    (in model order), with ``d_k`` the in-plane vector from joint ``k``'s axis to the next one's (the last:
+    to the IP) at ``q = 0`` and ``Φ_k = Σ_{j ≤ k} σ_j q_j`` (``σ_j = ±1``: the axis along or against the
+    plane's normal). Then ``∂x/∂q_k = σ_k ⊥(x − c_k)`` (``⊥(a, b) = (−b, a)``) and, with
+    ``Ω_k = Σ_{j ≤ k} σ_j q̇_j``, ``J̇ q̇ = −Σ_k Ω_k² Rot(Φ_k) d_k``. Active joints that do not carry the IP
+    have zero columns. No Pinocchio call, O(n) work; checked against Pinocchio in the tests.
+    """
+
+    def __init__(self, arm: PlanarArm) -> None:
+        axes, ip, signs = _chain_geometry(arm)
+        self.n_active = len(signs)
+        self.chain = [k for k, sg in enumerate(signs) if sg != 0.0]
+        if not self.chain:
+            raise UnsupportedKinematics("no active joint moves the interaction point", "check the handle frame")
+        self.sigma = [signs[k] for k in self.chain]
+        pts = [axes[k] for k in self.chain] + [ip]
+        self.base = (float(pts[0][0]), float(pts[0][1]))
+        self.segments = [(float(pts[i + 1][0] - pts[i][0]), float(pts[i + 1][1] - pts[i][1]))
+                         for i in range(len(self.chain))]
+        self.reach = float(sum(math.hypot(dx, dy) for dx, dy in self.segments))
+        self._full = self.chain == list(range(self.n_active))  # every active joint carries the IP
+
+    def evaluate(self, qa: Sequence[float], va: Sequence[float] | None = None
+                 ) -> tuple[float, float, list[float], list[float], float, float]:
+        """``(x, y, Jx, Jy, ax0, ay0)``: the IP's position [m], the two rows of its Jacobian (one entry per
+        active joint) and, with velocities ``va``, the drift ``J̇ q̇`` [m/s²] (0 without)."""
+        phi = om = 0.0
+        x, y = self.base
+        ax0 = ay0 = 0.0
+        px: list[float] = []
+        py: list[float] = []
+        cos, sin = math.cos, math.sin
+        if va is None:
+            for sg, k, (dx, dy) in zip(self.sigma, self.chain, self.segments):
+                phi += sg * qa[k]
+                c, s = cos(phi), sin(phi)
+                px.append(x)
+                py.append(y)
+                x += c * dx - s * dy
+                y += s * dx + c * dy
+        else:
+            for sg, k, (dx, dy) in zip(self.sigma, self.chain, self.segments):
+                phi += sg * qa[k]
+                om += sg * va[k]
+                c, s = cos(phi), sin(phi)
+                rx, ry = c * dx - s * dy, s * dx + c * dy
+                px.append(x)
+                py.append(y)
+                x += rx
+                y += ry
+                w2 = om * om
+                ax0 -= w2 * rx
+                ay0 -= w2 * ry
+        if self._full:
+            jx = [sg * (b - y) for sg, b in zip(self.sigma, py)]
+            jy = [sg * (x - a) for sg, a in zip(self.sigma, px)]
+        else:
+            jx = [0.0] * self.n_active
+            jy = [0.0] * self.n_active
+            for j, k in enumerate(self.chain):
+                sg = self.sigma[j]
+                jx[k] = sg * (py[j] - y)
+                jy[k] = sg * (x - px[j])
+        return x, y, jx, jy, ax0, ay0
+
+    def joint_torque(self, qa: Sequence[float], fx: float, fy: float) -> list[float]:
+        """``Jᵀ F`` [N·m] of an in-plane force ``(fx, fy)`` [N] at the IP, one entry per active joint.
+
+        ``τ_k = σ_k ⊥(x − c_k)·F = σ_k Σ_{i ≥ k} (r_i × F)`` with ``r_i`` the rotated segments.
+        """
+        phi = 0.0
+        moments = []
+        for sg, k, (dx, dy) in zip(self.sigma, self.chain, self.segments):
+            phi += sg * qa[k]
+            c, s = math.cos(phi), math.sin(phi)
+            moments.append((c * dx - s * dy) * fy - (s * dx + c * dy) * fx)
+        out = [0.0] * self.n_active
+        acc = 0.0
+        for j in range(len(moments) - 1, -1, -1):
+            acc += moments[j]
+            out[self.chain[j]] = self.sigma[j] * acc
+        return out
+
+
 class RedundantIK:
     """Acceleration-level closed-loop IK with a null-space posture task (see the module docstring).
+
+    Plain-float arithmetic on :class:`PlanarChain` (O(n) per cycle, no Pinocchio call):
+    ``q̈ = J⁺ t + (I − J⁺J) p = p + J⁺(t − J p)`` with ``J⁺ = Jᵀ W``, ``W = (J Jᵀ + λ² I)⁻¹`` (2 × 2), the
+    task term ``t = ẍ_d − J̇q̇ + K_d(ẋ_d − J q̇) + K_p(x_d − x)`` and the posture term
+    ``p = K_n(q_post − q) − D_n q̇``.
 
     Args:
         arm: the arm (any number of active joints; meant for three or more).
@@ -273,15 +371,9 @@ class RedundantIK:
         params = params or IKParams()
         self.arm = arm
         self.dt = float(dt)
-        self._model = arm.model
-        self._data = arm.model.createData()
-        self._fid = arm.handle_frame_id
-        self._act = np.asarray(arm.active_indices, dtype=int)
-        na = len(self._act)
-        self.na = na
-        axes, ip, signs = _chain_geometry(arm)
-        pts = [*(a for a, sg in zip(axes, signs) if sg != 0.0), ip]  # the joints that carry the IP
-        self.reach = float(sum(np.hypot(*(pts[i + 1] - pts[i])) for i in range(len(pts) - 1)))
+        self.chain = PlanarChain(arm)
+        self.na = arm.n - 1
+        self.reach = self.chain.reach
         if self.reach < 1e-9:
             raise UnsupportedKinematics("the interaction point does not move", "check the handle frame")
         self._sig0 = params.threshold * self.reach
@@ -293,70 +385,83 @@ class RedundantIK:
         self._kn = params.posture_gain
         self._dn = 2.0 * math.sqrt(params.posture_gain)
         self._posture_param = params.posture
-        self._basisT = np.ascontiguousarray(np.asarray(arm.plane.basis).T)
-        self._origin = np.asarray(arm.plane.origin, dtype=float)
-        n = arm.n
-        self._qf = np.zeros(n)
-        self._vf = np.zeros(n)
-        self._zero = np.zeros(n)
-        self.q = np.zeros(na)  # the IK's state, advanced by each solve
-        self.v = np.zeros(na)
-        self.q_ref = np.zeros(na)  # outputs of the last solve
-        self.v_ref = np.zeros(na)
-        self.a_ref = np.zeros(na)
-        self.posture = np.zeros(na)
-        self._J = np.zeros((2, na))
-        self._Jp = np.zeros((na, 2))
-        self._N = np.zeros((na, na))
-        self._eye = np.eye(na)
-        self._t2 = np.zeros(2)
-        self._tn = np.zeros(na)
+        self.q: list[float] = [0.0] * self.na  # the IK's state, advanced by each solve
+        self.v: list[float] = [0.0] * self.na
+        self.posture: list[float] = [0.0] * self.na
         self.singular = False
         self.task_error = 0.0
+        self._jx = [0.0] * self.na  # scratch: the Jacobian's rows and the posture term
+        self._jy = [0.0] * self.na
+        self._pt = [0.0] * self.na
         self.reset(q_active0)
 
     def reset(self, q_active0: Sequence[float], v_active0: Sequence[float] | None = None) -> None:
         q = np.asarray(q_active0, dtype=float)
-        if q.shape != (self.na,):
-            raise InvalidParameter("q_active0", q_active0, f"{self.na} active angles [rad]")
-        self.q[:] = q
-        self.v[:] = 0.0 if v_active0 is None else np.asarray(v_active0, dtype=float)
-        self.a_ref[:] = 0.0
-        self.posture[:] = q if self._posture_param is None else np.asarray(self._posture_param, dtype=float)
+        if q.shape != (self.na,) or not np.all(np.isfinite(q)):
+            raise InvalidParameter("q_active0", q_active0, f"{self.na} finite active angles [rad]")
+        self.q = q.tolist()
+        self.v = [0.0] * self.na if v_active0 is None else [float(x) for x in v_active0]
+        post = q if self._posture_param is None else np.asarray(self._posture_param, dtype=float)
+        if post.shape != (self.na,):
+            raise InvalidParameter("ik.posture", self._posture_param, f"{self.na} active angles [rad]")
+        self.posture = post.tolist()
         self.singular = False
 
-    def position(self, q_active: np.ndarray) -> np.ndarray:
+    def position(self, q_active: Sequence[float]) -> tuple[float, float]:
         """In-plane IP position [m] at the active angles ``q_active``."""
-        self._qf[self._act] = q_active
-        pin.framesForwardKinematics(self._model, self._data, self._qf)
-        return self._basisT @ (self._data.oMf[self._fid].translation - self._origin)
+        x, y, _, _, _, _ = self.chain.evaluate(q_active)
+        return x, y
 
     def solve(self, x: float, y: float, vx: float, vy: float, ax: float, ay: float
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The active reference ``(q, q̇, q̈)`` at this sample, then advance the IK's state by one period.
-
-        Returns the preallocated :attr:`q_ref`, :attr:`v_ref`, :attr:`a_ref`, overwritten by the next call.
-        """
-        model, data, fid, act = self._model, self._data, self._fid, self._act
-        qf, vf = self._qf, self._vf
-        qf[act] = self.q
-        vf[act] = self.v
-        pin.forwardKinematics(model, data, qf, vf, self._zero)
-        pin.computeJointJacobians(model, data)
-        pin.updateFramePlacement(model, data, fid)
-        bT = self._basisT
-        pos = bT @ (data.oMf[fid].translation - self._origin)
-        drift = bT @ pin.getFrameClassicalAcceleration(model, data, fid, _LWA).linear
-        J6 = pin.getFrameJacobian(model, data, fid, _LWA)
-        J = self._J
-        np.matmul(bT, J6[:3][:, act], out=J)
-        # task-space acceleration command
-        jv = J @ self.v
-        ex, ey = x - float(pos[0]), y - float(pos[1])
-        evx, evy = vx - float(jv[0]), vy - float(jv[1])
+              ) -> tuple[list[float], list[float], list[float]]:
+        """The active reference ``(q, q̇, q̈)`` (lists) at this sample, then advance the IK's state by a period."""
+        q, v = self.q, self.v
+        ch = self.chain
+        cos, sin = math.cos, math.sin
+        # forward kinematics along the chain (PlanarChain.evaluate, inlined): segments and drift J̇q̇
+        phi = om = dx0 = dy0 = 0.0
+        rs = []
+        for sg, k, (sx, sy) in zip(ch.sigma, ch.chain, ch.segments):
+            phi += sg * q[k]
+            om += sg * v[k]
+            c, s = cos(phi), sin(phi)
+            rx, ry = c * sx - s * sy, s * sx + c * sy
+            rs.append((rx, ry))
+            w2 = om * om
+            dx0 -= w2 * rx
+            dy0 -= w2 * ry
+        # Jacobian from the suffix sums x − c_k = Σ_{i ≥ k} r_i, with in the same pass the sums J q̇, J Jᵀ,
+        # the posture term p_k = K_n (q_post − q) − D_n q̇ and J p
+        jx, jy, pt = self._jx, self._jy, self._pt
+        kn, dn = self._kn, self._dn
+        post, sig, chn = self.posture, ch.sigma, ch.chain
+        sx = sy = jvx = jvy = a = b = c = ptx = pty = 0.0
+        for j in range(len(rs) - 1, -1, -1):
+            rx, ry = rs[j]
+            sx += rx
+            sy += ry
+            sg = sig[j]
+            k = chn[j]
+            gx, gy = -sg * sy, sg * sx
+            jx[k] = gx
+            jy[k] = gy
+            vk = v[k]
+            jvx += gx * vk
+            jvy += gy * vk
+            a += gx * gx
+            b += gx * gy
+            c += gy * gy
+        for k in range(self.na):
+            pk = kn * (post[k] - q[k]) - dn * v[k]
+            pt[k] = pk
+            ptx += jx[k] * pk
+            pty += jy[k] * pk
+        px, py = ch.base[0] + sx, ch.base[1] + sy
+        # task errors (clamped so that an unreachable target or a jump gives a bounded, smooth command)
+        ex, ey = x - px, y - py
+        evx, evy = vx - jvx, vy - jvy
         err = math.hypot(ex, ey)
         self.task_error = err
-        # clamp the errors so that an unreachable target (or a jump) gives a bounded, smooth command
         emax = self._emax
         if err > emax:
             ex, ey = ex * (emax / err), ey * (emax / err)
@@ -365,14 +470,12 @@ class RedundantIK:
         if everr > vmax:
             evx, evy = evx * (vmax / everr), evy * (vmax / everr)
         kp, kd = self._kp, self._kd
-        t2 = self._t2
-        t2[0] = ax + kd * evx + kp * ex - float(drift[0])
-        t2[1] = ay + kd * evy + kp * ey - float(drift[1])
-        # damped pseudo-inverse from the 2×2 J Jᵀ
-        g = J @ J.T
-        a, b, c = float(g[0, 0]), float(g[0, 1]), float(g[1, 1])
-        tr, dt2 = a + c, a * c - b * b
-        smin2 = 0.5 * (tr - math.sqrt(max(0.0, tr * tr - 4.0 * dt2)))
+        # r = t − J p, with the task term t
+        rx = ax + kd * evx + kp * ex - dx0 - ptx
+        ry = ay + kd * evy + kp * ey - dy0 - pty
+        # damped inverse of J Jᵀ (2 × 2)
+        tr, det0 = a + c, a * c - b * b
+        smin2 = 0.5 * (tr - math.sqrt(max(0.0, tr * tr - 4.0 * det0)))
         s0 = self._sig0
         if smin2 < s0 * s0:
             lam2 = self._lam_max * self._lam_max * (1.0 - smin2 / (s0 * s0))
@@ -384,33 +487,22 @@ class RedundantIK:
         a += lam2
         c += lam2
         det = a * c - b * b
-        Jp = self._Jp
-        np.multiply(J[0], c / det, out=Jp[:, 0])
-        Jp[:, 0] -= (b / det) * J[1]
-        np.multiply(J[1], a / det, out=Jp[:, 1])
-        Jp[:, 1] -= (b / det) * J[0]
-        # null-space posture task
-        N = self._N
-        np.matmul(Jp, J, out=N)
-        np.subtract(self._eye, N, out=N)
-        tn = self._tn
-        np.subtract(self.posture, self.q, out=tn)
-        tn *= self._kn
-        tn -= self._dn * self.v
-        acc = self.a_ref
-        np.matmul(Jp, t2, out=acc)
-        acc += N @ tn
-        # outputs are the state at this sample; advance the state with constant acceleration
-        self.q_ref[:] = self.q
-        self.v_ref[:] = self.v
+        wx = (c * rx - b * ry) / det
+        wy = (a * ry - b * rx) / det
+        # q̈ = p + Jᵀ W r; outputs are the state at this sample; advance it with constant acceleration
         h = self.dt
-        np.multiply(acc, 0.5 * h, out=tn)
-        tn += self.v
-        tn *= h
-        self.q += tn
-        np.multiply(acc, h, out=tn)
-        self.v += tn
-        return self.q_ref, self.v_ref, acc
+        hh = 0.5 * h * h
+        acc: list[float] = []
+        nq: list[float] = []
+        nv: list[float] = []
+        pa, pq, pv = acc.append, nq.append, nv.append
+        for pk, gx, gy, qk, vk in zip(pt, jx, jy, q, v):
+            ak = pk + gx * wx + gy * wy
+            pa(ak)
+            pq(qk + h * vk + hh * ak)
+            pv(vk + h * ak)
+        self.q, self.v = nq, nv
+        return q, v, acc
 
 
 def make_ik(arm: PlanarArm, q_active0: Sequence[float], dt: float, params: IKParams | None = None,

@@ -175,12 +175,24 @@ class GainSchedule:
         self._flat = np.ascontiguousarray(g.reshape(-1, self.n_in * self.n_x))
         self._strides = [int(np.prod(shape[i + 1:])) for i in range(self.na)]
         self._live = [i for i in range(self.na) if len(self.axes[i]) > 1]
-        nc = 1 << len(self._live)
-        self._corner_idx = np.zeros(nc, dtype=np.intp)
-        self._corner_w = np.zeros(nc)
-        self._buf = np.zeros((nc, self.n_in * self.n_x))
+        # per cell of the live axes: its 2^d corner gains, contiguous (corner bit b ↔ live axis b)
+        if self._live:
+            cshape = [len(self.axes[i]) - 1 for i in self._live]
+            self._cell_strides = [int(np.prod(cshape[b + 1:])) for b in range(len(cshape))]
+            offs = [0]
+            for ax in self._live:
+                offs = offs + [o + self._strides[ax] for o in offs]
+            cells = np.empty((int(np.prod(cshape)), len(offs), self.n_in * self.n_x))
+            for ci, index in enumerate(itertools.product(*(range(c) for c in cshape))):
+                base = sum(index[b] * self._strides[ax] for b, ax in enumerate(self._live))
+                cells[ci] = self._flat[[base + o for o in offs]]
+            self._cells = cells
         if self.na == 1:
             self._rows1 = [tuple(row) for row in self._flat.tolist()]
+            # per interval: (start row, slope per unit of w) for a branch-free blend of the 4 gains
+            rows = self._rows1
+            self._blend1 = [(rows[i], tuple(b - a for a, b in zip(rows[i], rows[i + 1])))
+                            for i in range(len(rows) - 1)]
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -214,10 +226,18 @@ class GainSchedule:
         rows = self._rows1
         if len(rows) == 1:
             return rows[0]
+        br = self._axl[0]
+        if theta <= br[0]:
+            self.clamped = theta < br[0]
+            return rows[0]
+        if theta >= br[-1]:
+            self.clamped = theta > br[-1]
+            return rows[-1]
         self.clamped = False
-        i, w = self._locate(0, theta)
-        r0, r1 = rows[i], rows[i + 1]
-        return tuple(a + w * (b - a) for a, b in zip(r0, r1))
+        i = bisect.bisect_right(br, theta) - 1
+        w = (theta - br[i]) / (br[i + 1] - br[i])
+        (a0, a1, a2, a3), (d0, d1, d2, d3) = self._blend1[i]
+        return (a0 + w * d0, a1 + w * d1, a2 + w * d2, a3 + w * d3)
 
     def gain_into(self, q_active: Sequence[float], out: np.ndarray) -> np.ndarray:
         """Interpolate the gain at the active angles ``q_active`` [rad] into ``out`` (n_active × 2n)."""
@@ -225,30 +245,36 @@ class GainSchedule:
         if not self._live:
             flat_out[:] = self._flat[0]
             return out
-        self.clamped = False
-        base = 0
-        ws: list[tuple[int, float]] = []
+        cell = 0
+        ws = [1.0]
         clamped = False
-        for ax in range(self.na):
-            if ax in self._live:
-                i, w = self._locate(ax, float(q_active[ax]))
-                clamped |= self.clamped
-                base += i * self._strides[ax]
-                ws.append((self._strides[ax], w))
+        for ax, cst in zip(self._live, self._cell_strides):
+            br = self._axl[ax]
+            x = float(q_active[ax])
+            if x <= br[0]:
+                clamped |= x < br[0]
+                i, w = 0, 0.0
+            elif x >= br[-1]:
+                clamped |= x > br[-1]
+                i, w = len(br) - 2, 1.0
+            else:
+                i = bisect.bisect_right(br, x) - 1
+                w = (x - br[i]) / (br[i + 1] - br[i])
+            cell += i * cst
+            w1 = 1.0 - w
+            ws = [c * w1 for c in ws] + [c * w for c in ws]
         self.clamped = clamped
-        idx, cw = self._corner_idx, self._corner_w
-        for c in range(len(idx)):
-            off, weight = base, 1.0
-            for bit, (stride, w) in enumerate(ws):
-                if (c >> bit) & 1:
-                    off += stride
-                    weight *= w
-                else:
-                    weight *= 1.0 - w
-            idx[c] = off
-            cw[c] = weight
-        np.take(self._flat, idx, axis=0, out=self._buf)
-        np.dot(cw, self._buf, out=flat_out)
+        np.dot(np.array(ws), self._cells[cell], out=flat_out)
+        return out
+
+    def hold_steps(self, fraction: float) -> list[float]:
+        """Per active joint, ``fraction`` of the grid's smallest cell width on that axis [rad] (``inf`` on an
+        axis with one point): a controller may keep its interpolated gain until the active reference has
+        moved by more than this on some axis, which changes the interpolant by at most ``fraction`` of the
+        largest jump of the gains across one cell."""
+        out = []
+        for a in self.axes:
+            out.append(math.inf if len(a) < 2 else float(fraction) * float(np.min(np.diff(a))))
         return out
 
     def gain(self, q_active: Sequence[float] | float) -> np.ndarray:

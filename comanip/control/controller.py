@@ -1,0 +1,520 @@
+"""The co-manipulation controller: OTG → IK → inverse-dynamics feedforward → scheduled LQR (paper Fig. 5).
+
+One call of :meth:`Controller.update` per control period ``dt``:
+
+1. the operator's measured in-plane force ``F`` drives the online trajectory generator: with one active
+   joint, :class:`~comanip.otg.OTG1D` on the arc of the interaction point (IP) with the signed force
+   ``⟨F, t̂(θ)⟩`` (``t̂`` the unit tangent at the measured angle: the sense of ``⟨F, V_θ⟩``, paper §4.3);
+   with two or more, :class:`~comanip.otg.OTG2D` in the plane;
+2. the IK (:mod:`comanip.control.ik`) turns the IP reference into the active joints' ``(q, q̇, q̈)``;
+3. the feedforward (:mod:`comanip.control.feedforward`) integrates the passive joint's reference and
+   gives ``U_d``;
+4. the feedback, with the gain interpolated from the schedule at the active reference,
+
+       U = U_d + K (x − x_d),   x = (q_active…, q_passive, q̇_active…, q̇_passive)
+
+   (paper eq. 7; ``K = −K_lqr`` of python-control, ``A + B K`` Hurwitz; position errors wrapped to
+   ``(−π, π]``);
+5. with ``compensate_operator`` the motor supplies what the operator does not: the motor command is
+   ``τ = U − (Jᵀ F)_active`` with ``J`` at the measured configuration (paper: ``τ = C_m + C_h``);
+6. ``τ`` is clipped to the URDF's effort limits (``saturated`` says when).
+
+The cycle calls Pinocchio twice (the feedforward's ``rnea`` and ``crba``), works on plain floats (one
+active joint) or short lists (several: numpy's per-call overhead dominates on vectors this small; the
+IK and ``Jᵀ F`` use :class:`~comanip.control.ik.PlanarChain`), and never solves a Riccati equation.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from comanip.control.feedforward import Feedforward
+from comanip.control.ik import ArcIK, IKParams, PlanarChain, PlanarIK2, make_ik
+from comanip.control.linearize import control_order, state_names
+from comanip.control.lqr import weight_matrix
+from comanip.control.schedule import GainSchedule, ScheduleSpec, default_points
+from comanip.exceptions import ComanipWarning, InvalidParameter
+from comanip.otg import OTG1D, OTG2D, Fault, MotionState, OTGParams, Phase
+from comanip.robot import PlanarArm
+
+__all__ = ["Controller", "ControllerOutput", "ControllerParams"]
+
+_TWO_PI = 2.0 * math.pi
+_INV_TWO_PI = 1.0 / _TWO_PI
+_isfinite = math.isfinite
+_sub = operator.sub
+_add = operator.add
+
+
+def _is_weight(value: object) -> bool:
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return False
+    return a.ndim <= 2 and a.size > 0 and bool(np.all(np.isfinite(a)))
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Parameters of :class:`Controller`, validated at construction (sizes against the arm in the controller).
+
+    Attributes:
+        otg: the trajectory generator's parameters (its ``dt`` is the control period).
+        Q: LQR state weight on ``(q_active…, q_passive, q̇_active…, q̇_passive)``: ``2n`` diagonal entries or
+            a ``2n × 2n`` matrix (penducobot: the paper's ``(θ, φ, θ̇, φ̇)``).
+        R: LQR input weight: a scalar, ``n_active`` diagonal entries, or a matrix.
+        dt: control period [s]; ``None`` takes ``otg.dt`` (they must agree).
+        schedule: the gain schedule: a :class:`ScheduleSpec` (default ``ScheduleSpec()``, a refined grid over
+            the URDF limits; a single point at ``q0`` beyond four active joints), or a prebuilt
+            :class:`GainSchedule`.
+        discrete: design the gains on the zero-order-hold model at ``dt`` (default) instead of in continuous
+            time as the paper.
+        compensate_operator: subtract the operator's measured joint torque ``(Jᵀ F)_active`` from the motor
+            command (paper: ``τ = C_m + C_h``).
+        saturate: clip the command to the URDF effort limits.
+        ik: settings of the inverse kinematics.
+        exact_ik: with two active joints, use the exact 2-link IK (else the redundant, differential one).
+        schedule_hold: the interpolated gain is kept until the active reference has moved, on some joint, by
+            more than this fraction of the schedule's smallest cell width on that joint (then interpolated
+            again): the held gain differs from the interpolant by at most this fraction of the largest jump of
+            the gains across one cell. 0 interpolates every cycle.
+    """
+
+    otg: OTGParams
+    Q: float | Sequence[float] | np.ndarray
+    R: float | Sequence[float] | np.ndarray
+    dt: float | None = None
+    schedule: ScheduleSpec | GainSchedule | None = None
+    discrete: bool = True
+    compensate_operator: bool = True
+    saturate: bool = True
+    ik: IKParams = field(default_factory=IKParams)
+    exact_ik: bool = True
+    schedule_hold: float = 0.01
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.otg, OTGParams):
+            raise InvalidParameter("otg", self.otg, "an OTGParams(...) instance")
+        if self.dt is not None:
+            if not (isinstance(self.dt, (int, float)) and math.isfinite(self.dt) and self.dt > 0.0):
+                raise InvalidParameter("dt", self.dt, "a control period > 0 [s], or None to take otg.dt")
+            if abs(self.dt - self.otg.dt) > 1e-12 * self.otg.dt:
+                raise InvalidParameter("dt", self.dt, f"the OTG's period otg.dt = {self.otg.dt!r} s (give one of them)")
+        if not _is_weight(self.Q):
+            raise InvalidParameter("Q", self.Q, "finite weights: 2n diagonal entries or a 2n × 2n matrix")
+        if not _is_weight(self.R):
+            raise InvalidParameter("R", self.R, "finite weights: a scalar, n_active diagonal entries or a matrix")
+        if self.schedule is not None and not isinstance(self.schedule, (ScheduleSpec, GainSchedule)):
+            raise InvalidParameter("schedule", self.schedule, "a ScheduleSpec, a GainSchedule, or None")
+        if not isinstance(self.ik, IKParams):
+            raise InvalidParameter("ik", self.ik, "an IKParams(...) instance")
+        if not (isinstance(self.schedule_hold, (int, float)) and 0.0 <= self.schedule_hold <= 0.5):
+            raise InvalidParameter("schedule_hold", self.schedule_hold, "a fraction of a grid cell in [0, 0.5]")
+        for name in ("discrete", "compensate_operator", "saturate", "exact_ik"):
+            if not isinstance(getattr(self, name), bool):
+                raise InvalidParameter(name, getattr(self, name), "True or False")
+
+    @property
+    def period(self) -> float:
+        """The control period [s]."""
+        return float(self.otg.dt if self.dt is None else self.dt)
+
+
+class ControllerOutput:
+    """What :meth:`Controller.update` returns; the same object is updated in place every cycle.
+
+    Attributes:
+        t: time of the cycle [s].
+        tau: motor torques of the active joints [N·m] (n_active,), after compensation and saturation.
+        u: the control law ``U = U_d + K (x − x_d)`` [N·m] (n_active,), before compensation and saturation.
+        u_ff: feedforward ``U_d`` [N·m] (n_active,).
+        u_fb: feedback ``K (x − x_d)`` [N·m] (n_active,).
+        operator_torque: the operator's joint torque ``(Jᵀ F)_active`` [N·m] at the measured configuration.
+        saturated: some torque was clipped to its effort limit this cycle.
+        q_ref, v_ref: the full joint reference [rad, rad/s] (n,), model order.
+        error, v_error: ``q − q_ref`` (wrapped to (−π, π]) and ``q̇ − q̇_ref`` (n,), model order.
+        phase, state, events, fault: the trajectory generator's (see :mod:`comanip.otg`).
+        otg: the trajectory generator's own output object (arc length ``s`` or position ``x, y`` of the IP…).
+        ik_singular: the IK is near a singularity (damped least squares active) or the target is out of reach.
+        schedule_clamped: the active reference is outside the gain schedule's grid (gains clamped to it).
+        measurement_invalid: the measured state was not finite: the feedback was dropped (``τ`` = feedforward).
+    """
+
+    __slots__ = (
+        "error",
+        "events",
+        "fault",
+        "ik_singular",
+        "measurement_invalid",
+        "operator_torque",
+        "otg",
+        "phase",
+        "q_ref",
+        "saturated",
+        "schedule_clamped",
+        "state",
+        "t",
+        "tau",
+        "u",
+        "u_fb",
+        "u_ff",
+        "v_error",
+        "v_ref",
+    )
+
+    def __init__(self, n: int, n_active: int) -> None:
+        self.t = 0.0
+        # the torques are views into one buffer, the errors into another: the controller writes each at once
+        tb = np.zeros(5 * n_active)
+        na = n_active
+        self.tau, self.u, self.u_ff, self.u_fb, self.operator_torque = (tb[k * na : (k + 1) * na] for k in range(5))
+        self.saturated = False
+        self.q_ref = np.zeros(n)
+        self.v_ref = np.zeros(n)
+        eb = np.zeros(2 * n)
+        self.error, self.v_error = eb[:n], eb[n:]
+        self.phase = Phase.STOP
+        self.state = MotionState.IMMOBILITY
+        self.events: tuple = ()
+        self.fault = Fault.NONE
+        self.otg: object = None
+        self.ik_singular = False
+        self.schedule_clamped = False
+        self.measurement_invalid = False
+
+    def copy(self) -> ControllerOutput:
+        """An independent copy (the controller overwrites this object every cycle)."""
+        c = ControllerOutput.__new__(ControllerOutput)
+        for name in ControllerOutput.__slots__:
+            value = getattr(self, name)
+            if isinstance(value, np.ndarray):
+                value = value.copy()
+            elif name == "otg" and value is not None:
+                value = value.copy()  # type: ignore[attr-defined]
+            setattr(c, name, value)
+        return c
+
+    def __repr__(self) -> str:
+        return (
+            f"ControllerOutput(t={self.t:.6g}, tau={np.array2string(self.tau, precision=4)}, "
+            f"phase={self.phase.name}, saturated={self.saturated}, ik_singular={self.ik_singular})"
+        )
+
+
+class Controller:
+    """The co-manipulation controller of one arm (see the module docstring).
+
+    Args:
+        arm: the arm's model.
+        params: validated :class:`ControllerParams`.
+        q0: initial configuration [rad]: the full ``(n,)`` configuration, or the active angles
+            ``(n_active,)`` (the load then hangs still); ``None`` takes the active angles 0, clipped to the
+            URDF limits, with the load hanging.
+
+    Raises:
+        InvalidParameter: weights of the wrong size, a bad ``q0``, a prebuilt schedule that does not fit.
+        ControllabilityError, LQRDesignError: no stabilising gain at some grid point of the schedule.
+    """
+
+    def __init__(self, arm: PlanarArm, params: ControllerParams, q0: Sequence[float] | None = None) -> None:
+        if not isinstance(params, ControllerParams):
+            raise InvalidParameter("params", params, "a ControllerParams(...) instance")
+        self.arm = arm
+        self.params = params
+        n, na = arm.n, arm.n - 1
+        self.n, self.na = n, na
+        self.dt = params.period
+        # sizes are checked before anything expensive
+        Qm = weight_matrix("Q", params.Q, 2 * n, definite=False)
+        Rm = weight_matrix("R", params.R, na, definite=True)
+        self._q0 = self._initial_configuration(q0)
+        self._act = np.asarray(arm.active_indices, dtype=int)
+        self._ia, self._ip = int(self._act[0]), arm.passive_index
+        self._order = control_order(arm)
+        self.state_names = state_names(arm)
+
+        # gain schedule
+        sched = params.schedule
+        qa0 = self._q0[self._act]
+        if isinstance(sched, GainSchedule):
+            if sched.gains.shape[-2:] != (na, 2 * n) or sched.na != na:
+                raise InvalidParameter("schedule", sched, f"a schedule of {na} × {2 * n} gains over {na} joints")
+            if sched.discrete != params.discrete or (sched.discrete and abs(float(sched.dt) - self.dt) > 1e-12):
+                kind = f"discrete (dt = {self.dt:g} s)" if params.discrete else "continuous"
+                raise InvalidParameter("schedule", sched, f"a {kind} design, as params.discrete says")
+            self.schedule = sched
+        else:
+            if sched is None:
+                if default_points(na) == 1:
+                    warnings.warn(
+                        f"{na} active joints: even 3 grid points per joint would need 3**{na} = {3**na} Riccati "
+                        "solves; the default schedule is the single design point at q0. Pass "
+                        "schedule=ScheduleSpec(points=...) for a grid, or ScheduleSpec.single() to silence this.",
+                        ComanipWarning, stacklevel=2,
+                    )
+                    sched = ScheduleSpec.single(qa0)
+                else:
+                    sched = ScheduleSpec()
+            self.schedule = GainSchedule.build(arm, Qm, Rm, spec=sched, dt=self.dt, discrete=params.discrete,
+                                               at=qa0)
+
+        self.ik = make_ik(arm, qa0, self.dt, params.ik, exact=params.exact_ik)
+        self.ff = Feedforward(arm, self.dt)
+        self._one = na == 1
+        if self._one:
+            self.otg: OTG1D | OTG2D = OTG1D(params.otg, s0=0.0)
+        else:
+            x0 = arm.handle_position(self._q0)
+            self.otg = OTG2D(params.otg, x0=float(x0[0]), y0=float(x0[1]))
+        eff = np.asarray(arm.effort_limit, dtype=float)[self._act]
+        self._eff = eff.copy()
+        self._eff1 = float(eff[0])
+        self._comp = params.compensate_operator
+        self._sat = params.saturate
+        self.saturation_count = 0
+        self._clamped = False
+        out = ControllerOutput(n, na)
+        out.q_ref = self.ff.q_ref  # shared: the feedforward writes the reference in place
+        out.v_ref = self.ff.v_ref
+        self._out = out
+        self._tbuf = out.tau.base  # the five torque vectors, one buffer
+        self._ebuf = out.error.base  # (error, v_error)
+        self._ebuf_l = [0.0] * (2 * n)
+        self._hold = self.schedule.hold_steps(params.schedule_hold) if params.schedule_hold > 0 else [0.0] * na
+        self._hold1 = self._hold[0]
+        self._k_at: list[float] | None = None  # where the held gain was interpolated
+        self._k1: tuple[float, ...] = ()
+        # per-cycle scratch for the general path
+        self._K = np.zeros((na, 2 * n))
+        self._order_l = [int(i) for i in self._order]
+        self._order_identity = self._order_l == list(range(n))
+        self._act_l = [int(i) for i in self._act]
+        self._eff_l = eff.tolist()
+        self._ik2 = isinstance(self.ik, PlanarIK2)
+        if isinstance(self.ik, ArcIK):
+            self._arc = self.ik.geometry()
+        else:
+            self._chain = PlanarChain(arm)
+        self.reset(self._q0)
+
+    # ------------------------------------------------------------------ setup
+    def _initial_configuration(self, q0: Sequence[float] | None) -> np.ndarray:
+        arm = self.arm
+        n, na = arm.n, arm.n - 1
+        act = list(arm.active_indices)
+        if q0 is None:
+            lo, hi = np.asarray(arm.lower_limit)[act], np.asarray(arm.upper_limit)[act]
+            qa = np.zeros(na)
+            bounded = (hi > lo) & np.isfinite(lo) & np.isfinite(hi)
+            qa[bounded] = np.clip(qa[bounded], lo[bounded], hi[bounded])
+            return np.array(arm.hanging_equilibrium(qa).q)
+        q = np.atleast_1d(np.asarray(q0, dtype=float))
+        if not np.all(np.isfinite(q)):
+            raise InvalidParameter("q0", q0, "finite angles [rad]")
+        if q.shape == (na,):
+            return np.array(arm.hanging_equilibrium(q).q)
+        if q.shape == (n,):
+            return q.copy()
+        raise InvalidParameter(
+            "q0", q0, f"the full configuration ({n} angles, model order {list(arm.joint_names)}) or the "
+            f"{na} active angles {list(arm.active_names)} [rad]",
+        )
+
+    def reset(self, q0: Sequence[float] | None = None) -> None:
+        """Start again at rest at ``q0`` (as in the constructor; ``None``: the configuration given there).
+
+        The trajectory generator restarts at STOP at the IP of ``q0``; the IK and the passive reference
+        start at ``q0`` with zero velocity. The gain schedule is kept (a one-point schedule keeps its design
+        point).
+        """
+        q = self._q0 if q0 is None else self._initial_configuration(q0)
+        self._q0 = q
+        qa = q[self._act]
+        if self._one:
+            self.ik.reset(float(qa[0]))  # type: ignore[union-attr]
+            self.otg.reset(0.0)  # type: ignore[call-arg]
+        else:
+            self.ik.reset(qa)  # type: ignore[union-attr]
+            x0 = self.arm.handle_position(q)
+            self.otg.reset(float(x0[0]), float(x0[1]))  # type: ignore[call-arg]
+        self.ff.reset(float(q[self._ip]))
+        out = self._out
+        for a in (out.tau, out.u, out.u_ff, out.u_fb, out.operator_torque, out.error, out.v_error):
+            a[:] = 0.0
+        out.q_ref[:] = q
+        out.v_ref[:] = 0.0
+        out.t = 0.0
+        out.saturated = out.ik_singular = out.schedule_clamped = out.measurement_invalid = False
+        out.phase, out.state, out.events, out.fault = Phase.STOP, MotionState.IMMOBILITY, (), Fault.NONE
+        out.otg = self.otg.output
+        self.saturation_count = 0
+        self._k_at = None
+
+    @property
+    def output(self) -> ControllerOutput:
+        """The output object that :meth:`update` fills."""
+        return self._out
+
+    @property
+    def q0(self) -> np.ndarray:
+        """The configuration of the last reset [rad]."""
+        return self._q0.copy()
+
+    # ------------------------------------------------------------------ cycle
+    def update(self, t: float, q: np.ndarray, v: np.ndarray, force: np.ndarray | None = None) -> ControllerOutput:
+        """One control cycle.
+
+        Args:
+            t: time [s] (non-decreasing, one call per period ``dt``).
+            q: measured joint angles [rad] (n,), model order.
+            v: measured joint velocities [rad/s] (n,).
+            force: measured operator force at the handle [N], in-plane components (2,) in the plane's basis
+                ``(e1, e2)``, or ``None`` for no force.
+
+        Returns:
+            The preallocated :class:`ControllerOutput` (overwritten by the next call).
+        """
+        if self._one:
+            return self._update1(t, q, v, force)
+        return self._update_n(t, q, v, force)
+
+    def _update1(self, t: float, q: np.ndarray, v: np.ndarray, force: np.ndarray | None) -> ControllerOutput:
+        ia, ip = self._ia, self._ip
+        th, ph, thd, phd = float(q[ia]), float(q[ip]), float(v[ia]), float(v[ip])
+        if force is None:
+            fx = fy = 0.0
+        else:
+            fx, fy = float(force[0]), float(force[1])
+        # signed force along the IP's tangent at the measured angle
+        sign, dx, dy, r = self._arc
+        psi = sign * th
+        c, s = math.cos(psi), math.sin(psi)
+        f = sign * (fx * -(s * dx + c * dy) + fy * (c * dx - s * dy)) / r
+        o = self.otg.update(t, f)  # type: ignore[call-arg]
+        ik = self.ik
+        thr = ik.theta0 + o.s / r  # type: ignore[union-attr]
+        thdr, thddr = o.v / r, o.a / r
+        ff = self.ff
+        phr, phdr = ff._qp, ff._vp  # the passive reference at this sample (before the feedforward's advance)
+        ud = ff.update1(thr, thdr, thddr)
+        at = self._k_at
+        if at is None or abs(thr - at[0]) > self._hold1:
+            self._k1 = self.schedule.gain1(thr)
+            self._k_at = [thr]
+            self._clamped = self.schedule.clamped
+        k0, k1, k2, k3 = self._k1
+        e0 = th - thr
+        e0 -= _TWO_PI * round(e0 * _INV_TWO_PI)
+        e1 = ph - phr
+        e1 -= _TWO_PI * round(e1 * _INV_TWO_PI)
+        e2, e3 = thd - thdr, phd - phdr
+        ufb = k0 * e0 + k1 * e1 + k2 * e2 + k3 * e3
+        out = self._out
+        invalid = not _isfinite(ufb)
+        if invalid:
+            ufb = 0.0
+        u = ud + ufb
+        op = r * f  # (Jᵀ F)_θ = ⟨F, ∂x/∂θ⟩
+        cmd = u - op if self._comp else u
+        sat = False
+        if self._sat:
+            m = self._eff1
+            if cmd > m:
+                cmd, sat = m, True
+            elif cmd < -m:
+                cmd, sat = -m, True
+        if sat:
+            self.saturation_count += 1
+        out.t = t
+        self._tbuf[:] = (cmd, u, ud, ufb, op)
+        eb = self._ebuf_l
+        eb[ia] = e0
+        eb[ip] = e1
+        eb[2 + ia] = e2
+        eb[2 + ip] = e3
+        self._ebuf[:] = eb
+        out.saturated = sat
+        out.measurement_invalid = invalid
+        out.schedule_clamped = self._clamped
+        out.phase = o.phase
+        out.state = o.state
+        out.events = o.events
+        out.fault = o.fault
+        return out
+
+    def _update_n(self, t: float, q: np.ndarray, v: np.ndarray, force: np.ndarray | None) -> ControllerOutput:
+        if force is None:
+            fx = fy = 0.0
+        else:
+            fx, fy = float(force[0]), float(force[1])
+        o = self.otg.update(t, fx, fy)  # type: ignore[call-arg]
+        ik = self.ik
+        if self._ik2:
+            q1, q2, v1, v2, a1, a2 = ik.solve(o.x, o.y, o.vx, o.vy, o.ax, o.ay)  # type: ignore[misc]
+            qa, va, aa = [q1, q2], [v1, v2], [a1, a2]
+        else:
+            qa, va, aa = ik.solve(o.x, o.y, o.vx, o.vy, o.ax, o.ay)  # type: ignore[misc]
+        ff = self.ff
+        out = self._out
+        uff = ff.update(qa, va, aa)  # a list; writes the reference at this sample into out.q_ref, out.v_ref
+        K = self._K
+        at = self._k_at
+        stale = at is None
+        if not stale:
+            for a, b, h in zip(qa, at, self._hold):  # type: ignore[arg-type]
+                if a - b > h or b - a > h:
+                    stale = True
+                    break
+        if stale:
+            self.schedule.gain_into(qa, K)
+            self._k_at = list(qa)
+            self._clamped = self.schedule.clamped
+        ql = q.tolist() if isinstance(q, np.ndarray) else [float(x) for x in q]
+        vl = v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]
+        ref = ff.ref_list  # (q_ref, v_ref) at this sample, model order
+        pi, tp, itp = math.pi, _TWO_PI, _INV_TWO_PI
+        err = [d if -pi < d < pi else d - tp * round(d * itp) for d in map(_sub, ql, ref)]
+        verr = list(map(_sub, vl, ref[self.n :]))
+        if self._order_identity:
+            e = err + verr
+        else:
+            order = self._order_l
+            e = [err[i] for i in order] + [verr[i] for i in order]
+        ufb = np.dot(K, e).tolist()
+        chk = sum(ufb)
+        invalid = chk - chk != 0.0  # NaN or inf somewhere
+        if invalid:
+            ufb = [0.0] * self.na
+        u = list(map(_add, uff, ufb))
+        # operator torque (Jᵀ F)_active at the measured configuration
+        op = self._chain.joint_torque([ql[i] for i in self._act_l], fx, fy)
+        cmd = list(map(_sub, u, op)) if self._comp else list(u)
+        sat = False
+        if self._sat:
+            lim = self._eff_l
+            for k in range(self.na):
+                c, m = cmd[k], lim[k]
+                if c > m:
+                    cmd[k], sat = m, True
+                elif c < -m:
+                    cmd[k], sat = -m, True
+            if sat:
+                self.saturation_count += 1
+        self._tbuf[:] = cmd + u + uff + ufb + op
+        self._ebuf[:] = err + verr
+        out.t = t
+        out.saturated = sat
+        out.measurement_invalid = invalid
+        out.ik_singular = ik.singular
+        out.schedule_clamped = self._clamped
+        out.phase = o.phase
+        out.state = o.state
+        out.events = o.events
+        out.fault = o.fault
+        return out
