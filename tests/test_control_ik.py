@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from comanip.chains import planar_chain_urdf
-from comanip.control.ik import ArcIK, IKParams, PlanarIK2, RedundantIK, UnsupportedKinematics, make_ik
+from comanip.control.ik import ArcIK, IKParams, PlanarChain, PlanarIK2, RedundantIK, UnsupportedKinematics, make_ik
 from comanip.data import example_robot_data_urdf, penducobot_urdf
 from comanip.exceptions import ComanipWarning, InvalidParameter
 from comanip.robot import PlanarArm
@@ -116,6 +116,30 @@ def test_two_link_ik_near_and_beyond_singularities_is_finite_and_flagged():
     assert max(abs(s) for s in sol) < 1e3
 
 
+@pytest.mark.parametrize("make", [
+    lambda: PlanarArm.from_xml(planar_chain_urdf(3, link_lengths=[0.8, 0.6, 0.5])),
+    lambda: two_link((0.0, 0.0, 0.15)),
+    lambda: PlanarArm.from_urdf(penducobot_urdf()),
+    pendubot,
+], ids=["3-joint", "2-joint offset", "penducobot", "pendubot"])
+def test_planar_chain_kinematics_match_pinocchio(make):
+    arm = make()
+    chain = PlanarChain(arm)
+    act = list(arm.active_indices)
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        q = rng.uniform(-2, 2, arm.n)
+        v = rng.uniform(-1, 1, arm.n)
+        v[arm.passive_index] = 0.0
+        x, y, jx, jy, ax0, ay0 = chain.evaluate(q[act], v[act])
+        np.testing.assert_allclose([x, y], arm.handle_position(q), atol=1e-12)
+        np.testing.assert_allclose(np.array([jx, jy]), arm.handle_jacobian(q)[:, act], atol=1e-12)
+        np.testing.assert_allclose([ax0, ay0], arm.handle_acceleration(q, v, np.zeros(arm.n)), atol=1e-12)
+        f = rng.uniform(-5, 5, 2)
+        np.testing.assert_allclose(chain.joint_torque(q[act], *f), (arm.handle_jacobian(q).T @ f)[act],
+                                   atol=1e-12)
+
+
 def circle(t, c=(0.9, -0.6), rad=0.25, w=1.0):
     x = c[0] + rad * math.cos(w * t)
     y = c[1] + rad * math.sin(w * t)
@@ -145,9 +169,9 @@ def test_redundant_ik_tracks_a_circle_and_holds_the_posture():
         assert not ik.singular
     assert max(errs) < 1e-5  # m, second-order CLIK at 1 kHz with ω = 30 rad/s
     # the triple is consistent: the state advances with the returned acceleration
-    q1, v1 = ik.q.copy(), ik.v.copy()
-    np.testing.assert_allclose(q1, q + dt * v + 0.5 * dt * dt * a, atol=1e-15)
-    np.testing.assert_allclose(v1, v + dt * a, atol=1e-15)
+    q, v, a = np.asarray(q), np.asarray(v), np.asarray(a)
+    np.testing.assert_allclose(ik.q, q + dt * v + 0.5 * dt * dt * a, atol=1e-15)
+    np.testing.assert_allclose(ik.v, v + dt * a, atol=1e-15)
 
 
 def test_redundant_ik_null_space_posture_converges_without_moving_the_ip():
