@@ -104,7 +104,7 @@ def test_two_link_ik_keeps_its_branch_and_its_turns():
 def test_two_link_ik_near_and_beyond_singularities_is_finite_and_flagged():
     arm = two_link()
     ik = PlanarIK2(arm, [0.1, 0.3])
-    for target in [(1.5, 0.0), (3.0, 1.0), (0.0, 0.0), (0.3, 0.0), (1.4999, 0.001)]:
+    for target in [(1.5, 0.0), (3.0, 1.0), (0.0, 0.0), (0.3, 0.0), (1.49999, 0.001)]:
         sol = ik.solve(*target, 0.2, -0.3, 1.0, 2.0)
         assert np.all(np.isfinite(sol)), target
         assert ik.singular, target

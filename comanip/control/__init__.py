@@ -6,8 +6,17 @@ Pipeline of one control cycle (:class:`Controller`): OTG → IK → inverse-dyna
 
 from __future__ import annotations
 
+from comanip.control.controller import Controller, ControllerOutput, ControllerParams
 from comanip.control.feedforward import Feedforward
-from comanip.control.ik import ArcIK, IKParams, PlanarIK2, RedundantIK, UnsupportedKinematics, make_ik
+from comanip.control.ik import (
+    ArcIK,
+    IKParams,
+    PlanarChain,
+    PlanarIK2,
+    RedundantIK,
+    UnsupportedKinematics,
+    make_ik,
+)
 from comanip.control.linearize import (
     Controllability,
     Linearization,
@@ -22,12 +31,16 @@ from comanip.control.schedule import GainSchedule, ScheduleSpec
 __all__ = [
     "ArcIK",
     "Controllability",
+    "Controller",
+    "ControllerOutput",
+    "ControllerParams",
     "Feedforward",
     "GainSchedule",
     "IKParams",
     "LQRDesignError",
     "LQRResult",
     "Linearization",
+    "PlanarChain",
     "PlanarIK2",
     "RedundantIK",
     "ScheduleSpec",

@@ -50,6 +50,12 @@ _INV_TWO_PI = 1.0 / _TWO_PI
 _isfinite = math.isfinite
 _sub = operator.sub
 _add = operator.add
+_PI = math.pi
+
+
+def _wrap(x: float) -> float:
+    """``x`` wrapped to (−π, π] (NaN and ±inf are returned as they are: the caller flags them)."""
+    return x - _TWO_PI * round(x * _INV_TWO_PI) if _isfinite(x) else x
 
 
 def _is_weight(value: object) -> bool:
@@ -143,7 +149,8 @@ class ControllerOutput:
         otg: the trajectory generator's own output object (arc length ``s`` or position ``x, y`` of the IP…).
         ik_singular: the IK is near a singularity (damped least squares active) or the target is out of reach.
         schedule_clamped: the active reference is outside the gain schedule's grid (gains clamped to it).
-        measurement_invalid: the measured state was not finite: the feedback was dropped (``τ`` = feedforward).
+        measurement_invalid: the measured state or force was not finite: the feedback and the compensation were
+            dropped (``τ`` = ``U_d``; a non-finite force also makes the trajectory generator fault and stop).
     """
 
     __slots__ = (
@@ -367,7 +374,8 @@ class Controller:
         return self._q0.copy()
 
     # ------------------------------------------------------------------ cycle
-    def update(self, t: float, q: np.ndarray, v: np.ndarray, force: np.ndarray | None = None) -> ControllerOutput:
+    def update(self, t: float, q: np.ndarray, v: np.ndarray, force: np.ndarray | None = None,
+               fresh: bool = True) -> ControllerOutput:
         """One control cycle.
 
         Args:
@@ -376,15 +384,18 @@ class Controller:
             v: measured joint velocities [rad/s] (n,).
             force: measured operator force at the handle [N], in-plane components (2,) in the plane's basis
                 ``(e1, e2)``, or ``None`` for no force.
+            fresh: the force is a new sample; ``False`` tells the trajectory generator to hold the last one
+                (and to fault once samples are stale); the operator torque is still compensated with ``force``.
 
         Returns:
             The preallocated :class:`ControllerOutput` (overwritten by the next call).
         """
         if self._one:
-            return self._update1(t, q, v, force)
-        return self._update_n(t, q, v, force)
+            return self._update1(t, q, v, force, fresh)
+        return self._update_n(t, q, v, force, fresh)
 
-    def _update1(self, t: float, q: np.ndarray, v: np.ndarray, force: np.ndarray | None) -> ControllerOutput:
+    def _update1(self, t: float, q: np.ndarray, v: np.ndarray, force: np.ndarray | None,
+                 fresh: bool) -> ControllerOutput:
         ia, ip = self._ia, self._ip
         th, ph, thd, phd = float(q[ia]), float(q[ip]), float(v[ia]), float(v[ip])
         if force is None:
@@ -396,7 +407,7 @@ class Controller:
         psi = sign * th
         c, s = math.cos(psi), math.sin(psi)
         f = sign * (fx * -(s * dx + c * dy) + fy * (c * dx - s * dy)) / r
-        o = self.otg.update(t, f)  # type: ignore[call-arg]
+        o = self.otg.update(t, f, fresh)  # type: ignore[call-arg]
         ik = self.ik
         thr = ik.theta0 + o.s / r  # type: ignore[union-attr]
         thdr, thddr = o.v / r, o.a / r
@@ -410,17 +421,19 @@ class Controller:
             self._clamped = self.schedule.clamped
         k0, k1, k2, k3 = self._k1
         e0 = th - thr
-        e0 -= _TWO_PI * round(e0 * _INV_TWO_PI)
+        if not -_PI < e0 < _PI:
+            e0 = _wrap(e0)
         e1 = ph - phr
-        e1 -= _TWO_PI * round(e1 * _INV_TWO_PI)
+        if not -_PI < e1 < _PI:
+            e1 = _wrap(e1)
         e2, e3 = thd - thdr, phd - phdr
         ufb = k0 * e0 + k1 * e1 + k2 * e2 + k3 * e3
         out = self._out
-        invalid = not _isfinite(ufb)
-        if invalid:
-            ufb = 0.0
-        u = ud + ufb
         op = r * f  # (Jᵀ F)_θ = ⟨F, ∂x/∂θ⟩
+        invalid = not (_isfinite(ufb) and _isfinite(op))
+        if invalid:  # a measurement is not finite: feedforward only (the OTG faults on a non-finite force)
+            ufb = op = 0.0
+        u = ud + ufb
         cmd = u - op if self._comp else u
         sat = False
         if self._sat:
@@ -448,12 +461,13 @@ class Controller:
         out.fault = o.fault
         return out
 
-    def _update_n(self, t: float, q: np.ndarray, v: np.ndarray, force: np.ndarray | None) -> ControllerOutput:
+    def _update_n(self, t: float, q: np.ndarray, v: np.ndarray, force: np.ndarray | None,
+                  fresh: bool) -> ControllerOutput:
         if force is None:
             fx = fy = 0.0
         else:
             fx, fy = float(force[0]), float(force[1])
-        o = self.otg.update(t, fx, fy)  # type: ignore[call-arg]
+        o = self.otg.update(t, fx, fy, fresh)  # type: ignore[call-arg]
         ik = self.ik
         if self._ik2:
             q1, q2, v1, v2, a1, a2 = ik.solve(o.x, o.y, o.vx, o.vy, o.ax, o.ay)  # type: ignore[misc]
@@ -478,8 +492,8 @@ class Controller:
         ql = q.tolist() if isinstance(q, np.ndarray) else [float(x) for x in q]
         vl = v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]
         ref = ff.ref_list  # (q_ref, v_ref) at this sample, model order
-        pi, tp, itp = math.pi, _TWO_PI, _INV_TWO_PI
-        err = [d if -pi < d < pi else d - tp * round(d * itp) for d in map(_sub, ql, ref)]
+        pi = _PI
+        err = [d if -pi < d < pi else _wrap(d) for d in map(_sub, ql, ref)]
         verr = list(map(_sub, vl, ref[self.n :]))
         if self._order_identity:
             e = err + verr
@@ -487,13 +501,14 @@ class Controller:
             order = self._order_l
             e = [err[i] for i in order] + [verr[i] for i in order]
         ufb = np.dot(K, e).tolist()
-        chk = sum(ufb)
-        invalid = chk - chk != 0.0  # NaN or inf somewhere
-        if invalid:
-            ufb = [0.0] * self.na
-        u = list(map(_add, uff, ufb))
         # operator torque (Jᵀ F)_active at the measured configuration
         op = self._chain.joint_torque([ql[i] for i in self._act_l], fx, fy)
+        chk = sum(ufb) + sum(op)
+        invalid = chk - chk != 0.0  # NaN or inf somewhere
+        if invalid:  # a measurement is not finite: feedforward only (the OTG faults on a non-finite force)
+            ufb = [0.0] * self.na
+            op = [0.0] * self.na
+        u = list(map(_add, uff, ufb))
         cmd = list(map(_sub, u, op)) if self._comp else list(u)
         sat = False
         if self._sat:

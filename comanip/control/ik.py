@@ -66,7 +66,7 @@ class IKParams:
             command instead of winding up.
     """
 
-    threshold: float = 0.05
+    threshold: float = 0.02
     damping: float = 0.05
     task_frequency: float = 30.0
     posture_gain: float = 4.0

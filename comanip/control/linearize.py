@@ -225,11 +225,17 @@ def _equilibrium(arm: PlanarArm, q_active: Sequence[float] | float, q_passive: f
     return q, bool(dg[p, p] > 0.0)
 
 
-def linear_matrices(arm: PlanarArm, q0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(A, B, u0)`` in control order at the equilibrium ``q0`` (model order, q̇ = 0), no checks."""
+def linear_matrices(arm: PlanarArm, q0: np.ndarray, *, model_order: bool = False
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(A, B, u0)`` at the equilibrium ``q0`` (model order, q̇ = 0), no checks.
+
+    The state is in control order ``(q_active…, q_passive, q̇_active…, q̇_passive)``, or with
+    ``model_order=True`` in the model's joint order ``(q, q̇)``; ``B``'s columns are the active joints in model
+    order either way.
+    """
     model, data = arm.model, arm.data
     n = arm.n
-    order = control_order(arm)
+    order = np.arange(n) if model_order else control_order(arm)
     tau0 = np.asarray(pin.computeGeneralizedGravity(model, data, q0), dtype=float).copy()
     ddq_dq, ddq_dv, minv = pin.computeABADerivatives(model, data, q0, np.zeros(n), tau0)
     # views into data: index (copies) before any other Pinocchio call
