@@ -27,6 +27,15 @@ at t (new transient from the current speed and acceleration); (6) evaluate at t.
 Faults (NaN or infinite force, ``|F| > force_max``, stale input) are latched: ``out.fault``
 holds the first reason, the force is ignored, the generator falls to STOP smoothly (within
 ε_f) and stays there until :meth:`reset`. The output never holds NaN.
+
+Position: 1-D, exact integration of the analytic speed (no Euler step); 2-D, exact path length
+and exact position while the direction is constant, fourth-order Hermite rule on cycles where
+it turns. The acceleration is analytic in both (no numerical differentiation).
+
+Implementation: the rare work (crossings, ends of segments, planning, events) is in ``_slow``
+and friends; the per-cycle path is inlined plain-float code. OTG2D also arms a "fast" mode
+after a cycle of straight motion with the request on, which the next cycles keep while the
+force stays collinear (any event, turn, fault or segment end falls back to the general path).
 """
 
 from __future__ import annotations
@@ -73,7 +82,7 @@ class OTGOutput:
     """Output of :meth:`OTG1D.update`; the same object is updated in place every cycle.
 
     Attributes:
-        t: Time of the cycle [s].
+        t: Time of the cycle [s] (−inf before the first update).
         s: Reference arc length of the IP along its circle [m].
         v: Signed velocity ds/dt [m/s] (sign = sense of motion).
         a: Signed acceleration d²s/dt² [m/s²] (analytic).
@@ -129,7 +138,6 @@ class _Generator(_ProfileCore):
         "_req",
         "_stale",
         "_tfresh",
-        "_tprev",
     )
 
     def _setup(self, params: OTGParams) -> None:
@@ -147,8 +155,8 @@ class _Generator(_ProfileCore):
         self._req = 0
         self._fault = Fault.NONE
         self._live = True
-        self._tprev = -_INF
         self._tfresh = None
+        self._out.t = -_INF  # the time of the last update: none yet
 
     @property
     def params(self) -> OTGParams:
@@ -162,7 +170,7 @@ class _Generator(_ProfileCore):
 
     def _bad_time(self, t: float) -> None:
         raise InvalidParameter(
-            "t", t, f"must be finite and ≥ the previous update's t = {self._tprev!r} (call reset() to restart)"
+            "t", t, f"must be finite and ≥ the previous update's t = {self._out.t!r} (call reset() to restart)"
         )
 
     def _is_stale(self, t: float) -> bool:
@@ -175,6 +183,11 @@ class _Generator(_ProfileCore):
         self._fault = fault
         self._live = False
         self._out.fault = fault
+        self._close()
+
+    def _close(self) -> None:
+        """After a fault no sample passes the per-cycle range test (reset() reopens it)."""
+        raise NotImplementedError
 
 
 class OTG1D(_Generator):
@@ -203,8 +216,6 @@ class OTG1D(_Generator):
         self._offp = th.off_pos
         self._onn = th.on_neg
         self._offn = th.off_neg
-        self._fmax = params.force_max
-        self._fmin = -params.force_max
         self._out = OTGOutput()
         self.reset(s0)
 
@@ -225,7 +236,8 @@ class OTG1D(_Generator):
             raise InvalidParameter("s0", s0, "must be a finite arc length [m]")
         self._clear(s)
         self._fin = 0.0
-        out.t = 0.0
+        self._fmax = self._params.force_max
+        self._fmin = -self._params.force_max
         out.s = s
         out.v = out.a = out.speed = out.force = 0.0
         out.phase = _STOP
@@ -237,10 +249,9 @@ class OTG1D(_Generator):
     def update(self, t: float, f: float, fresh: bool = True) -> OTGOutput:
         """One control cycle at time t [s] with the force sample f [N] (ignored if not ``fresh``)."""
         out = self._out
-        if not self._tprev <= t <= 1.7976931348623157e308:  # also refuses inf and NaN
+        if not out.t <= t <= 1.7976931348623157e308:  # time goes forward; refuses inf and NaN
             self._bad_time(t)
-        self._tprev = t
-        if fresh and self._live and self._fmin <= f <= self._fmax:
+        if fresh and self._fmin <= f <= self._fmax:  # False for NaN, ±inf, out of range, and after a fault
             self._tfresh = t
             if self._filt:  # first-order filter; its state is out.force
                 self._fin = f
@@ -296,6 +307,10 @@ class OTG1D(_Generator):
         return out
 
     # ---------------------------------------------------------------- rare paths ------------ #
+    def _close(self) -> None:
+        self._fmax = -1.0
+        self._fmin = 1.0
+
     def _irregular(self, t: float, f: float, fresh: bool) -> None:
         """Cycles without a valid fresh sample, and every cycle after a fault."""
         if not self._live:
@@ -403,7 +418,7 @@ class OTGOutput2D:
     """Output of :meth:`OTG2D.update`; the same object is updated in place every cycle.
 
     Attributes:
-        t: Time of the cycle [s].
+        t: Time of the cycle [s] (−inf before the first update).
         x, y: Reference position of the IP in the motion plane [m].
         vx, vy: Reference velocity V_p·(cos ψ, sin ψ) [m/s].
         ax, ay: Reference acceleration (analytic: dV_p/dt along ψ plus V_p·ψ̇ across) [m/s²].
@@ -503,15 +518,18 @@ class OTG2D(_Generator):
 
     __slots__ = (
         "_c",
-        "_ck",
+        "_ckp",
         "_cosrev",
         "_d",
         "_d0",
+        "_dir2",
         "_dt",
+        "_fast",
         "_finx",
         "_finy",
         "_fmax2",
         "_kx",
+        "_lin",
         "_offp2",
         "_om",
         "_omax",
@@ -531,7 +549,8 @@ class OTG2D(_Generator):
         th = params.thresholds
         self._onp2 = th.on_pos * th.on_pos
         self._offp2 = th.off_pos * th.off_pos  # type: ignore[operator]
-        self._fmax2 = params.force_max * params.force_max
+        # |F|² from which the force's direction is used: off_pos², and never a zero force
+        self._dir2 = self._offp2 if self._offp2 > 0.0 else 5e-324
         self._dt = params.dt
         self._omax = params.turn_rate_max
         self._r = params.turn_accel_max
@@ -557,6 +576,7 @@ class OTG2D(_Generator):
                 raise InvalidParameter(name, val, "must be finite")
         psi = math.remainder(psi, _TWO_PI)
         self._clear(0.0)
+        self._fmax2 = self._params.force_max**2
         self._finx = self._finy = 0.0
         self._pend = None
         self._psi = self._tgt = psi
@@ -564,10 +584,11 @@ class OTG2D(_Generator):
         self._c = _cos(psi)
         self._sn = _sin(psi)
         self._turned = False
+        self._fast = 0
+        self._lin = (x, y, 0.0, 0.0, 0.0, 0.0)
         self._xb = x  # position = (xb, yb) + s·(cos ψ, sin ψ) while ψ is constant
         self._yb = y
         self._set_sign()
-        out.t = 0.0
         out.x = x
         out.y = y
         out.vx = out.vy = out.ax = out.ay = 0.0
@@ -583,11 +604,10 @@ class OTG2D(_Generator):
     def update(self, t: float, fx: float, fy: float, fresh: bool = True) -> OTGOutput2D:
         """One control cycle at time t [s] with the force sample (fx, fy) [N] (ignored if not ``fresh``)."""
         out = self._out
-        if not self._tprev <= t <= 1.7976931348623157e308:  # also refuses inf and NaN
+        if not out.t <= t <= 1.7976931348623157e308:  # time goes forward; refuses inf and NaN
             self._bad_time(t)
-        self._tprev = t
         m2 = fx * fx + fy * fy
-        if fresh and self._live and m2 <= self._fmax2:  # False for NaN and inf
+        if fresh and m2 <= self._fmax2:  # False for NaN, inf, out of range, and after a fault
             self._tfresh = t
             if self._filt:  # first-order filter; its state is (out.fx, out.fy)
                 self._finx = fx
@@ -598,6 +618,46 @@ class OTG2D(_Generator):
                 m2 = fx * fx + fy * fy
             out.fx = fx
             out.fy = fy
+            fast = self._fast
+            if fast and m2 >= self._offp2:
+                # straight motion with the request on, armed by the previous cycle (any slow path,
+                # turn or stop disarms it): the request stays on; check the direction only
+                c = self._c
+                sn = self._sn
+                cr = c * fy - sn * fx
+                if -1e-12 <= cr <= 1e-12 and ((fx if self._kx else fy) > 0.0) is self._ckp:
+                    if fast == 1:  # CRUISE: a REST segment has no end
+                        if out.events:
+                            out.events = _NOEVENTS
+                        x0, y0, s0, vx, vy, v = self._lin
+                        out.x = x0 + vx * t
+                        out.y = y0 + vy * t
+                        out.s = s0 + v * t
+                        out.t = t
+                        return out
+                    z0, w0, t0, t1, sa, s2, s3, cs, qa, qb, qc, ka, xb, yb = self._lin
+                    if t < t1:  # a _LIN segment (RISE, or a FALL with the request on)
+                        if out.events:
+                            out.events = _NOEVENTS
+                        z = z0 + w0 * (t - t0)
+                        z = 0.0 if z < 0.0 else (1.0 if z > 1.0 else z)
+                        zz = z * z
+                        zy = z - zz
+                        s = sa + zz * zz * (s2 + z * (s3 + cs * z))
+                        speed = zz * z * (qa + z * (qb + qc * z))
+                        rate = ka * zy * zy
+                        out.x = xb + s * c
+                        out.y = yb + s * sn
+                        out.s = s
+                        out.vx = speed * c
+                        out.vy = speed * sn
+                        out.ax = rate * c
+                        out.ay = rate * sn
+                        out.speed = speed
+                        out.speed_rate = rate
+                        out.t = t
+                        return out
+                self._fast = 0  # the force turned or the segment ended: general path
             if (m2 < self._offp2) if self._req else (m2 >= self._onp2):
                 self._slow(t, Fault.NONE)
             elif t >= self._t1:
@@ -613,35 +673,40 @@ class OTG2D(_Generator):
         sn = self._sn
         if self._phase is _STOP:
             # zero speed: the direction is free; align it with the force if it is meaningful
-            if m2 >= self._offp2 and m2 > 0.0:
+            if m2 >= self._dir2:
                 cr = c * fy - sn * fx
-                if cr > 1e-12 or cr < -1e-12 or (fx if self._kx else fy) * self._ck <= 0.0:
+                if cr > 1e-12 or cr < -1e-12 or ((fx if self._kx else fy) > 0.0) is not self._ckp:
                     self._tgt = _atan2(fy, fx)
                     self._snap()
         else:
             om = self._om
-            turn = False
-            if m2 >= self._offp2 and m2 > 0.0:  # the force gives the direction
+            if m2 >= self._dir2:  # the force gives the direction
                 cr = c * fy - sn * fx
-                if om or cr > 1e-12 or cr < -1e-12 or (fx if self._kx else fy) * self._ck <= 0.0:
+                if om or cr > 1e-12 or cr < -1e-12 or ((fx if self._kx else fy) > 0.0) is not self._ckp:
                     self._tgt = _atan2(fy, fx)
                     turn = True
                     if self._phase is not _FALL and c * fx + sn * fy < self._cosrev * _sqrt(m2):
                         self._reverse(t)
-                else:  # collinear: less than 1e-12 N across ψ
+                else:  # collinear, same sense: less than 1e-12 N across ψ
+                    turn = False
                     self._tgt = self._psi
-            elif om != 0.0 or self._psi != self._tgt:
-                turn = True
+            else:
+                turn = om != 0.0 or self._psi != self._tgt
             # speed profile at t (same arithmetic as _ProfileCore._core_eval)
             seg = self._seg
             u = t - self._t0
             if not (seg or turn or self._turned):
-                # straight CRUISE: only the position moves (velocity written at the segment's start)
-                s = self._s0 + self._cs * u
+                # straight CRUISE: only the position moves (velocity written at the segment's start);
+                # arm the fast path with position = (x0, y0, s0) + t·(vx, vy, v)
+                v = self._cs
+                s = self._s0 + v * u
                 out.x = self._xb + s * c
                 out.y = self._yb + s * sn
                 out.s = s
                 out.t = t
+                s0 = self._s0 - v * self._t0
+                self._lin = (self._xb + s0 * c, self._yb + s0 * sn, s0, v * c, v * sn, v)
+                self._fast = 1
                 if self._pend is not None:
                     self._publish()
                 return out
@@ -684,6 +749,8 @@ class OTG2D(_Generator):
                 self._xb = x - s * c
                 self._yb = y - s * sn
                 self._turned = False
+                out.heading = self._psi
+                out.turn_rate = om
             else:
                 out.x = self._xb + s * c
                 out.y = self._yb + s * sn
@@ -694,16 +761,35 @@ class OTG2D(_Generator):
             out.ay = ay
             out.speed = speed
             out.speed_rate = rate
-            out.heading = self._psi
-            out.turn_rate = om
             if turn:
                 self._turn()
+            elif seg == 1 and self._req:  # straight transient with the request on: arm the fast path
+                self._lin = (
+                    self._z0,
+                    self._w0,
+                    self._t0,
+                    self._t1,
+                    self._sA,
+                    self._s2,
+                    self._s3,
+                    self._cs,
+                    self._qa,
+                    self._qb,
+                    self._qc,
+                    self._ka,
+                    self._xb,
+                    self._yb,
+                )
+                self._fast = 2
         out.t = t
         if self._pend is not None:
             self._publish()
         return out
 
     # ---------------------------------------------------------------- rare paths ------------ #
+    def _close(self) -> None:
+        self._fmax2 = -1.0
+
     def _irregular(self, t: float, fx: float, fy: float, fresh: bool) -> None:
         if not self._live:
             self._slow(t, Fault.NONE)
@@ -726,6 +812,7 @@ class OTG2D(_Generator):
         x = self._xb + s * self._c
         y = self._yb + s * self._sn
         self._turned = False
+        self._fast = 0
         self._psi = tgt
         self._om = 0.0
         c = self._c = _cos(tgt)
@@ -777,6 +864,7 @@ class OTG2D(_Generator):
             psi = self._tgt
             om = 0.0
         self._turned = True
+        self._fast = 0
         self._psi = psi
         self._om = om
         c = self._c = _cos(psi)
@@ -793,9 +881,10 @@ class OTG2D(_Generator):
         c = self._c
         sn = self._sn
         self._kx = abs(c) >= abs(sn)
-        self._ck = c if self._kx else sn
+        self._ckp = (c if self._kx else sn) > 0.0
 
     def _slow(self, t: float, nfault: Fault) -> None:
+        self._fast = 0
         out = self._out
         fx = out.fx
         fy = out.fy
@@ -875,6 +964,7 @@ class OTG2D(_Generator):
                 evs.append(self._raw(t, EventKind.PHASE, ph))
 
     def _reverse(self, t: float) -> None:
+        self._fast = 0
         evs = self._pend if self._pend is not None else []
         ph = self._phase
         evs.append(self._raw(t, EventKind.REVERSAL, ph))
