@@ -1,0 +1,179 @@
+"""Cost of one OTG cycle, 1-D and 2-D, against Ruckig's velocity interface doing the same job.
+
+    python benchmarks/otg_cycle.py [--json PATH] [--repeat N] [--seconds S]
+
+The job is the paper's Figure 7: a sine force (10 N, 10 s) at 1 kHz with the paper's thresholds
+and the default hysteresis; V_0 = 0.2 m/s, ε_r = 0.6 s, ε_f = 0.3 s. For 2-D the same sine acts
+along a fixed direction of the plane (each half-period moves the other way, through a stop).
+
+Ruckig (``Ruckig(dofs, dt)``, ``ControlInterface.Velocity``) gets the same target velocity, switched
+at the same cycles as the OTG's motion state (V_0 along the force in MOTION, 0 in IMMOBILITY), with
+max_acceleration = the OTG's bound 1.875·V_0/min(ε_r, ε_f) and max_jerk = the plain quintic's peak
+10/√3·V_0/min(ε_r, ε_f)². Both loops run over precomputed inputs, interleaved run by run; each time is
+the mean µs per cycle over the whole scenario, and the reported value the median over ``--repeat`` runs.
+An extra row (not in ``ratio``) turns the force at 0.5 rad/s, so Ruckig's target changes every cycle.
+
+Target: ``ratio`` = OTG / Ruckig ≤ 1.5 (both 1-D and 2-D: the larger is reported); stretch < 1.
+Ruckig is optional: ``pip install 'comanip[bench]'``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import platform
+import statistics
+import sys
+import time
+
+from comanip.otg import OTG1D, OTG2D, MotionState, OTGParams
+
+TARGET_RATIO = 1.5
+AMPLITUDE, PERIOD, DIRECTION = 10.0, 10.0, math.radians(30.0)
+
+
+def _ruckig():
+    try:
+        import ruckig
+    except ImportError:
+        print("this benchmark compares with Ruckig: pip install 'comanip[bench]'", file=sys.stderr)
+        raise SystemExit(2) from None
+    return ruckig
+
+
+def scenario(case: str, params: OTGParams, seconds: float):
+    """Inputs of every cycle and the target velocity Ruckig gets (None: unchanged this cycle)."""
+    dt = params.dt
+    n = round(seconds / dt)
+    ts = [k * dt for k in range(n)]
+    mag = [AMPLITUDE * math.sin(2 * math.pi * t / PERIOD) for t in ts]
+    if case == "1d":
+        gen = OTG1D(params)
+        inputs = [(t, f) for t, f in zip(ts, mag, strict=True)]
+        outs = [gen.update(t, f).copy() for t, f in inputs]
+        target = [[o.sense * params.v0] if o.state is MotionState.MOTION else [0.0] for o in outs]
+    else:
+        rate = 0.5 if case == "2d_rotating" else 0.0
+        ang = [DIRECTION + rate * t for t in ts]
+        inputs = [(t, m * math.cos(a), m * math.sin(a)) for t, m, a in zip(ts, mag, ang, strict=True)]
+        gen = OTG2D(params)
+        outs = [gen.update(*x).copy() for x in inputs]
+        target = [
+            [params.v0 * math.cos(o.heading), params.v0 * math.sin(o.heading)]
+            if o.state is MotionState.MOTION
+            else [0.0, 0.0]
+            for o in outs
+        ]
+    events = sum(len(o.events) for o in outs)
+    schedule = [target[0]] + [b if b != a else None for a, b in itertools.pairwise(target)]
+    return inputs, schedule, events
+
+
+def time_ours(case: str, params: OTGParams, inputs) -> float:
+    if case == "1d":
+        upd = OTG1D(params).update
+        t0 = time.perf_counter()
+        for t, f in inputs:
+            upd(t, f)
+    else:
+        upd = OTG2D(params).update
+        t0 = time.perf_counter()
+        for t, fx, fy in inputs:
+            upd(t, fx, fy)
+    return (time.perf_counter() - t0) / len(inputs) * 1e6
+
+
+def time_ruckig(ruckig, dofs: int, params: OTGParams, schedule) -> float:
+    b = params.bounds
+    w = 1.0 / min(params.eps_r, params.eps_f)
+    otg = ruckig.Ruckig(dofs, params.dt)
+    inp = ruckig.InputParameter(dofs)
+    out = ruckig.OutputParameter(dofs)
+    inp.control_interface = ruckig.ControlInterface.Velocity
+    inp.current_position = [0.0] * dofs
+    inp.current_velocity = [0.0] * dofs
+    inp.current_acceleration = [0.0] * dofs
+    inp.target_velocity = [0.0] * dofs
+    inp.target_acceleration = [0.0] * dofs
+    inp.max_velocity = [params.v_max] * dofs  # ignored by the velocity interface
+    inp.max_acceleration = [b.accel] * dofs
+    inp.max_jerk = [10.0 / math.sqrt(3.0) * params.v0 * w * w] * dofs
+    upd = otg.update
+    pass_to_input = out.pass_to_input
+    t0 = time.perf_counter()
+    for target in schedule:
+        if target is not None:
+            inp.target_velocity = target
+        upd(inp, out)
+        pass_to_input(inp)
+    return (time.perf_counter() - t0) / len(schedule) * 1e6
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", metavar="PATH", help="also write the results as JSON")
+    ap.add_argument("--repeat", type=int, default=15, help="interleaved runs per case (default 15)")
+    ap.add_argument("--seconds", type=float, default=20.0, help="simulated time per run [s] (default 20)")
+    args = ap.parse_args(argv)
+    ruckig = _ruckig()
+    params = OTGParams()  # the paper's scenario; defaults documented in comanip.otg.params
+    results = []
+    for case, dofs in (("1d", 1), ("2d", 2), ("2d_rotating", 2)):
+        inputs, schedule, events = scenario(case, params, args.seconds)
+        ours, theirs = [], []
+        for _ in range(args.repeat):
+            ours.append(time_ours(case, params, inputs))
+            theirs.append(time_ruckig(ruckig, dofs, params, schedule))
+        mo, mr = statistics.median(ours), statistics.median(theirs)
+        results.append(
+            {
+                "case": case,
+                "dofs": dofs,
+                "cycles": len(inputs),
+                "events": events,
+                "target_changes": sum(s is not None for s in schedule),
+                "otg_median_us": mo,
+                "otg_min_us": min(ours),
+                "ruckig_median_us": mr,
+                "ruckig_min_us": min(theirs),
+                "ratio": mo / mr,
+            }
+        )
+    main_cases = [r for r in results if r["case"] in ("1d", "2d")]
+    ratio = max(r["ratio"] for r in main_cases)
+    print(f"{'case':<13}{'cycles':>8}{'events':>8}{'OTG µs':>9}{'Ruckig µs':>11}{'ratio':>8}")
+    for r in results:
+        extra = "" if r in main_cases else "   (extra: target changes every cycle)"
+        print(
+            f"{r['case']:<13}{r['cycles']:>8}{r['events']:>8}{r['otg_median_us']:>9.3f}"
+            f"{r['ruckig_median_us']:>11.3f}{r['ratio']:>8.2f}{extra}"
+        )
+    verdict = "meets the target" if ratio <= TARGET_RATIO else "over the target"
+    print(f"ratio (worst of 1d, 2d) = {ratio:.2f}, target ≤ {TARGET_RATIO:g}: {verdict}")
+    report = {
+        "benchmark": "otg_cycle",
+        "dt": params.dt,
+        "seconds": args.seconds,
+        "repeat": args.repeat,
+        "results": results,
+        "otg_us": {r["case"]: r["otg_median_us"] for r in results},
+        "ruckig_us": {r["case"]: r["ruckig_median_us"] for r in results},
+        "ratio": ratio,
+        "target_ratio": TARGET_RATIO,
+        "meets_target": ratio <= TARGET_RATIO,
+        "ruckig": getattr(ruckig, "__version__", "unknown"),
+        "python": sys.version.split()[0],
+        "machine": platform.machine(),
+        "processor": platform.processor(),
+    }
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(report, fh, indent=2, allow_nan=False)
+            fh.write("\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
