@@ -14,7 +14,8 @@ One call of :meth:`Controller.update` per control period ``dt``:
        U = U_d + K (x − x_d),   x = (q_active…, q_passive, q̇_active…, q̇_passive)
 
    (paper eq. 7; ``K = −K_lqr`` of python-control, ``A + B K`` Hurwitz; position errors wrapped to
-   ``(−π, π]``);
+   ``(−π, π]``); the gain is re-interpolated once the active reference has moved by more than
+   ``schedule_hold`` (1 %) of a grid cell since the last interpolation;
 5. with ``compensate_operator`` the motor supplies what the operator does not: the motor command is
    ``τ = U − (Jᵀ F)_active`` with ``J`` at the measured configuration (paper: ``τ = C_m + C_h``);
 6. ``τ`` is clipped to the URDF's effort limits (``saturated`` says when).

@@ -28,10 +28,12 @@ instead the **midpoint ZOH scheme**, second order, with *one* evaluation of the 
    ``q_p += dt q̇_p + dt²/2 q̈_p``, ``q̇_p += dt q̈_p``.
 
 Measured (``tests/test_control_feedforward.py``): the nonlinear penducobot, integrated by the simulator's
-RK4 plant with the command held over each 1 ms period, driven by ``U_d`` alone from the reference's initial
-state, follows a 10 s trajectory-generator reference to ~2e-7 rad (active) and ~6e-7 rad (passive); the
-sample-point (Euler) variant misses by 5e-5 / 4e-4 rad; a one-step RK4 prediction of the passive joint gets
-7e-8 rad but costs four more ``aba`` calls per period. The error is O(dt²): at 2 ms it is four times larger.
+RK4 plant (:class:`comanip.sim.plant.NonlinearPlant`, 4 substeps) with the command held over each 1 ms
+period, driven by ``U_d`` alone from the reference's initial state, follows a 10 s reference of the 1-D OTG
+(V_0 = 0.25 m/s, a ±8 N sine of period 4 s: every phase, the load swinging by 0.08 rad) to 2.6e-7 rad on
+the arm and 3.0e-7 rad on the load. The sample-point (Euler) variant misses by 2.7e-5 / 1.4e-4 rad; with a
+harder synthetic profile (0.5 m/s), a one-step RK4 prediction of the passive joint gets 7e-8 rad instead of
+6e-7 rad but costs four more ``aba`` calls per period. The error is O(dt²): four times larger at 2 ms.
 
 All per-cycle state is preallocated; the cycle works on plain floats (lists for several active joints),
 with two Pinocchio calls.
