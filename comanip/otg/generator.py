@@ -139,12 +139,21 @@ class _Generator(_ProfileCore):
         "_stale",
         "_tfresh",
     )
+    _alpha: float
+    _fault: Fault
+    _filt: bool
+    _live: bool
+    _out: OTGOutput | OTGOutput2D
+    _params: OTGParams
+    _req: int
+    _stale: float
+    _tfresh: float | None
 
     def _setup(self, params: OTGParams) -> None:
         if not isinstance(params, OTGParams):
             raise InvalidParameter("params", params, "must be an OTGParams(...) instance")
         self._params = params
-        self._core_init(params.v0, params.eps_r, params.eps_f, params.eps_switch)  # type: ignore[arg-type]
+        self._core_init(params.v0, params.eps_r, params.eps_f, params.eps_switch)
         self._stale = params.stale_timeout
         tau = params.filter_tau
         self._filt = tau > 0.0
@@ -208,6 +217,14 @@ class OTG1D(_Generator):
     """
 
     __slots__ = ("_fin", "_fmax", "_fmin", "_offn", "_offp", "_onn", "_onp")
+    _out: OTGOutput
+    _fin: float
+    _fmax: float
+    _fmin: float
+    _offn: float
+    _offp: float
+    _onn: float
+    _onp: float
 
     def __init__(self, params: OTGParams, s0: float = 0.0) -> None:
         self._setup(params)
@@ -543,18 +560,44 @@ class OTG2D(_Generator):
         "_xb",
         "_yb",
     )
+    _out: OTGOutput2D
+    _c: float
+    _ckp: bool
+    _cosrev: float
+    _d: float
+    _d0: float
+    _dir2: float
+    _dt: float
+    _fast: int
+    _finx: float
+    _finy: float
+    _fmax2: float
+    _kx: bool
+    _lin: tuple[float, ...]
+    _offp2: float
+    _om: float
+    _omax: float
+    _onp2: float
+    _pend: list[tuple] | None
+    _psi: float
+    _r: float
+    _sn: float
+    _tgt: float
+    _turned: bool
+    _xb: float
+    _yb: float
 
     def __init__(self, params: OTGParams, x0: float = 0.0, y0: float = 0.0, heading0: float = 0.0) -> None:
         self._setup(params)
         th = params.thresholds
         self._onp2 = th.on_pos * th.on_pos
-        self._offp2 = th.off_pos * th.off_pos  # type: ignore[operator]
+        self._offp2 = th.off_pos * th.off_pos
         # |F|² from which the force's direction is used: off_pos², and never a zero force
         self._dir2 = self._offp2 if self._offp2 > 0.0 else 5e-324
         self._dt = params.dt
         self._omax = params.turn_rate_max
         self._r = params.turn_accel_max
-        self._d = self._r * self._dt  # type: ignore[operator]
+        self._d = self._r * self._dt
         self._d0 = self._d * self._dt
         self._cosrev = math.cos(params.reverse_angle)
         self._out = OTGOutput2D()
@@ -980,7 +1023,7 @@ class OTG2D(_Generator):
         sn = self._sn
         om = self._om
         built = []
-        for te, kind, phase, prev, speed, rate, s, fault in evs:  # type: ignore[union-attr]
+        for te, kind, phase, prev, speed, rate, s, fault in evs or ():
             back = out.s - s  # from the cycle's final position along ψ (exact at te = t)
             cross = speed * om
             built.append(

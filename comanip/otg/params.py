@@ -56,8 +56,8 @@ class Thresholds:
     on_pos: float = 4.475
     on_neg: float = -4.45
     hysteresis: float = 1.0
-    off_pos: float | None = None
-    off_neg: float | None = None
+    off_pos: float = None  # type: ignore[assignment]  # None: on_pos − hysteresis, resolved at init
+    off_neg: float = None  # type: ignore[assignment]  # None: on_neg + hysteresis
 
     def __post_init__(self) -> None:
         on_pos = _finite("on_pos", self.on_pos)
@@ -139,13 +139,13 @@ class OTGParams:
     dt: float = 1e-3
     thresholds: Thresholds = field(default_factory=Thresholds)
     filter_tau: float = 0.0
-    stale_timeout: float | None = None
+    stale_timeout: float = None  # type: ignore[assignment]  # None: max(0.05 s, 5·dt)
     force_max: float = 150.0
     v_max: float = ISO_HAND_GUIDING_SPEED
     turn_rate_max: float = math.pi
-    turn_accel_max: float | None = None
+    turn_accel_max: float = None  # type: ignore[assignment]  # None: 4·turn_rate_max
     reverse_angle: float = math.pi / 2
-    eps_switch: float | None = None
+    eps_switch: float = None  # type: ignore[assignment]  # None: min(eps_r, eps_f)/2
 
     def __post_init__(self) -> None:
         self.validate()
@@ -238,11 +238,4 @@ class OTGParams:
     @property
     def bounds(self) -> ProfileBounds:
         """The guaranteed bounds of the generated reference, see :func:`profile_bounds`."""
-        return profile_bounds(
-            self.v0,
-            self.eps_r,
-            self.eps_f,
-            self.eps_switch,  # type: ignore[arg-type]
-            self.turn_rate_max,
-            self.turn_accel_max,  # type: ignore[arg-type]
-        )
+        return profile_bounds(self.v0, self.eps_r, self.eps_f, self.eps_switch, self.turn_rate_max, self.turn_accel_max)

@@ -213,6 +213,34 @@ class _ProfileCore:
         "_wt",
         "_z0",
     )
+    _V0: float
+    _cs: float
+    _epsf: float
+    _epsr: float
+    _hk: float
+    _ka: float
+    _phase: Phase
+    _q30: float
+    _qa: float
+    _qb: float
+    _qc: float
+    _rterm: bool
+    _s0: float
+    _s2: float
+    _s3: float
+    _sA: float
+    _seg: int
+    _sg: int
+    _sp: tuple[float, ...]
+    _t0: float
+    _t1: float
+    _tsw: float
+    _up: bool
+    _w0: float
+    _wf: float
+    _wr: float
+    _wt: float
+    _z0: float
 
     def _core_init(self, v0: float, eps_r: float, eps_f: float, eps_switch: float) -> None:
         self._V0 = v0
