@@ -15,11 +15,12 @@ import warnings
 
 import numpy as np
 
-from comanip.data import penducobot_urdf
+from comanip.data import penducobot_urdf, shipped_urdfs
 from comanip.exceptions import ComanipWarning, InvalidParameter
 from comanip.robot import PlanarArm
+from comanip.scenario import Scenario
 
-__all__ = ["add_robot_arguments", "arm_from_args", "parse_angles", "register"]
+__all__ = ["add_robot_arguments", "arm_from_args", "load_arm", "parse_angles", "register"]
 
 _ANGLE = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(deg|rad)?\s*$")
 
@@ -70,6 +71,22 @@ def arm_from_args(args: argparse.Namespace) -> PlanarArm:
     return arm
 
 
+def load_arm(scenario: Scenario, *, urdf: str | None = None, xml: str | None = None,
+             source: str | None = None) -> PlanarArm:
+    """The arm a scenario's ``[robot]`` names (or ``urdf``/``xml`` with the same passive/handle/lock options).
+
+    ``urdf`` is a shipped robot's name (``penducobot``) or a path, relative to the scenario's folder.
+    """
+    r = scenario.robot
+    kwargs = dict(passive=r.passive, handle=r.handle, handle_offset=r.handle_offset, lock=list(r.lock))
+    if xml is not None:
+        return PlanarArm.from_xml(xml, source=source or "<xml>", **kwargs)
+    name = urdf or r.urdf
+    shipped = shipped_urdfs()
+    path = shipped[name] if name in shipped else scenario.resolve(name)
+    return PlanarArm.from_urdf(path, **kwargs)
+
+
 def _check(args: argparse.Namespace) -> int:
     arm = arm_from_args(args)
     lo = np.where(np.isfinite(arm.lower_limit), arm.lower_limit, -np.pi)
@@ -109,6 +126,38 @@ def path_of(args: argparse.Namespace) -> str:
     return str(args.urdf or penducobot_urdf())
 
 
+def _simulate(args: argparse.Namespace) -> int:
+    from comanip.scenario import load_scenario, paper_scenario_path
+    from comanip.sim.simulate import simulate
+
+    scenario = load_scenario(args.scenario or paper_scenario_path())
+    if args.out is None and scenario.output.mcap:
+        args.out = scenario.output.mcap
+    result = simulate(scenario, out=args.out, duration=args.duration, progress=None if not args.quiet else False)
+    rtf = result.real_time_factor
+    print(f"{scenario.name}: {result.status}, {result.recording.count * scenario.run.dt:g} s simulated in "
+          f"{result.wall_time:.2f} s ({rtf:.1f}× real time)")
+    if result.error:
+        print(f"  {result.error}", file=sys.stderr)
+    if result.metrics is not None:
+        print(result.metrics.table())
+    if result.log_path is not None:
+        print(f"log: {result.log_path}")
+    json_path = args.json or scenario.output.json
+    if json_path:
+        payload = {
+            "scenario": scenario.name,
+            "status": result.status,
+            "error": result.error,
+            "real_time_factor": rtf,
+            "wall_time_s": result.wall_time,
+            "metrics": result.metrics.to_dict() if result.metrics else None,
+        }
+        with open(json_path, "w") as f:
+            json.dump(payload, f, indent=2, allow_nan=False)
+    return {"completed": 0, "interrupted": 130}.get(result.status, 1)
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "check",
@@ -119,3 +168,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_robot_arguments(p)
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=_check)
+
+    p = sub.add_parser(
+        "simulate",
+        help="run a co-manipulation scenario (default: the paper's)",
+        description="Simulate a co-manipulation run: operator, force sensor, controller (OTG, IK, "
+        "feedforward, LQR) and plant. With no scenario, runs the paper's section 4.5 scenario on the "
+        "penducobot.",
+    )
+    p.add_argument("scenario", metavar="SCENARIO", nargs="?", help="a scenario TOML file")
+    p.add_argument("--out", metavar="FILE.mcap", help="write the run's log (MCAP, for Foxglove/Lichtblick)")
+    p.add_argument("--duration", metavar="S", type=float, help="simulated time [s] (overrides run.duration)")
+    p.add_argument("--json", metavar="METRICS.json", help="write the metrics as JSON")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_simulate)

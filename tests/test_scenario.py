@@ -74,9 +74,9 @@ def test_with_values_overrides_and_validates():
     s = load_scenario(paper_scenario_path())
     s2 = s.with_values({"run.duration": 5.0, "controller.Q": [1e4, 1e-6, 1e-3, 1e-3]})
     assert s2.run.duration == 5.0 and s2.controller.Q[0] == 1e4 and s2.controller.eps_r == 0.6
-    with pytest.raises(ScenarioError, match="run.duration"):
+    with pytest.raises(ScenarioError, match=r"run\.duration"):
         s.with_values({"run.duration": -1.0})
-    with pytest.raises(ScenarioError, match="section.name"):
+    with pytest.raises(ScenarioError, match=r"section\.name"):
         s.with_values({"duration": 1.0})
 
 

@@ -1,0 +1,409 @@
+"""One closed-loop co-manipulation run: operator → sensor → controller → plant, at the control rate.
+
+Each control period ``k`` (time ``t = k·dt``):
+
+1. the operator looks at the plant's handle and applies a force ``F`` (in-plane, [N]);
+2. the sensor turns ``F`` into a measurement (noise, bias, filter, dropouts, latency, faults);
+3. the controller (OTG → IK → feedforward → LQR) computes the active torques from the measured joint state
+   and the measured force;
+4. the plant integrates one period under those torques (zero-order hold) and ``F``.
+
+Everything the loop needs is built and validated before the first period; the loop itself only calls
+per-cycle methods and writes preallocated arrays. The log (MCAP) is written about every simulated second.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from comanip.exceptions import ComanipError, DivergenceError, InvalidParameter
+from comanip.robot import PlanarArm
+from comanip.scenario import Scenario
+from comanip.sim.metrics import Metrics, compute_metrics
+from comanip.sim.operators import (
+    CSVForce,
+    Direction,
+    Operator,
+    PiecewiseLinearForce,
+    RampForce,
+    SineForce,
+    StepForce,
+    VirtualOperator,
+)
+from comanip.sim.plant import DivergenceLimits, LinearPlant, NonlinearPlant
+from comanip.sim.recording import Event, Recording
+from comanip.sim.sensor import ForceSensor, SensorFault, SensorParams
+
+__all__ = ["SimulationResult", "build_controller", "build_operator", "simulate"]
+
+_PHASE_CODE = {"STOP": 0, "RISE": 1, "CRUISE": 2, "FALL": 3}
+_STATE_CODE = {"IMMOBILITY": 0, "MOTION": 1}
+_EVENT_LEVEL = {"RISING": 2, "FALLING": 2, "REVERSAL": 2, "PHASE": 1, "FAULT": 4}
+
+_log = logging.getLogger("comanip")
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """What a run produced.
+
+    Attributes:
+        recording: every signal, one row per control period (trimmed to what ran).
+        metrics: the run's figures (None if nothing ran).
+        status: ``"completed"``, ``"diverged"`` or ``"interrupted"``.
+        error: the divergence or interruption message, if any.
+        wall_time: [s] spent in the loop; real_time_factor: simulated seconds per wall second.
+        log_path: the MCAP file written, if any.
+    """
+
+    recording: Recording
+    metrics: Metrics | None
+    status: str
+    error: str | None
+    wall_time: float
+    real_time_factor: float
+    scenario: Scenario
+    arm: PlanarArm = field(repr=False)
+    log_path: Path | None = None
+
+
+# --------------------------------------------------------------------------- #
+# building blocks from a scenario                                             #
+# --------------------------------------------------------------------------- #
+def build_operator(scenario: Scenario, arm: PlanarArm) -> Operator:
+    """The operator model that ``[operator]`` describes."""
+    op = scenario.operator
+    direction = Direction(op.direction, op.direction_angle, op.direction_rate)
+    if op.kind == "sine":
+        return SineForce(direction, op.amplitude, op.period, op.phase, op.offset)
+    if op.kind == "step":
+        return StepForce(direction, op.level, op.t_on, op.t_off)
+    if op.kind == "ramp":
+        return RampForce(direction, op.level, op.t_start, op.rise, op.t_end)
+    if op.kind == "table":
+        return PiecewiseLinearForce(direction, op.times, op.values)
+    if op.kind == "csv":
+        return CSVForce(scenario.resolve(op.path or ""), direction)
+    # goal: the virtual operator
+    if op.goal_active is not None:
+        q = arm.configuration(op.goal_active, 0.0)
+        goal = tuple(float(x) for x in arm.handle_position(q))
+    else:
+        goal = tuple(op.goal or ())
+    return VirtualOperator(
+        goal, stiffness=op.stiffness, damping=op.damping, f_max=op.f_max, delay=op.delay,
+        release_distance=op.release_distance, release_speed=op.release_speed,
+        regrab_distance=op.regrab_distance, t_start=op.t_start, dt=scenario.run.dt,
+    )
+
+
+def default_weights(arm: PlanarArm, q0: np.ndarray) -> tuple[list[float], list[float]]:
+    """LQR weights scaled to the robot when the scenario gives none.
+
+    Bryson's rule on (q_active…, q_passive, q̇_active…, q̇_passive): an error of 1 mrad on the active joints
+    and 20 mrad on the load is as costly as the torque that holds the arm against gravity (or 1 N·m).
+    """
+    na = len(arm.active_indices)
+    u_ref = np.maximum(np.abs(arm.hanging_equilibrium(q0[list(arm.active_indices)]).active_torque), 1.0)
+    Q = [1.0 / 1e-3**2] * na + [1.0 / 0.02**2] + [1.0 / 0.01**2] * na + [1.0 / 0.2**2]
+    R = [float(1.0 / u**2) for u in u_ref]
+    return Q, R
+
+
+def build_controller(scenario: Scenario, arm: PlanarArm, q0: np.ndarray):  # type: ignore[no-untyped-def]
+    """The controller that ``[controller]`` describes, starting at ``q0`` (gains precomputed here)."""
+    from comanip.control.controller import Controller, ControllerParams
+    from comanip.control.schedule import ScheduleSpec
+    from comanip.otg import OTGParams, Thresholds
+
+    c = scenario.controller
+    th_kwargs = {"on_pos": c.threshold_pos, "on_neg": c.threshold_neg}
+    if c.hysteresis is not None:
+        th_kwargs["hysteresis"] = c.hysteresis
+    otg_kwargs: dict = {}
+    for key, name in (("stale_timeout", "stale_timeout"), ("force_max", "force_max"), ("turn_rate", "turn_rate_max")):
+        if getattr(c, key) is not None:
+            otg_kwargs[name] = getattr(c, key)
+    otg = OTGParams(
+        v0=c.v0, eps_r=c.eps_r, eps_f=c.eps_f, dt=scenario.run.dt, thresholds=Thresholds(**th_kwargs),
+        filter_tau=c.filter_tau, v_max=c.v_max, **otg_kwargs,
+    )
+    Q, R = (c.Q, c.R) if c.Q is not None and c.R is not None else default_weights(arm, q0)
+    if c.Q is not None:
+        Q = c.Q
+    if c.R is not None:
+        R = c.R
+    act = list(arm.active_indices)
+    schedule = ScheduleSpec.single(q0[act]) if c.schedule_points == 1 else ScheduleSpec(points=c.schedule_points)
+    params = ControllerParams(
+        otg=otg, Q=list(Q), R=list(R), schedule=schedule, discrete=c.discrete,
+        compensate_operator=c.compensate_operator,
+    )
+    return Controller(arm, params, q0)
+
+
+def build_sensor(scenario: Scenario) -> ForceSensor:
+    s = scenario.sensor
+    faults = tuple(SensorFault(float(f["t_start"]), float(f["t_end"]), str(f.get("kind", "nan"))) for f in s.faults)
+    if len(s.bias) != 2:
+        raise InvalidParameter("sensor.bias", list(s.bias), "two numbers [N] (in-plane components)")
+    params = SensorParams(s.noise, (s.bias[0], s.bias[1]), s.cutoff, s.dropout, s.latency, s.seed, faults)
+    return ForceSensor(params, scenario.run.dt)
+
+
+def initial_configuration(scenario: Scenario, arm: PlanarArm) -> np.ndarray:
+    """The reference's initial configuration: the scenario's active angles and the hanging load."""
+    r = scenario.robot
+    if r.q_active is not None:
+        qa = np.asarray(r.q_active, dtype=float)
+    else:
+        act = list(arm.active_indices)
+        lo, hi = arm.lower_limit[act], arm.upper_limit[act]
+        ok = np.isfinite(lo) & np.isfinite(hi) & (hi > lo) & (hi - lo < 1e9)
+        qa = np.where(ok, 0.5 * (lo + hi), 0.0)
+    if r.q_passive == "hanging":
+        return np.array(arm.hanging_equilibrium(qa).q)
+    return arm.configuration(qa, float(r.q_passive))
+
+
+def plant_arm(scenario: Scenario, arm: PlanarArm) -> PlanarArm:
+    """The plant's model: the controller's, or another URDF, with scaled masses and other damping."""
+    from comanip.commands import load_arm  # local: commands imports this module's users
+
+    p = scenario.plant
+    if p.urdf is None and not p.mass_scale and not p.damping:
+        return arm
+    from comanip.sim.mismatch import perturbed_urdf
+
+    if p.urdf is not None:
+        base = load_arm(scenario, urdf=p.urdf)
+    else:
+        base = arm
+    if base.urdf is None:
+        raise ComanipError("the plant's model has no URDF text to perturb; load the robot from a URDF file")
+    xml = perturbed_urdf(base.urdf, mass_scale=p.mass_scale, damping=p.damping)
+    return load_arm(scenario, xml=xml, source=f"{base.source} (plant: perturbed)")
+
+
+# --------------------------------------------------------------------------- #
+# the run                                                                      #
+# --------------------------------------------------------------------------- #
+class _Progress:
+    """A one-line progress bar on a terminal (stderr), updated at most 5 times per second."""
+
+    def __init__(self, total: float, enabled: bool) -> None:
+        self.total, self.enabled = total, enabled
+        self.t0 = time.perf_counter()
+        self.next = 0.0
+
+    def __call__(self, t: float) -> None:
+        now = time.perf_counter()
+        if not self.enabled or now < self.next:
+            return
+        self.next = now + 0.2
+        frac = min(1.0, t / self.total)
+        rtf = t / max(now - self.t0, 1e-9)
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(f"\r[{bar:<30}] {100 * frac:5.1f}%  t = {t:7.2f} / {self.total:g} s  ({rtf:5.1f}× real time)")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\r" + " " * 80 + "\r")
+            sys.stderr.flush()
+
+
+def simulate(
+    scenario: Scenario,
+    *,
+    out: str | Path | None = None,
+    duration: float | None = None,
+    progress: bool | None = None,
+    on_row: Callable[[int], None] | None = None,
+) -> SimulationResult:
+    """Run a scenario.
+
+    Args:
+        scenario: the validated scenario.
+        out: an MCAP log to write (default: ``scenario.output.mcap``, or none).
+        duration: overrides ``run.duration`` [s].
+        progress: show a progress bar (default: when stderr is a terminal).
+        on_row: called with the row index after every period (tests and tools; not for per-cycle work).
+
+    Returns:
+        The result; a divergence ends the run early with status ``"diverged"`` (the recording and the log
+        keep everything up to it), a SIGINT/SIGTERM with ``"interrupted"``.
+    """
+    from comanip.commands import load_arm
+
+    dt = scenario.run.dt
+    total = float(duration if duration is not None else scenario.run.duration)
+    if not (total > 0 and math.isfinite(total)):
+        raise InvalidParameter("duration", total, "a finite number of seconds > 0")
+    rows = round(total / dt)
+    arm = load_arm(scenario)
+    q0 = initial_configuration(scenario, arm)
+    controller = build_controller(scenario, arm, q0)
+    parm = plant_arm(scenario, arm)
+    limits = DivergenceLimits(max_velocity=scenario.plant.max_velocity)
+    if scenario.plant.model == "linear":
+        plant = _linear_plant(arm, q0, dt, limits)
+    else:
+        plant = NonlinearPlant(parm, dt, substeps=scenario.plant.substeps, limits=limits)
+    x0 = q0.copy()
+    if scenario.plant.initial_error is not None:
+        err = np.asarray(scenario.plant.initial_error, dtype=float)
+        if err.shape != (arm.n,):
+            raise InvalidParameter(
+                "plant.initial_error", list(err), f"{arm.n} angles, one per joint {list(arm.joint_names)}"
+            )
+        x0 += err
+    plant.reset(x0)
+    operator = build_operator(scenario, parm)
+    operator.reset()
+    sensor = build_sensor(scenario)
+    rec = Recording(dt, rows, arm.joint_names, arm.active_names)
+
+    out_path = Path(out) if out is not None else (Path(scenario.output.mcap) if scenario.output.mcap else None)
+    logger = None
+    if out_path is not None:
+        from comanip.log import McapLogger
+
+        logger = McapLogger(out_path, arm, tf_rate=scenario.run.tf_rate, scenario=scenario.to_dict())
+        logger.start()
+    flush_rows = max(1, round(scenario.run.flush_every / dt))
+    bar = _Progress(total, sys.stderr.isatty() if progress is None else progress)
+
+    status, error = "completed", None
+    first_active = arm.active_indices[0]
+    force_meas = np.zeros(2)
+    force_true = np.zeros(2)
+    handle_kin = parm.handle_kinematics
+    from comanip.log import finish_on_signals
+    from comanip.otg import MotionState, Phase
+
+    phase_code = {p: _PHASE_CODE[p.name] for p in Phase}
+    state_code = {m: _STATE_CODE[m.name] for m in MotionState}
+    k = 0
+    flushed = 0
+    t_wall0 = time.perf_counter()
+    try:
+        with finish_on_signals(logger) as stop:
+            for k in range(rows):
+                if stop.requested:
+                    status, error = "interrupted", f"stopped by {stop.signal_name} at t = {k * dt:.3f} s"
+                    break
+                t = k * dt
+                q, v = plant.q, plant.v
+                pos, vel, jac = handle_kin(q, v)
+                jx, jy = float(jac[0, first_active]), float(jac[1, first_active])
+                norm = math.hypot(jx, jy) or 1.0
+                fx, fy = operator.force(t, pos, vel, (jx / norm, jy / norm))
+                mx, my, fresh = sensor.measure(t, fx, fy)
+                force_meas[0], force_meas[1] = mx, my
+                force_true[0], force_true[1] = fx, fy
+                cmd = controller.update(t, q, v, force_meas, fresh)
+                otg = cmd.otg
+                # record before stepping: the row is the state at t and what was applied from t on
+                rec.t[k] = t
+                rec.q[k] = q
+                rec.v[k] = v
+                rec.q_ref[k] = cmd.q_ref
+                rec.v_ref[k] = cmd.v_ref
+                rec.u_ff[k] = cmd.u_ff
+                rec.tau_cmd[k] = cmd.tau
+                rec.force[k] = force_true
+                rec.force_meas[k] = force_meas
+                rec.handle_pos[k] = pos
+                rec.handle_vel[k] = vel
+                rec.ref_speed[k] = otg.speed
+                rec.phase[k] = phase_code[cmd.phase]
+                rec.state[k] = state_code[cmd.state]
+                rec.fault[k] = bool(cmd.fault)
+                rec.fresh[k] = fresh
+                if cmd.events:
+                    for ev in cmd.events:
+                        rec.events.append(_event(ev))
+                plant.step(cmd.tau, force_true)
+                rec.tau[k] = plant.applied_torque
+                rec.saturated[k] = plant.saturated or cmd.saturated
+                rec.count = k + 1
+                if on_row is not None:
+                    on_row(k)
+                if rec.count - flushed >= flush_rows:
+                    if logger is not None:
+                        logger.write_rows(rec, flushed, rec.count)
+                    flushed = rec.count
+                    bar(t)
+    except DivergenceError as e:
+        status, error = "diverged", str(e)
+        rec.count = k + 1
+        rec.events.append(Event(e.time, "divergence", str(e), 5))
+        _log.error("%s", e)
+    except BaseException as e:  # a second signal, a bug: keep what was logged, then let it through
+        if logger is not None:
+            logger.abort(f"run stopped by {type(e).__name__}: {e}")
+        raise
+    finally:
+        bar.close()
+    wall = time.perf_counter() - t_wall0
+    if status == "interrupted":
+        rec.events.append(Event(rec.count * dt, "interrupted", error or "interrupted", 3))
+    trimmed = rec.trimmed()
+    metrics = _metrics(arm, trimmed, scenario) if trimmed.count > 1 else None
+    if logger is not None:
+        if rec.count > flushed:
+            logger.write_rows(rec, flushed, rec.count)
+        logger.finish(metrics.to_dict() if metrics else None, status=status)
+    return SimulationResult(
+        recording=trimmed,
+        metrics=metrics,
+        status=status,
+        error=error,
+        wall_time=wall,
+        real_time_factor=(trimmed.count * dt) / wall if wall > 0 else math.inf,
+        scenario=scenario,
+        arm=arm,
+        log_path=out_path,
+    )
+
+
+def _event(ev) -> Event:  # type: ignore[no-untyped-def]
+    """An OTG event as a log event."""
+    kind = ev.kind.name
+    if kind == "PHASE":
+        msg = f"phase {ev.previous.name} → {ev.phase.name} (speed {ev.speed:.4f} m/s)"
+    elif kind == "FAULT":
+        msg = f"sensor fault {ev.fault.name}: smooth stop from {ev.speed:.4f} m/s"
+    else:
+        msg = f"{kind.lower()} crossing, force {ev.force:+.3f} N (speed {ev.speed:.4f} m/s)"
+    return Event(float(ev.t), f"otg.{kind.lower()}", msg, _EVENT_LEVEL.get(kind, 2))
+
+
+def _metrics(arm: PlanarArm, rec: Recording, scenario: Scenario) -> Metrics:
+    return compute_metrics(
+        arm, t=rec.t, q=rec.q, v=rec.v, q_ref=rec.q_ref, torque=rec.tau, saturated=rec.saturated,
+        force=rec.force, handle_velocity=rec.handle_vel, phase=rec.phase, state=rec.state,
+        v0=scenario.controller.v0,
+    )
+
+
+def _linear_plant(arm: PlanarArm, q0: np.ndarray, dt: float, limits: DivergenceLimits) -> LinearPlant:
+    """The model linearised at the initial equilibrium, in the model's joint order, with the force input."""
+    from comanip.control.linearize import linear_matrices
+
+    eq = arm.hanging_equilibrium(q0[list(arm.active_indices)], near=float(q0[arm.passive_index]))
+    A, B, _ = linear_matrices(arm, np.asarray(eq.q), model_order=True)
+    n = arm.n
+    minv = np.linalg.inv(arm.mass_matrix(eq.q))
+    BF = np.vstack([np.zeros((n, 2)), minv @ arm.handle_jacobian(eq.q).T])
+    return LinearPlant(A, B, BF, eq.q, eq.active_torque, dt, effort_limit=arm.effort_limit[list(arm.active_indices)],
+                       limits=limits, joint_names=arm.joint_names)
