@@ -194,13 +194,13 @@ class OperatorSection:
     path: str | None = None
     goal: tuple[float, ...] | None = None
     goal_active: tuple[Angle, ...] | None = None
-    stiffness: float = 40.0
+    stiffness: float = 100.0
     damping: float = 20.0
     f_max: float = 15.0
     delay: float = 0.2
-    release_distance: float = 0.02
+    release_distance: float = 0.05
     release_speed: float = 0.01
-    regrab_distance: float = 0.1
+    regrab_distance: float = 0.15
 
 
 @dataclass(frozen=True)
@@ -321,7 +321,10 @@ def _coerce(key: str, value: Any, tp: Any) -> Any:
     if origin is dict:
         if not isinstance(value, dict):
             raise ScenarioError(key, value, _describe(tp))
-        return {str(k): _coerce(f"{key}.{k}", v, float) for k, v in value.items()}
+        item_type = typing.get_args(tp)[1]
+        if item_type is Any:  # checked by the section's own rules
+            return dict(value)
+        return {str(k): _coerce(f"{key}.{k}", v, item_type) for k, v in value.items()}
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ScenarioError(key, value, "a number")
@@ -395,6 +398,12 @@ def _parse_section(name: str, cls: type, raw: Any, source: str) -> Any:
                 keys = {"t_start", "t_end", "kind"}
                 if not isinstance(fault, dict) or set(fault) - keys or not {"t_start", "t_end"} <= set(fault):
                     raise ScenarioError(f"{dotted}[{i}]", fault, "a table {t_start, t_end, kind}", source)
+                for k in ("t_start", "t_end"):
+                    _coerce(f"{dotted}[{i}].{k}", fault[k], float)
+                if fault.get("kind", "nan") not in ("nan", "dropout"):
+                    raise ScenarioError(f"{dotted}[{i}].kind", fault["kind"], "one of 'nan', 'dropout'", source)
+                if not fault["t_end"] > fault["t_start"]:
+                    raise ScenarioError(f"{dotted}[{i}].t_end", fault["t_end"], "must be after t_start", source)
         kwargs[key] = v
     return cls(**kwargs)
 

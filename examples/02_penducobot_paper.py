@@ -4,7 +4,10 @@ for the weights (Q1, R1) and (Q2, R2), under the sine force of Figure 7.
     python examples/02_penducobot_paper.py [--outdir docs/img] [--duration 20]
 
 Writes fig8_tracking_Q1R1.png and fig9_tracking_Q2R2.png: for each plant (left: linearised, right:
-nonlinear), θ_d and θ on top, φ_d and φ below. The runs use examples/penducobot_paper.toml.
+nonlinear), θ_d and θ on top, φ_d and φ below. The runs use examples/penducobot_paper.toml with the
+uncertainties of the paper's §3.4 b that make the weighting matter: the plant's load is 50 % heavier than
+the controller's model (3 kg for 2 kg) and the load starts 5° away from its reference. Without them the
+feedforward alone tracks the nonlinear plant to 1e-7 rad and both weightings look the same.
 """
 
 from __future__ import annotations
@@ -39,7 +42,10 @@ def main() -> None:
     for fig_no, (label, (Q, R)) in zip((8, 9), WEIGHTS.items()):
         fig, axes = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
         for col, model in enumerate(("linear", "nonlinear")):
-            sc = base.with_values({"controller.Q": Q, "controller.R": R, "plant.model": model})
+            sc = base.with_values({
+                "controller.Q": Q, "controller.R": R, "plant.model": model,
+                "plant.mass_scale": {"load": 1.5}, "plant.initial_error": [0.0, "5deg"],
+            })
             res = simulate(sc, duration=args.duration, progress=False)
             rec = res.recording
             for row, (j, name) in enumerate(((0, "θ"), (1, "φ"))):

@@ -37,6 +37,8 @@ BAD = [
     ({"sensor": {"dropout": 1.5}}, "sensor.dropout", r"\[0, 1\)"),
     ({"sensor": {"noise": -1.0}}, "sensor.noise", "≥ 0"),
     ({"sensor": {"faults": [{"start": 1}]}}, r"sensor.faults\[0\]", "t_start, t_end"),
+    ({"sensor": {"faults": [{"t_start": 1, "t_end": 2, "kind": "x"}]}}, r"sensor.faults\[0\].kind", "'nan'"),
+    ({"sensor": {"faults": [{"t_start": 2, "t_end": 1}]}}, r"sensor.faults\[0\].t_end", "after t_start"),
     ({"operator": {"kind": "push"}}, "operator.kind", "'sine', 'step'"),
     ({"operator": {"direction": "up"}}, "operator.direction", "'tangent'"),
     ({"operator": {"period": -1.0}}, "operator.period", "> 0"),
