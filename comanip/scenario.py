@@ -415,7 +415,8 @@ def parse_scenario(data: dict[str, Any], *, base_dir: Path | None = None, source
     allowed = {"name", "description", *_SECTIONS}
     for key in data:
         if key not in allowed:
-            raise ScenarioError(key, data[key], f"unknown section or key; allowed: {', '.join(sorted(allowed))}", source)
+            allowed_text = ", ".join(sorted(allowed))
+            raise ScenarioError(key, data[key], f"unknown section or key; allowed: {allowed_text}", source)
     for key in ("name", "description"):
         if key in data and not isinstance(data[key], str):
             raise ScenarioError(key, data[key], "a string", source)

@@ -35,7 +35,7 @@ def motion_windows(t, f, on_pos, off_pos, on_neg, off_neg):
             start, sense = ti, 1
         elif sense == 0 and fi <= on_neg:
             start, sense = ti, -1
-        elif sense == 1 and fi < off_pos or sense == -1 and fi > off_neg:
+        elif (sense == 1 and fi < off_pos) or (sense == -1 and fi > off_neg):
             windows.append((start, ti, sense))
             sense = 0
     if sense:
