@@ -71,7 +71,7 @@ def test_recover_says_how_many_it_kept(run, tmp_path, capsys):
     data = run.read_bytes()
     broken = part_path(tmp_path / "cut.mcap")
     broken.write_bytes(data[: len(data) * 2 // 3])
-    out = tmp_path / "fixed.mcap"
+    out = tmp_path / "cut.mcap"  # the canonical call: cut.mcap.part -> cut.mcap
     assert cli.main(["recover", str(broken), str(out)]) == 0
     text = capsys.readouterr().out
     assert text.startswith("kept ") and "/comanip/state" in text and "bytes dropped" in text

@@ -181,11 +181,12 @@ def test_sigkill_half_way_loses_at_most_the_second_in_progress(tmp_path):
     assert not path.exists() and part_path(path).exists()
     with pytest.raises(LogError, match="comanip recover"):
         read_log(part_path(path))
-    report = recover(part_path(path), tmp_path / "restored.mcap")
+    report = recover(part_path(path), path)  # the canonical call: run.mcap.part -> run.mcap
+    assert report.out == path and not any(p.name.endswith(".recovering") for p in tmp_path.iterdir())
     n_state = report.per_topic[STATE_TOPIC]
     # every row up to the last flush is back; at most the one second being written after it is lost
     assert flushed <= n_state <= flushed + 1000
-    log = read_log(tmp_path / "restored.mcap")
+    log = read_log(path)
     assert len(log.state["t"]) == n_state and np.all(np.diff(log.state["t"]) > 0)
     assert log.state["t"][-1] == pytest.approx(n_state * 1e-3 - 1e-3)
     assert len(log.messages[TF_TOPIC]) == n_state // 10

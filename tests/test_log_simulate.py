@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from comanip.log import STATE_TOPIC, part_path, read_log, recover
+from comanip.log import STATE_TOPIC, LogError, part_path, read_log, recover
 from comanip.log.plot import plot_log
 
 
@@ -41,18 +41,28 @@ def _size(p: Path) -> int:
         return -1
 
 
-def _wait_for_flush(proc: subprocess.Popen, part: Path, flushes: int, timeout: float = 90.0) -> int:
-    """Poll the unfinished file until it has grown ``flushes`` times; return its size right after that growth."""
-    seen, last, deadline = 0, _size(part), time.monotonic() + timeout
+def _rows(data: bytes, tmp: Path) -> int:
+    """State messages in the complete chunks of ``data`` (an unfinished file)."""
+    (tmp / "probe.mcap.part").write_bytes(data)
+    try:
+        return recover(tmp / "probe.mcap.part", tmp / "probe.mcap").per_topic.get(STATE_TOPIC, 0)
+    except LogError:  # caught before its header was complete
+        return 0
+
+
+def _wait_for_rows(proc: subprocess.Popen, part: Path, rows: int, tmp: Path, timeout: float = 90.0) -> bytes:
+    """Poll the unfinished file until it holds ``rows`` state messages; return its content right after the
+    flush that brought it there."""
+    last, deadline = _size(part), time.monotonic() + timeout
     while time.monotonic() < deadline:
         if proc.poll() is not None:
             raise AssertionError(f"the run ended early: {proc.communicate()}")
         size = _size(part)
         if size != last and size > 0:
-            seen += 1
             last = size
-            if seen >= flushes:
-                return size
+            data = part.read_bytes()
+            if _rows(data, tmp) >= rows:
+                return data
         time.sleep(0.002)
     proc.kill()
     raise AssertionError("the run did not flush in time")
@@ -63,21 +73,19 @@ def test_simulate_killed_with_sigkill_is_recovered_up_to_its_last_flush(simulato
     part = part_path(out)
     for _attempt in range(5):
         proc = _start(out, 60.0)
-        size = _wait_for_flush(proc, part, 4)
-        snapshot = part.read_bytes()
+        snapshot = _wait_for_rows(proc, part, 3000, tmp_path)
         proc.send_signal(signal.SIGKILL)
         proc.communicate(timeout=30)
-        if len(snapshot) == size == part.stat().st_size:  # killed before the next flush: a clean measurement
+        if part.read_bytes() == snapshot:  # killed before the next flush: a clean measurement
             break
     else:
         pytest.fail("could not kill the run between two flushes")
     assert not out.exists()
-    (tmp_path / "snapshot.mcap").write_bytes(snapshot)
-    at_flush = recover(tmp_path / "snapshot.mcap", tmp_path / "at_flush.mcap").per_topic[STATE_TOPIC]
-    report = recover(part, tmp_path / "restored.mcap")
+    at_flush = _rows(snapshot, tmp_path)
+    report = recover(part, out)
     # every row up to the last flush is back; the run was less than one flush period (1 s) past it
     assert report.per_topic[STATE_TOPIC] == at_flush >= 3000
-    log = read_log(tmp_path / "restored.mcap")
+    log = read_log(out)
     t = log.state["t"]
     assert len(t) == at_flush and np.all(np.diff(t) > 0) and t[0] == 0.0
     assert log.scenario["name"] == "penducobot-paper" and log.robot_description
@@ -87,7 +95,7 @@ def test_simulate_killed_with_sigkill_is_recovered_up_to_its_last_flush(simulato
 def test_simulate_stopped_by_a_signal_finishes_its_log(simulator, tmp_path, sig):
     out = tmp_path / "stopped.mcap"
     proc = _start(out, 60.0)
-    _wait_for_flush(proc, part_path(out), 3)
+    _wait_for_rows(proc, part_path(out), 2000, tmp_path)
     proc.send_signal(sig)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, (stdout, stderr)
@@ -96,7 +104,7 @@ def test_simulate_stopped_by_a_signal_finishes_its_log(simulator, tmp_path, sig)
     log = read_log(out)
     assert log.status["status"] == "interrupted"
     n = len(log.state["t"])
-    assert 3000 <= n < 60_000 and np.all(np.diff(log.state["t"]) > 0)
+    assert 2000 <= n < 60_000 and np.all(np.diff(log.state["t"]) > 0)  # the first growth is the header
     assert log.events and log.events[-1]["name"] in ("interrupted", "log_aborted")
 
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from comanip import __version__
-from comanip.log.writer import LogError, part_path
+from comanip.log.writer import LogError
 
 __all__ = ["RecoveryReport", "recover"]
 
@@ -88,7 +88,10 @@ def recover(broken: str | os.PathLike[str], out: str | os.PathLike[str]) -> Reco
                        "recover). Run comanip with a SIGTERM/SIGINT handler (comanip simulate has one) or let it "
                        "flush at least once.")
 
-    tmp = part_path(dst)
+    # not <out>.part: the canonical call is `recover run.mcap.part run.mcap`, whose input that is
+    tmp = dst.with_name(dst.name + ".recovering")
+    if tmp.resolve() == src.resolve():
+        tmp = dst.with_name(dst.name + ".recovering.tmp")
     schemas: dict[int, int] = {}
     channels: dict[int, tuple[int, str]] = {}
     per_topic: dict[str, int] = {}
@@ -99,76 +102,78 @@ def recover(broken: str | os.PathLike[str], out: str | os.PathLike[str]) -> Reco
     header_seen = False
     good_offset = 0
 
-    with open(src, "rb") as fin:
-        reader = StreamReader(fin, validate_crcs=True, record_size_limit=total + 1)
-        records = reader.records
-        with open(tmp, "wb") as fout:
-            writer = Writer(fout, compression=CompressionType.ZSTD, index_types=IndexType.ALL)
-            started = False
+    try:
+        with open(src, "rb") as fin:
+            reader = StreamReader(fin, validate_crcs=True, record_size_limit=total + 1)
+            records = reader.records
+            with open(tmp, "wb") as fout:
+                writer = Writer(fout, compression=CompressionType.ZSTD, index_types=IndexType.ALL)
+                started = False
 
-            def ensure_started(profile: str = "", library: str = "") -> None:
-                nonlocal started
-                if not started:
-                    lib = f"comanip {__version__} recover" + (f" (from {library})" if library else "")
-                    writer.start(profile=profile, library=lib)
-                    started = True
+                def ensure_started(profile: str = "", library: str = "") -> None:
+                    nonlocal started
+                    if not started:
+                        lib = f"comanip {__version__} recover" + (f" (from {library})" if library else "")
+                        writer.start(profile=profile, library=lib)
+                        started = True
 
-            while True:
-                try:
-                    rec = next(records)
-                except StopIteration:
-                    break
-                except Exception as e:  # truncated or corrupt record: everything before it is kept
-                    if not header_seen:
-                        fout.close()
-                        tmp.unlink(missing_ok=True)
-                        what = "no MCAP magic at its start" if isinstance(e, InvalidMagic) else _describe(e)
-                        raise LogError(f"{str(broken)!r} is not an MCAP file, or ends before its header ({what}): "
-                                       "nothing to recover") from e
-                    reason = _describe(e)
-                    break
-                if isinstance(rec, Header):
-                    header_seen = True
-                    ensure_started(rec.profile, rec.library)
-                elif isinstance(rec, Schema):
-                    ensure_started()
-                    if rec.id not in schemas:
-                        schemas[rec.id] = writer.register_schema(rec.name, rec.encoding, rec.data)
-                elif isinstance(rec, Channel):
-                    ensure_started()
-                    if rec.id not in channels:
-                        sid = schemas.get(rec.schema_id, 0)
-                        channels[rec.id] = (writer.register_channel(rec.topic, rec.message_encoding, sid,
-                                                                    dict(rec.metadata)), rec.topic)
-                elif isinstance(rec, Message):
-                    ensure_started()
-                    ch = channels.get(rec.channel_id)
-                    if ch is None:
-                        skipped += 1
-                        continue
-                    writer.add_message(ch[0], rec.log_time, rec.data, rec.publish_time, rec.sequence)
-                    if kept == 0:
-                        first_ns = last_ns = rec.log_time
-                    first_ns, last_ns = min(first_ns, rec.log_time), max(last_ns, rec.log_time)
-                    kept += 1
-                    per_topic[ch[1]] = per_topic.get(ch[1], 0) + 1
-                elif isinstance(rec, Metadata):
-                    ensure_started()
-                    writer.add_metadata(rec.name, dict(rec.metadata))
-                    n_meta += 1
-                elif isinstance(rec, Attachment):
-                    ensure_started()
-                    writer.add_attachment(rec.create_time, rec.log_time, rec.name, rec.media_type, rec.data)
-                    n_att += 1
-                elif isinstance(rec, DataEnd):
-                    pass
-                elif isinstance(rec, Footer):
-                    complete = True
-                good_offset = fin.tell()
-            if complete:
-                good_offset = total
-            ensure_started()
-            writer.finish()
+                while True:
+                    try:
+                        rec = next(records)
+                    except StopIteration:
+                        break
+                    except Exception as e:  # truncated or corrupt record: everything before it is kept
+                        if not header_seen:
+                            what = "no MCAP magic at its start" if isinstance(e, InvalidMagic) else _describe(e)
+                            raise LogError(f"{str(broken)!r} is not an MCAP file, or ends before its header ({what}): "
+                                           "nothing to recover") from e
+                        reason = _describe(e)
+                        break
+                    if isinstance(rec, Header):
+                        header_seen = True
+                        ensure_started(rec.profile, rec.library)
+                    elif isinstance(rec, Schema):
+                        ensure_started()
+                        if rec.id not in schemas:
+                            schemas[rec.id] = writer.register_schema(rec.name, rec.encoding, rec.data)
+                    elif isinstance(rec, Channel):
+                        ensure_started()
+                        if rec.id not in channels:
+                            sid = schemas.get(rec.schema_id, 0)
+                            channels[rec.id] = (writer.register_channel(rec.topic, rec.message_encoding, sid,
+                                                                        dict(rec.metadata)), rec.topic)
+                    elif isinstance(rec, Message):
+                        ensure_started()
+                        ch = channels.get(rec.channel_id)
+                        if ch is None:
+                            skipped += 1
+                            continue
+                        writer.add_message(ch[0], rec.log_time, rec.data, rec.publish_time, rec.sequence)
+                        if kept == 0:
+                            first_ns = last_ns = rec.log_time
+                        first_ns, last_ns = min(first_ns, rec.log_time), max(last_ns, rec.log_time)
+                        kept += 1
+                        per_topic[ch[1]] = per_topic.get(ch[1], 0) + 1
+                    elif isinstance(rec, Metadata):
+                        ensure_started()
+                        writer.add_metadata(rec.name, dict(rec.metadata))
+                        n_meta += 1
+                    elif isinstance(rec, Attachment):
+                        ensure_started()
+                        writer.add_attachment(rec.create_time, rec.log_time, rec.name, rec.media_type, rec.data)
+                        n_att += 1
+                    elif isinstance(rec, DataEnd):
+                        pass
+                    elif isinstance(rec, Footer):
+                        complete = True
+                    good_offset = fin.tell()
+                if complete:
+                    good_offset = total
+                ensure_started()
+                writer.finish()
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     os.replace(tmp, dst)
     return RecoveryReport(
         source=src, out=dst, kept=kept, per_topic=per_topic, complete=complete, bytes_read=min(good_offset, total),
