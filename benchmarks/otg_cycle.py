@@ -12,6 +12,9 @@ max_acceleration = the OTG's bound 1.875·V_0/min(ε_r, ε_f) and max_jerk = the
 10/√3·V_0/min(ε_r, ε_f)². Both loops run over precomputed inputs, interleaved run by run; each time is
 the mean µs per cycle over the whole scenario, and the reported value the median over ``--repeat`` runs.
 An extra row (not in ``ratio``) turns the force at 0.5 rad/s, so Ruckig's target changes every cycle.
+Secondary figures (``*_read_us``, ``ratio_read``, not in ``ratio``): the same loops when the caller also
+reads the reference (position, velocity, acceleration), as a controller must: plain float attributes
+for the OTG, ``new_position``/``new_velocity``/``new_acceleration`` (lists built on access) for Ruckig.
 
 Target: ``ratio`` = OTG / Ruckig ≤ 1.5 (both 1-D and 2-D: the larger is reported); stretch < 1.
 Ruckig is optional: ``pip install 'comanip[bench]'``.
@@ -71,21 +74,31 @@ def scenario(case: str, params: OTGParams, seconds: float):
     return inputs, schedule, events
 
 
-def time_ours(case: str, params: OTGParams, inputs) -> float:
+def time_ours(case: str, params: OTGParams, inputs, read: bool = False) -> float:
     if case == "1d":
         upd = OTG1D(params).update
         t0 = time.perf_counter()
-        for t, f in inputs:
-            upd(t, f)
+        if read:
+            for t, f in inputs:
+                o = upd(t, f)
+                _ = (o.s, o.v, o.a)
+        else:
+            for t, f in inputs:
+                upd(t, f)
     else:
         upd = OTG2D(params).update
         t0 = time.perf_counter()
-        for t, fx, fy in inputs:
-            upd(t, fx, fy)
+        if read:
+            for t, fx, fy in inputs:
+                o = upd(t, fx, fy)
+                _ = (o.x, o.y, o.vx, o.vy, o.ax, o.ay)
+        else:
+            for t, fx, fy in inputs:
+                upd(t, fx, fy)
     return (time.perf_counter() - t0) / len(inputs) * 1e6
 
 
-def time_ruckig(ruckig, dofs: int, params: OTGParams, schedule) -> float:
+def time_ruckig(ruckig, dofs: int, params: OTGParams, schedule, read: bool = False) -> float:
     b = params.bounds
     w = 1.0 / min(params.eps_r, params.eps_f)
     otg = ruckig.Ruckig(dofs, params.dt)
@@ -103,11 +116,19 @@ def time_ruckig(ruckig, dofs: int, params: OTGParams, schedule) -> float:
     upd = otg.update
     pass_to_input = out.pass_to_input
     t0 = time.perf_counter()
-    for target in schedule:
-        if target is not None:
-            inp.target_velocity = target
-        upd(inp, out)
-        pass_to_input(inp)
+    if read:
+        for target in schedule:
+            if target is not None:
+                inp.target_velocity = target
+            upd(inp, out)
+            pass_to_input(inp)
+            _ = (out.new_position, out.new_velocity, out.new_acceleration)
+    else:
+        for target in schedule:
+            if target is not None:
+                inp.target_velocity = target
+            upd(inp, out)
+            pass_to_input(inp)
     return (time.perf_counter() - t0) / len(schedule) * 1e6
 
 
@@ -122,11 +143,14 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for case, dofs in (("1d", 1), ("2d", 2), ("2d_rotating", 2)):
         inputs, schedule, events = scenario(case, params, args.seconds)
-        ours, theirs = [], []
+        ours, theirs, ours_rd, theirs_rd = [], [], [], []
         for _ in range(args.repeat):
             ours.append(time_ours(case, params, inputs))
             theirs.append(time_ruckig(ruckig, dofs, params, schedule))
+            ours_rd.append(time_ours(case, params, inputs, read=True))
+            theirs_rd.append(time_ruckig(ruckig, dofs, params, schedule, read=True))
         mo, mr = statistics.median(ours), statistics.median(theirs)
+        mo_rd, mr_rd = statistics.median(ours_rd), statistics.median(theirs_rd)
         results.append(
             {
                 "case": case,
@@ -139,16 +163,24 @@ def main(argv: list[str] | None = None) -> int:
                 "ruckig_median_us": mr,
                 "ruckig_min_us": min(theirs),
                 "ratio": mo / mr,
+                "otg_read_us": mo_rd,
+                "ruckig_read_us": mr_rd,
+                "ratio_read": mo_rd / mr_rd,
             }
         )
     main_cases = [r for r in results if r["case"] in ("1d", "2d")]
     ratio = max(r["ratio"] for r in main_cases)
-    print(f"{'case':<13}{'cycles':>8}{'events':>8}{'OTG µs':>9}{'Ruckig µs':>11}{'ratio':>8}")
+    print(f"{'':29}{'update only':^28}{'update + read the reference':^30}")
+    print(
+        f"{'case':<13}{'cycles':>8}{'events':>8}{'OTG µs':>9}{'Ruckig µs':>11}{'ratio':>8}"
+        f"{'OTG µs':>10}{'Ruckig µs':>11}{'ratio':>8}"
+    )
     for r in results:
         extra = "" if r in main_cases else "   (extra: target changes every cycle)"
         print(
             f"{r['case']:<13}{r['cycles']:>8}{r['events']:>8}{r['otg_median_us']:>9.3f}"
-            f"{r['ruckig_median_us']:>11.3f}{r['ratio']:>8.2f}{extra}"
+            f"{r['ruckig_median_us']:>11.3f}{r['ratio']:>8.2f}{r['otg_read_us']:>10.3f}"
+            f"{r['ruckig_read_us']:>11.3f}{r['ratio_read']:>8.2f}{extra}"
         )
     verdict = "meets the target" if ratio <= TARGET_RATIO else "over the target"
     print(f"ratio (worst of 1d, 2d) = {ratio:.2f}, target ≤ {TARGET_RATIO:g}: {verdict}")
@@ -161,6 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         "otg_us": {r["case"]: r["otg_median_us"] for r in results},
         "ruckig_us": {r["case"]: r["ruckig_median_us"] for r in results},
         "ratio": ratio,
+        "ratio_read": max(r["ratio_read"] for r in main_cases),
         "target_ratio": TARGET_RATIO,
         "meets_target": ratio <= TARGET_RATIO,
         "ruckig": getattr(ruckig, "__version__", "unknown"),
