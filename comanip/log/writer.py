@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import itertools
 import json
 import logging
 import math
@@ -778,30 +779,30 @@ class McapLogger:
             events.setdefault(int(np.searchsorted(t, ev.t, side="right")), []).append(ev)
             self._next_event += 1
 
-        rows = block.tolist()
         times = ns.tolist()
-        codes_l = codes.tolist()
+        suffix, make = self._suffix, self._make_suffix
+        sufs = [suffix.get(c) or make(c) for c in codes.tolist()]
         fmt = self._state_fmt
-        suffix = self._suffix
+        datas = [fmt % r for r in zip(*block.T.tolist(), sufs)]  # the hot loop, in comprehensions
         cid = self._ch[STATE_TOPIC]
         tf_cid, ar_cid = self._ch[TF_TOPIC], self._ch[ARROWS_TOPIC]
         out: list[tuple[int, int, bytes]] = []
-        push = out.append
-        for i in range(b - a):
-            if i in events:
-                self._write_events(events.pop(i), out)
-            c = codes_l[i]
-            row = rows[i]
-            row.append(suffix.get(c) or self._make_suffix(c))
-            n = times[i]
-            push((cid, n, fmt % tuple(row)))
-            if i in tf_at:
+        cids = itertools.repeat(cid)
+        done = 0  # state rows [0, done) are in `out`
+        for i in sorted(events.keys() | tf_at.keys()):
+            if i in events:  # events before row i
+                out.extend(zip(cids, times[done:i], datas[done:i]))
+                done = i
+                self._write_events(events[i], out)
+            if i in tf_at:  # /tf and arrows right after row i
+                out.extend(zip(cids, times[done:i + 1], datas[done:i + 1]))
+                done = i + 1
+                n = times[i]
                 body, (fe, ve) = tf_at[i]
                 head = _TF_HEAD % (n // 1_000_000_000, n % 1_000_000_000)
-                push((tf_cid, n, b'{"transforms":[' + b",".join([head + x for x in body]) + b"]}"))
-                push((ar_cid, n, b'{"deletions":[],"entities":[' + head + fe + b"," + head + ve + b"]}"))
-        for rest in events.values():
-            self._write_events(rest, out)
+                out.append((tf_cid, n, b'{"transforms":[' + b",".join([head + x for x in body]) + b"]}"))
+                out.append((ar_cid, n, b'{"deletions":[],"entities":[' + head + fe + b"," + head + ve + b"]}"))
+        out.extend(zip(cids, times[done:], datas[done:]))
         self._emit(out)
         k = b - a
         self._rows += k
