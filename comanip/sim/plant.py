@@ -91,10 +91,6 @@ class NonlinearPlant:
         self._passive = arm.passive_index
         self._umax = np.asarray(arm.effort_limit, dtype=float)[act] if saturate else None
         self._umaxl = None if self._umax is None else self._umax.tolist()
-        self._Su = np.zeros(n)
-        # a view of Su's active entries: a contiguous block when the passive joint is first or last
-        contiguous = list(act) == list(range(int(act[0]), int(act[0]) + len(act)))
-        self._Su_act = self._Su[int(act[0]) : int(act[0]) + len(act)] if contiguous else _Scatter(self._Su, act)
         self._tau = np.zeros(n)
         # external force on the handle's parent joint, in that joint's frame
         frame = arm.model.frames[arm.handle_frame_id]
@@ -109,21 +105,32 @@ class NonlinearPlant:
         x_act[3:] = pin.skew(jMf.translation) @ jMf.rotation
         self._G = x_act @ data.oMf[arm.handle_frame_id].rotation.T @ np.asarray(arm.plane.basis)
         jac = pin.computeFrameJacobian(model, data, q_zero, arm.handle_frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        self._chain_sign = np.round(np.asarray(arm.plane.normal) @ jac[3:]).tolist()  # ±1 in the chain, else 0
+        signs = np.round(np.asarray(arm.plane.normal) @ jac[3:]).tolist()  # ±1 in the handle's chain, else 0
+        self._chain = [(i, s) for i, s in enumerate(signs) if s]
         self._frot = np.zeros(2)
+        self._f6 = np.zeros(6)
         self._fext = pin.StdVec_Force()
         for _ in range(arm.model.njoints):
             self._fext.append(pin.Force.Zero())
-        self._zero_force = pin.Force.Zero()
-        self._x = np.zeros(2 * n)  # the state (q, v); q and v below are views of it
-        self._xs = np.zeros(2 * n)
-        self._tmp = np.zeros(2 * n)
-        self._xs_q, self._xs_v = self._xs[:n], self._xs[n:]
-        self._ks = [np.zeros(2 * n) for _ in range(4)]
-        self._kqs = [k[:n] for k in self._ks]
-        self._kvs = [k[n:] for k in self._ks]
-        self.q = self._x[:n]
-        self.v = self._x[n:]
+        self._fext_handle = self._fext[self._fjoint]  # a reference into the vector
+        self._x = np.zeros(2 * n + 1)  # the state (q, v, 1); q and v below are views of it
+        self._x[2 * n] = 1.0
+        self._xq, self._xv = self._x[:n], self._x[n : 2 * n]
+        self._stages = [np.zeros(2 * n + 1) for _ in range(4)]
+        for st in self._stages:
+            st[2 * n] = 1.0
+        self._sq = [st[:n] for st in self._stages]
+        self._sv = [st[n : 2 * n] for st in self._stages]
+        self._tmpn = np.zeros(n)
+        self._hvec = tuple(np.full(n, c * self._h) for c in (1.0, 0.5, 1.0 / 6.0, 1.0 / 3.0))
+        # τ = T (q, v, 1) = −D v + S u: the last column holds S u, set every period
+        self._T = np.zeros((n, 2 * n + 1))
+        self._T[:, n : 2 * n] = np.diag(self._negD)
+        su = self._T[:, 2 * n]  # a view: S u's entries, contiguous when the passive joint is first or last
+        contiguous = list(act) == list(range(int(act[0]), int(act[0]) + len(act)))
+        self._Su_act = su[int(act[0]) : int(act[0]) + len(act)] if contiguous else _Scatter(su, act)
+        self.q = self._xq
+        self.v = self._xv
         self.t = 0.0
         self._q0l = [0.0] * n
         self._actl = [int(i) for i in act]
@@ -145,19 +152,25 @@ class NonlinearPlant:
         self.t = float(t)
 
     def _set_force(self, force: np.ndarray | None) -> None:
+        f6 = self._f6
         if force is None:
-            self._fext[self._fjoint] = self._zero_force
+            f6[:] = 0.0
+            self._fext_handle.vector = f6
             self.applied_force[:] = 0.0
             return
         f0, f1 = float(force[0]), float(force[1])
         self.applied_force[:] = (f0, f1)
         # The handle frame turns about the plane's normal by ψ = Σ s_k q_k (all axes are parallel), so the
         # in-plane force seen in it is the force turned by −ψ; G maps that to the parent joint's spatial force.
-        psi = sum(s * q for s, q in zip(self._chain_sign, self.q.tolist()))
+        ql = self.q.tolist()
+        psi = 0.0
+        for i, sgn in self._chain:
+            psi += sgn * ql[i]
         c, sn = math.cos(psi), math.sin(psi)
         self._frot[0] = c * f0 + sn * f1
         self._frot[1] = -sn * f0 + c * f1
-        self._fext[self._fjoint] = pin.Force(self._G @ self._frot)
+        np.dot(self._G, self._frot, out=f6)
+        self._fext_handle.vector = f6  # in place: the vector's element is a reference
 
     def step(self, u: np.ndarray, force: np.ndarray | None = None) -> None:
         """Advance one control period with active torques ``u`` [N·m] and the operator's in-plane force [N]."""
@@ -169,36 +182,55 @@ class NonlinearPlant:
         else:
             self.saturated = False
         self.applied_torque[:] = ul
-        self._Su_act[:] = ul  # Su is zero on the passive joint
+        self._Su_act[:] = ul  # the last column of T: τ = T (q, v, 1) = S u − D v
         self._set_force(force)
-        model, data, fext, negD, tau = self._model, self._data, self._fext, self._negD, self._tau
-        x, xs, xs_q, xs_v, tmp = self._x, self._xs, self._xs_q, self._xs_v, self._tmp
-        ks, kqs, kvs = self._ks, self._kqs, self._kvs
-        Su, h = self._Su, self._h
-        aba, mul, add = pin.aba, np.multiply, np.add
+        model, data, fext, T, tau = self._model, self._data, self._fext, self._T, self._tau
+        x, xq, xv, tmp = self._x, self._xq, self._xv, self._tmpn
+        (s1, s2, s3, s4), (q1, q2, q3, q4), (v1, v2, v3, v4) = self._stages, self._sq, self._sv
+        h, hh, h6, h3 = self._hvec  # step fractions as arrays: numpy converts a Python float on every call
+        aba, dot, mul, add = pin.aba, np.dot, np.multiply, np.add
         for _ in range(self.substeps):
-            # classic RK4 on x = (q, v): k_i = (v_i, a_i), every array preallocated
-            xs[:] = x
-            for i, c in enumerate((0.5 * h, 0.5 * h, h, 0.0)):
-                mul(negD, xs_v, out=tau)
-                add(tau, Su, out=tau)
-                kvs[i][:] = aba(model, data, xs_q, xs_v, tau, fext)
-                kqs[i][:] = xs_v
-                if c:
-                    mul(ks[i], c, out=tmp)
-                    add(x, tmp, out=xs)
-            k1, k2, k3, k4 = ks
-            add(k2, k3, out=tmp)
-            mul(tmp, 2.0, out=tmp)
-            add(tmp, k1, out=tmp)
-            add(tmp, k4, out=tmp)
-            mul(tmp, h / 6.0, out=tmp)
-            add(x, tmp, out=x)
+            # classic RK4 on (q, v); each stage state s_i = (q_i, v_i, 1) has its own buffer, so the stage
+            # velocities need no copy, and T (q, v, 1) gives the stage torque in one product
+            s1[:] = x
+            dot(T, s1, out=tau)
+            a1 = aba(model, data, q1, v1, tau, fext)
+            mul(v1, hh, out=tmp)
+            add(xq, tmp, out=q2)
+            mul(a1, hh, out=tmp)
+            add(xv, tmp, out=v2)
+            dot(T, s2, out=tau)
+            a2 = aba(model, data, q2, v2, tau, fext)
+            mul(v2, hh, out=tmp)
+            add(xq, tmp, out=q3)
+            mul(a2, hh, out=tmp)
+            add(xv, tmp, out=v3)
+            dot(T, s3, out=tau)
+            a3 = aba(model, data, q3, v3, tau, fext)
+            mul(v3, h, out=tmp)
+            add(xq, tmp, out=q4)
+            mul(a3, h, out=tmp)
+            add(xv, tmp, out=v4)
+            dot(T, s4, out=tau)
+            a4 = aba(model, data, q4, v4, tau, fext)
+            # x += h/6 (k1 + k4) + h/3 (k2 + k3), on q and v
+            add(v1, v4, out=tmp)
+            mul(tmp, h6, out=tmp)
+            add(xq, tmp, out=xq)
+            add(v2, v3, out=tmp)
+            mul(tmp, h3, out=tmp)
+            add(xq, tmp, out=xq)
+            add(a1, a4, out=tmp)
+            mul(tmp, h6, out=tmp)
+            add(xv, tmp, out=xv)
+            add(a2, a3, out=tmp)
+            mul(tmp, h3, out=tmp)
+            add(xv, tmp, out=xv)
         self.t += self.dt
         self._check()
 
     def _check(self) -> None:
-        xl = self._x.tolist()
+        xl = self._x[: 2 * self._n].tolist()
         n, lim = self._n, self.limits
         if not all(map(math.isfinite, xl)):
             raise DivergenceError(
