@@ -277,7 +277,8 @@ def simulate(
     if out_path is not None:
         from comanip.log import McapLogger
 
-        logger = McapLogger(out_path, arm, tf_rate=scenario.run.tf_rate, scenario=scenario.to_dict())
+        logger = McapLogger(out_path, arm, tf_rate=scenario.run.tf_rate, scenario=scenario.to_dict(),
+                            flush_every=scenario.run.flush_every)
         logger.start()
     flush_rows = max(1, round(scenario.run.flush_every / dt))
     bar = _Progress(total, sys.stderr.isatty() if progress is None else progress)
