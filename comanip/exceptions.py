@@ -8,7 +8,7 @@ re-raised as one of these, chained with ``raise ... from``.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 __all__ = [
     "ComanipError",
@@ -140,7 +140,7 @@ class UnsupportedJoint(ComanipError):
 class NonParallelAxes(ComanipError):
     """The joint axes are not all parallel, so the arm does not move in one plane."""
 
-    def __init__(self, joint: str, axis: Sequence[float], normal: Sequence[float]) -> None:
+    def __init__(self, joint: str, axis: Iterable[float], normal: Iterable[float]) -> None:
         self.joint = joint
         self.axis = tuple(float(a) for a in axis)
         self.normal = tuple(float(n) for n in normal)
@@ -156,7 +156,7 @@ class NonParallelAxes(ComanipError):
 class GravityOutOfPlane(ComanipError):
     """Gravity has a component along the plane's normal."""
 
-    def __init__(self, gravity: Sequence[float], normal: Sequence[float], angle_deg: float) -> None:
+    def __init__(self, gravity: Iterable[float], normal: Iterable[float], angle_deg: float) -> None:
         self.gravity = tuple(float(g) for g in gravity)
         self.normal = tuple(float(n) for n in normal)
         self.angle_deg = float(angle_deg)
@@ -183,7 +183,7 @@ class HandleMovesWithPassiveJoint(ComanipError):
 class InvalidInertia(ComanipError):
     """A link has a non-positive mass or a rotational inertia that is not positive-definite or not physical."""
 
-    def __init__(self, link: str, mass: float, eigenvalues: Sequence[float]) -> None:
+    def __init__(self, link: str, mass: float, eigenvalues: Iterable[float]) -> None:
         self.link = link
         self.mass = float(mass)
         self.eigenvalues = tuple(float(e) for e in eigenvalues)
@@ -225,7 +225,7 @@ class ControllabilityError(ComanipError):
 class DivergenceError(ComanipError):
     """The simulation left the region where its results mean anything."""
 
-    def __init__(self, time: float, state: Sequence[float], cause: str) -> None:
+    def __init__(self, time: float, state: Iterable[float], cause: str) -> None:
         self.time = float(time)
         self.state = tuple(float(s) for s in state)
         self.cause = cause

@@ -25,12 +25,13 @@ import re
 import tempfile
 import warnings
 import xml.etree.ElementTree as ET
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 
 from comanip.exceptions import (
     ComanipWarning,
@@ -129,7 +130,7 @@ class Equilibrium:
 
 
 @contextlib.contextmanager
-def _capture_stderr() -> Iterable[list[str]]:
+def _capture_stderr() -> Iterator[list[str]]:
     """Capture what C++ code writes to file descriptor 2 (urdfdom prints its reasons there)."""
     out: list[str] = []
     try:
@@ -656,7 +657,7 @@ class PlanarArm:
     # ------------------------------------------------------------------ #
     # equilibrium                                                         #
     # ------------------------------------------------------------------ #
-    def configuration(self, q_active: Sequence[float] | float, q_passive: float = 0.0) -> np.ndarray:
+    def configuration(self, q_active: ArrayLike, q_passive: float = 0.0) -> np.ndarray:
         """Full configuration (n,) from the active angles and the passive angle [rad]."""
         qa = np.atleast_1d(np.asarray(q_active, dtype=float))
         if qa.shape != (len(self._active),):
@@ -669,7 +670,7 @@ class PlanarArm:
         q[self._passive] = q_passive
         return q
 
-    def hanging_equilibrium(self, q_active: Sequence[float] | float, near: float = 0.0) -> Equilibrium:
+    def hanging_equilibrium(self, q_active: ArrayLike, near: float = 0.0) -> Equilibrium:
         """The equilibrium of the passive joint with the load hanging still, for given active angles.
 
         With the other joints fixed, the part of the arm beyond the passive joint is one rigid body

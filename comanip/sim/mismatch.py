@@ -36,12 +36,14 @@ def perturbed_urdf(xml: str, *, mass_scale: Mapping[str, float] | None = None,
         if inertial is None or inertial.find("mass") is None:
             raise InvalidParameter(f"plant.mass_scale.{name}", factor, f"link {name!r} has no <inertial> to scale")
         mass = inertial.find("mass")
+        assert mass is not None  # checked above
         mass.set("value", repr(float(mass.get("value", "0")) * factor))
         inertia = inertial.find("inertia")
         if inertia is not None:
             for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
-                if inertia.get(key) is not None:
-                    inertia.set(key, repr(float(inertia.get(key)) * factor))
+                text = inertia.get(key)
+                if text is not None:
+                    inertia.set(key, repr(float(text) * factor))
     for name, value in (damping or {}).items():
         if name not in joints:
             raise JointNotFound(name, sorted(n for n in joints if n), role="joint for plant.damping")

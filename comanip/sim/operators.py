@@ -23,7 +23,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from comanip.exceptions import InvalidParameter
+
+Vec2 = Sequence[float] | np.ndarray  # an in-plane vector: a pair of floats or a (2,) array
 
 __all__ = [
     "CSVForce",
@@ -72,7 +76,7 @@ class Direction:
         _finite("direction.angle", self.angle)
         _finite("direction.rate", self.rate)
 
-    def unit(self, t: float, tangent: Sequence[float]) -> tuple[float, float]:
+    def unit(self, t: float, tangent: Vec2) -> tuple[float, float]:
         if self.kind == "tangent":
             return float(tangent[0]), float(tangent[1])
         a = self.angle + (self.rate * t if self.kind == "rotating" else 0.0)
@@ -82,9 +86,7 @@ class Direction:
 class Operator:
     """Base class: ``force(t, position, velocity, tangent) -> (fx, fy)`` [N]; ``reset()`` before a run."""
 
-    def force(
-        self, t: float, position: Sequence[float], velocity: Sequence[float], tangent: Sequence[float]
-    ) -> tuple[float, float]:
+    def force(self, t: float, position: Vec2, velocity: Vec2, tangent: Vec2) -> tuple[float, float]:
         raise NotImplementedError
 
     def reset(self) -> None:

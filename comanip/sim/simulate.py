@@ -142,12 +142,12 @@ def build_controller(scenario: Scenario, arm: PlanarArm, q0: np.ndarray):  # typ
     if c.R is not None:
         R = c.R
     act = list(arm.active_indices)
-    schedule = ScheduleSpec.single(q0[act]) if c.schedule_points == 1 else ScheduleSpec(points=c.schedule_points)
+    schedule = ScheduleSpec.single(q0[act].tolist()) if c.schedule_points == 1 else ScheduleSpec(points=c.schedule_points)
     params = ControllerParams(
         otg=otg, Q=list(Q), R=list(R), schedule=schedule, discrete=c.discrete,
         compensate_operator=c.compensate_operator,
     )
-    return Controller(arm, params, q0)
+    return Controller(arm, params, q0.tolist())
 
 
 def build_sensor(scenario: Scenario) -> ForceSensor:
@@ -254,6 +254,7 @@ def simulate(
     controller = build_controller(scenario, arm, q0)
     parm = plant_arm(scenario, arm)
     limits = DivergenceLimits(max_velocity=scenario.plant.max_velocity)
+    plant: NonlinearPlant | LinearPlant
     if scenario.plant.model == "linear":
         plant = _linear_plant(arm, q0, dt, limits)
     else:
