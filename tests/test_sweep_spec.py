@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 import statistics
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -166,6 +168,12 @@ def test_scenario_path_is_relative_to_the_sweep_file(tmp_path):
     (tmp_path / "sub" / "s.toml").write_text('scenario = "base.toml"\n[set]\n"run.duration" = 2.0\n')
     s = load_sweep(tmp_path / "sub" / "s.toml")
     assert s.name == "s" and s.scenario.run.duration == 2.0 and len(s) == 1
+
+
+def test_importing_the_command_imports_no_dask():
+    code = ("import sys, comanip.sweep.commands, comanip.sweep; "
+            "bad = [m for m in ('dask', 'distributed', 'pyarrow') if m in sys.modules]; assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True)
 
 
 def test_set_accepts_quoted_dotted_keys_and_subtables():

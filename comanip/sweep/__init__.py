@@ -1,11 +1,15 @@
-"""Parameter sweeps and Monte-Carlo robustness studies (``pip install 'comanip[sweep]'``).
+"""Parameter sweeps and Monte-Carlo robustness studies, on Dask (``pip install 'comanip[sweep]'``).
 
 A sweep file (:mod:`comanip.sweep.spec`) names a base scenario and the values to vary: grid axes, random draws
-with a seed, and a Monte-Carlo count. Importing this package does not import Dask.
+with a seed, and a Monte-Carlo count. :func:`run_sweep` runs it serially, on a local Dask cluster (one process
+per core) or on any Dask scheduler, with the same rows in every mode; results go to a journal as runs end and to
+one Parquet table (:mod:`comanip.sweep.results`). Importing this package does not import Dask.
 """
 
 from __future__ import annotations
 
+from comanip.sweep.results import plot_results, read_results, summary_table
+from comanip.sweep.runner import SweepInterrupted, SweepResult, run_one, run_sweep
 from comanip.sweep.spec import (
     GridAxis,
     PlotSpec,
@@ -24,8 +28,15 @@ __all__ = [
     "RandomDraw",
     "Run",
     "SweepError",
+    "SweepInterrupted",
+    "SweepResult",
     "SweepSpec",
     "apply_values",
     "load_sweep",
     "parse_sweep",
+    "plot_results",
+    "read_results",
+    "run_one",
+    "run_sweep",
+    "summary_table",
 ]

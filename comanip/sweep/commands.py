@@ -1,0 +1,129 @@
+"""``comanip sweep SWEEP [--out DIR] [--workers N] [--scheduler ADDRESS]``.
+
+Importing this module imports neither Dask nor pyarrow (the CLI works without the ``sweep`` extra, and the
+command says how to install it when it is needed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from comanip.exceptions import ComanipError
+
+if TYPE_CHECKING:
+    from comanip.sweep.spec import SweepSpec
+
+__all__ = ["main", "register"]
+
+
+def _non_negative(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError("must be ≥ 0 (0: serially, in this process)")
+    return n
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "sweep",
+        help="run a parameter sweep or a Monte-Carlo study (on Dask)",
+        description="Run every run of a sweep file (grid axes, random draws, Monte-Carlo samples over a base "
+        "scenario) on a local Dask cluster, or on an existing Dask scheduler. Results go to DIR as each run ends "
+        "(runs.jsonl), then to DIR/results.parquet (one row per run), DIR/summary.txt and DIR/plot.png. Running "
+        "the same command again resumes: only the runs missing from DIR are run. Needs pip install "
+        "'comanip[sweep]'.",
+    )
+    p.add_argument("sweep", metavar="SWEEP", help="a sweep file (TOML), e.g. examples/sweep_load_mass.toml")
+    p.add_argument("--out", metavar="DIR", help="results directory (default: ./NAME-results, NAME the sweep's name)")
+    p.add_argument("--workers", metavar="N", type=_non_negative,
+                   help="worker processes of the local cluster (default: one per core; 0: serially, without Dask)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run on this Dask scheduler (tcp://host:8786) instead")
+    p.add_argument("--restart", action="store_true", help="forget the results already in DIR and run everything")
+    p.add_argument("--dry-run", action="store_true", help="list the runs and exit")
+    p.add_argument("--no-plot", action="store_true", help="do not draw DIR/plot.png")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_sweep)
+
+
+def _dry_run(spec: SweepSpec, limit: int = 50) -> int:
+    runs = spec.runs()
+    print(f"{spec.name}: {len(runs)} runs ({spec.points} grid points × {spec.samples} samples), seed {spec.seed}, "
+          f"base scenario {spec.scenario.name!r}")
+    for r in runs[:limit]:
+        labels = "".join(f"{k} = {v}, " for k, v in r.labels.items())
+        params = ", ".join(f"{k} = {json.dumps(v)}" for k, v in r.params.items() if k not in _labelled(spec))
+        print(f"  {r.index:>4}  {r.run_id}  {labels}{params}")
+    if len(runs) > limit:
+        print(f"  … {len(runs) - limit} more")
+    return 0
+
+
+def _labelled(spec: SweepSpec) -> set[str]:
+    return {k for a in spec.grid if a.labels is not None for k in a.keys}
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from comanip.sweep.spec import load_sweep
+
+    spec = load_sweep(args.sweep)
+    if args.dry_run:
+        return _dry_run(spec)
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError:
+        raise ComanipError("comanip sweep needs the sweep extra (Dask and pyarrow): pip install 'comanip[sweep]'") \
+            from None
+    from comanip.sweep.results import plot_results, summary_table
+    from comanip.sweep.runner import SweepInterrupted, run_sweep
+
+    out = Path(args.out) if args.out else Path(f"{spec.name}-results")
+
+    def started(mode: str, todo: int, reused: int) -> None:
+        already = f"; {reused} already in {out}" if reused else ""
+        if todo:
+            print(f"{spec.name}: running {todo} of {len(spec)} runs, {mode}{already}", file=sys.stderr)
+        else:
+            print(f"{spec.name}: all {len(spec)} runs already in {out}", file=sys.stderr)
+
+    try:
+        result = run_sweep(spec, out, workers=args.workers, scheduler=args.scheduler, restart=args.restart,
+                           progress=False if args.quiet else None, on_start=started)
+    except SweepInterrupted as e:
+        print(f"comanip: {e}", file=sys.stderr)
+        return 130
+    summary = summary_table(spec, result.rows, total=len(spec))
+    print(summary)
+    (out / "summary.txt").write_text(summary + "\n", encoding="utf-8")
+    print(f"\nresults: {result.table} ({len(result.rows)} rows; {result.ran} run now, {result.reused} reused, "
+          f"{result.wall_time:.1f} s)")
+    if not args.no_plot:
+        try:
+            print(f"plot:    {plot_results(spec, result.rows, out / 'plot.png')}")
+        except ComanipError as e:  # matplotlib missing: the results are there all the same
+            print(f"comanip: no plot: {e}", file=sys.stderr)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m comanip.sweep``: the ``sweep`` subcommand on its own (same options and exit codes)."""
+    parser = argparse.ArgumentParser(prog="python -m comanip")
+    register(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["sweep", *(sys.argv[1:] if argv is None else argv)])
+    logging.basicConfig(level=logging.WARNING, format="comanip: %(message)s")
+    try:
+        return int(args.func(args) or 0)
+    except ComanipError as exc:
+        print(f"comanip: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("comanip: interrupted", file=sys.stderr)
+        return 130

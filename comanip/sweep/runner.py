@@ -1,0 +1,482 @@
+"""Running a sweep: serially in this process, on a local Dask cluster, or on any Dask scheduler.
+
+Every run goes through :func:`run_one`, which never raises: a scenario value refused, a controller that cannot
+be designed, a divergence or a bug in a run all give a record with a status and the error text. The driver
+(this process) is the only writer of the journal: it appends each record as the run ends, so the workers need
+no shared file system, and a killed sweep loses only the runs in flight. A resumed sweep skips every run whose
+id is in the journal.
+
+Workers are processes with one thread each (the simulation is pure Python on Pinocchio: threads would share
+one GIL), and each run holds BLAS to one thread, in whichever process it runs. The local cluster turns off
+Dask's stack profiler (see :data:`WORKER_CONFIG`); on a cluster of your own, start the workers the same way
+and with the same comanip (checked before the first run)::
+
+    dask scheduler                                  # prints tcp://HOST:8786
+    DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False dask worker tcp://HOST:8786 --nworkers 8 --nthreads 1
+    comanip sweep SWEEP --scheduler tcp://HOST:8786
+
+A script that calls :func:`run_sweep` with a local cluster must do so under ``if __name__ == "__main__":``
+(the workers are started with multiprocessing's *spawn*, which imports the main module again).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import os
+import signal
+import sys
+import threading
+import time
+import warnings
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import comanip
+from comanip.exceptions import ComanipError
+from comanip.scenario import Scenario
+from comanip.sweep.results import RETRY, TABLE, Journal, build_rows, write_parquet
+from comanip.sweep.spec import Run, SweepSpec, apply_values
+
+__all__ = [
+    "WORKER_CONFIG",
+    "SweepInterrupted",
+    "SweepResult",
+    "default_workers",
+    "local_cluster",
+    "run_one",
+    "run_sweep",
+]
+
+_log = logging.getLogger("comanip")
+
+
+class SweepInterrupted(ComanipError):
+    """The sweep was stopped (Ctrl-C, SIGTERM): what finished is in the journal; run it again to resume."""
+
+    def __init__(self, done: int, total: int, directory: Path) -> None:
+        self.done, self.total, self.directory = done, total, directory
+        super().__init__(f"sweep interrupted with {done} of {total} runs done (in {directory}); run the same "
+                         "command again to run only the missing ones")
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """What a sweep produced.
+
+    Attributes:
+        rows: one dict per run, in run order (the Parquet table's rows).
+        directory, table: the results directory and its ``results.parquet``.
+        ran: runs executed by this call; reused: runs found in the results already.
+        wall_time: [s] of this call.
+    """
+
+    spec: SweepSpec = field(repr=False)
+    rows: list[dict[str, Any]] = field(repr=False)
+    directory: Path
+    table: Path
+    ran: int
+    reused: int
+    wall_time: float
+    mode: str
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Runs by status."""
+        out: dict[str, int] = {}
+        for r in self.rows:
+            out[r["status"]] = out.get(r["status"], 0) + 1
+        return out
+
+    @property
+    def complete(self) -> bool:
+        """Whether every run of the sweep has a row."""
+        return len(self.rows) == len(self.spec)
+
+
+# --------------------------------------------------------------------------- #
+# one run                                                                      #
+# --------------------------------------------------------------------------- #
+class _ThisThread(logging.Filter):
+    """Drops the log records of one thread (a run's own divergence message: its record says it already)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.ident = threading.get_ident()
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return record.thread != self.ident
+
+
+@contextlib.contextmanager
+def _quiet_run() -> Iterator[list[str]]:
+    """One BLAS thread, the run's warnings collected, its log records kept off the console."""
+    from threadpoolctl import threadpool_limits
+
+    flt = _ThisThread()
+    _log.addFilter(flt)
+    try:
+        with threadpool_limits(limits=1), warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            messages: list[str] = []
+            yield messages
+            messages.extend(dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught))
+    finally:
+        _log.removeFilter(flt)
+
+
+def _flat_metrics(result: Any) -> dict[str, float | None]:
+    """The run's metrics with each per-joint list as one column per joint: ``tracking_rms_rad[phi]``."""
+    if result.metrics is None:
+        return {}
+    arm = result.arm
+    names = {len(arm.joint_names): list(arm.joint_names), len(arm.active_names): list(arm.active_names)}
+    out: dict[str, float | None] = {}
+    for key, value in result.metrics.to_dict().items():
+        if isinstance(value, list):
+            labels = names.get(len(value), [str(i) for i in range(len(value))])
+            for label, v in zip(labels, value):
+                out[f"{key}[{label}]"] = v
+        else:
+            out[key] = value
+    return out
+
+
+def _record(run_id: str, params: dict[str, Any]) -> dict[str, Any]:
+    return {"run_id": run_id, "params": params, "status": "failed", "error": None, "warnings": None,
+            "wall_time_s": None, "real_time_factor": None, "metrics": None, "version": comanip.__version__}
+
+
+def run_one(base: Scenario, params: dict[str, Any], run_id: str = "") -> dict[str, Any]:
+    """Run the base scenario with ``params`` set; never raises (but on KeyboardInterrupt).
+
+    Returns the journal record: ``run_id``, ``params``, ``status`` (``completed``, ``diverged``, ``interrupted``
+    or ``failed``), ``error`` (text or None), ``warnings``, ``wall_time_s`` (the whole run, set-up included),
+    ``real_time_factor`` (simulated / wall seconds of the loop) and ``metrics`` (flat: one column per joint).
+    """
+    from comanip.sim.simulate import simulate
+
+    t0 = time.perf_counter()
+    record = _record(run_id, params)
+    with _quiet_run() as messages:
+        try:
+            scenario = apply_values(base, params)
+            result = simulate(scenario, progress=False)
+            record["status"], record["error"] = result.status, result.error
+            rtf = result.real_time_factor
+            record["real_time_factor"] = rtf if math.isfinite(rtf) else None
+            record["metrics"] = _flat_metrics(result)
+        except ComanipError as e:
+            record["error"] = str(e)
+        except Exception as e:  # a bug: still one failed row, not the end of the sweep
+            record["error"] = f"{type(e).__name__}: {e}"
+    record["warnings"] = "\n".join(messages) or None
+    record["wall_time_s"] = time.perf_counter() - t0
+    return record
+
+
+def worker_version() -> str:
+    """comanip's version where this runs (checked on every worker before a distributed sweep)."""
+    return comanip.__version__
+
+
+# --------------------------------------------------------------------------- #
+# progress                                                                     #
+# --------------------------------------------------------------------------- #
+class _Progress:
+    """``[#####     ] 12/20 runs (1 not completed)  41.2 runs/min  ETA 0:00:11`` on stderr, when enabled."""
+
+    def __init__(self, total: int, done: int, enabled: bool, stream: Any = None) -> None:
+        self.total, self.done, self.enabled = total, done, enabled
+        self.stream = stream or sys.stderr
+        self.failed = 0
+        self.ran = 0
+        self.t0 = time.perf_counter()
+        self.draw()
+
+    def update(self, status: str) -> None:
+        self.done += 1
+        self.ran += 1
+        self.failed += status != "completed"
+        self.draw()
+
+    def draw(self) -> None:
+        if not self.enabled:
+            return
+        frac = self.done / self.total if self.total else 1.0
+        elapsed = time.perf_counter() - self.t0
+        rate = self.ran / elapsed * 60 if elapsed > 0 and self.ran else 0.0
+        eta = (self.total - self.done) / (rate / 60) if rate > 0 else math.nan
+        eta_s = ""
+        if math.isfinite(eta):
+            eta_s = f"  ETA {int(eta // 3600)}:{int(eta % 3600 // 60):02d}:{int(eta % 60):02d}"
+        bad = f" ({self.failed} not completed)" if self.failed else ""
+        self.stream.write(f"\r[{'#' * int(30 * frac):<30}] {self.done}/{self.total} runs{bad}  {rate:.1f} runs/min"
+                          f"{eta_s}   ")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+# --------------------------------------------------------------------------- #
+# execution modes                                                              #
+# --------------------------------------------------------------------------- #
+def default_workers() -> int:
+    """The cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover (not Linux)
+        return os.cpu_count() or 1
+
+
+def _need_dask() -> Any:
+    try:
+        import distributed
+    except ImportError as e:
+        raise ComanipError("running a sweep on Dask needs the sweep extra: pip install 'comanip[sweep]' (or run it "
+                           "serially in this process with --workers 0)") from e
+    return distributed
+
+
+def _serial(base: Scenario, todo: list[Run], on_record: Callable[[Run, dict[str, Any]], None]) -> None:
+    for run in todo:
+        record = run_one(base, run.params, run.run_id)
+        if record["status"] == "interrupted":  # SIGINT/SIGTERM during the run (the simulator caught it)
+            raise KeyboardInterrupt
+        on_record(run, record)
+
+
+def _distributed(client: Any, base: Scenario, todo: list[Run],
+                 on_record: Callable[[Run, dict[str, Any]], None]) -> None:
+    distributed = _need_dask()
+    versions = client.run(worker_version)
+    wrong = {w: v for w, v in versions.items() if v != comanip.__version__}
+    if wrong:
+        raise ComanipError(f"workers run another comanip than this one ({comanip.__version__}): "
+                           + ", ".join(f"{w}: {v}" for w, v in sorted(wrong.items()))
+                           + "; install the same version on every worker")
+    base_future = client.scatter(base, broadcast=True, hash=False)
+    pending = iter(todo)
+    runs: dict[str, Run] = {}
+    done = distributed.as_completed()
+
+    def submit() -> bool:
+        run = next(pending, None)
+        if run is None:
+            return False
+        fut = client.submit(run_one, base_future, run.params, run.run_id, key=f"comanip-run-{run.run_id}",
+                            retries=0)
+        runs[fut.key] = run
+        done.add(fut)
+        return True
+
+    # a window of runs in the scheduler: enough to keep every worker busy, not the whole sweep at once
+    window = max(8, 4 * sum(client.nthreads().values()))
+    for _ in range(window):
+        if not submit():
+            break
+    for fut in done:  # on an interruption, closing the client cancels what is still queued
+        run = runs.pop(fut.key)
+        if fut.status == "finished":
+            record = fut.result()
+        else:  # the worker died (KilledWorker) or the task could not run there
+            exc = fut.exception()
+            record = _record(run.run_id, run.params)
+            record["error"] = f"{type(exc).__name__} on the Dask cluster: {exc}"
+        fut.release()
+        if record["status"] != "interrupted":  # a worker stopped by a signal: run it again on resume
+            on_record(run, record)
+        submit()
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM stops the sweep as Ctrl-C does (finished runs are kept, the cluster closed)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+@contextlib.contextmanager
+def _quiet_dask() -> Iterator[None]:
+    """Dask's own INFO chatter (workers and scheduler starting, closing) off the console; its errors stay."""
+    logger = logging.getLogger("distributed")
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=r"Port \d+ is already in use")  # it takes another one
+            yield
+    finally:
+        logger.setLevel(level)
+
+
+# Dask's workers sample every thread's stack 100 times a second by default: on GIL-bound runs that costs ~8 %
+# with one worker and ~25 % with two sharing two cores (measured with benchmarks/sweep_throughput.py).
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
+
+
+@contextlib.contextmanager
+def local_cluster(n_workers: int) -> Iterator[Any]:
+    """A Dask ``LocalCluster`` as sweeps use it: ``n_workers`` processes of one thread, no dashboard, no stack
+    profiler, quiet logs (BLAS is held to one thread by each run, and by Dask's own worker environment)."""
+    distributed = _need_dask()
+    import dask
+
+    with _quiet_dask(), dask.config.set(WORKER_CONFIG):
+        cluster = distributed.LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
+                                           dashboard_address=None, silence_logs=logging.ERROR)
+        try:
+            yield cluster
+        finally:
+            cluster.close()
+
+
+@contextlib.contextmanager
+def _client(workers: int, scheduler: Any) -> Iterator[tuple[Any, str]]:
+    distributed = _need_dask()
+    if scheduler is not None and not isinstance(scheduler, str):  # a Client given by the caller
+        with _quiet_dask():
+            yield scheduler, f"Dask client {scheduler}"
+        return
+    if scheduler is not None:
+        with _quiet_dask():
+            try:
+                client = distributed.Client(scheduler, timeout="10s")
+            except (OSError, TimeoutError) as e:
+                raise ComanipError(f"cannot reach the Dask scheduler at {scheduler!r}: {e}; start it with "
+                                   "`dask scheduler` (and workers with `dask worker ADDRESS`), or omit --scheduler "
+                                   "to run on this machine") from e
+            try:
+                yield client, f"Dask scheduler {scheduler} ({len(client.nthreads())} workers)"
+            finally:
+                client.close()
+        return
+    with local_cluster(workers) as cluster, _quiet_dask():
+        client = distributed.Client(cluster)
+        try:
+            yield client, f"local Dask cluster ({workers} worker processes)"
+        finally:
+            client.close()
+
+
+def run_sweep(spec: SweepSpec, out: str | os.PathLike[str], *, workers: int | None = None, scheduler: Any = None,
+              restart: bool = False, progress: bool | None = None,
+              on_start: Callable[[str, int, int], None] | None = None) -> SweepResult:
+    """Run every run of ``spec`` that ``out`` has no result for, and write ``out/results.parquet``.
+
+    Args:
+        spec: the sweep.
+        out: the results directory (created; it may hold the results of an earlier, interrupted call).
+        workers: processes of the local Dask cluster (default: the cores of this machine); 0 runs serially in
+            this process, without Dask.
+        scheduler: an address (``tcp://host:8786``) or a ``distributed.Client``: run on that cluster instead.
+        restart: forget the results in ``out`` first.
+        progress: a progress bar on stderr (default: when stderr is a terminal).
+        on_start: called with (mode description, runs to do, runs already done) before the first run.
+
+    Raises:
+        SweepInterrupted: on Ctrl-C or SIGTERM (the finished runs are in ``out``; call again to resume).
+    """
+    t0 = time.perf_counter()
+    directory = Path(out)
+    if scheduler is not None and workers is not None:
+        raise ComanipError("give either workers (a local cluster) or a scheduler (its own workers), not both")
+    if scheduler is not None or workers != 0:
+        _need_dask()  # before touching the directory
+    journal = Journal(directory)
+    runs = spec.runs()
+    with journal.lock():
+        if restart:
+            journal.clear()
+        if spec.text:
+            (directory / "sweep.toml").write_text(spec.text, encoding="utf-8")
+        records = journal.read()
+        records = {k: v for k, v in records.items() if v.get("status") not in RETRY}
+        older = {v.get("version") for r in runs if (v := records.get(r.run_id))} - {comanip.__version__}
+        if older:
+            _log.warning("some results in %s were computed by comanip %s (this is %s); run with --restart to "
+                         "compute them again", directory, ", ".join(sorted(map(str, older))), comanip.__version__)
+        todo, queued = [], set()
+        for r in runs:  # each distinct run once (a grid may repeat a value)
+            if r.run_id not in records and r.run_id not in queued:
+                todo.append(r)
+                queued.add(r.run_id)
+        reused = sum(r.run_id in records for r in runs)
+        distinct = len({r.run_id for r in runs})
+        n_workers = default_workers() if workers is None else workers
+        bar: _Progress | None = None
+        ran = 0
+
+        def on_record(run: Run, record: dict[str, Any]) -> None:
+            nonlocal ran
+            journal.append(record)
+            records[run.run_id] = record
+            ran += 1
+            if bar is not None:
+                bar.update(record["status"])
+
+        journal.open()
+        try:
+            with _sigterm_as_interrupt():
+                try:
+                    if not todo:
+                        mode = "nothing to run"
+                        if on_start:
+                            on_start(mode, 0, reused)
+                    elif scheduler is None and n_workers == 0:
+                        mode = "serial, in this process"
+                        if on_start:
+                            on_start(mode, len(todo), reused)
+                        bar = _Progress(distinct, distinct - len(todo), _tty(progress))
+                        _serial(spec.scenario, todo, on_record)
+                    else:
+                        with _client(max(1, n_workers), scheduler) as (client, mode):
+                            if on_start:
+                                on_start(mode, len(todo), reused)
+                            bar = _Progress(distinct, distinct - len(todo), _tty(progress))
+                            _distributed(client, spec.scenario, todo, on_record)
+                except KeyboardInterrupt:
+                    if bar is not None:
+                        bar.close()
+                        bar = None
+                    done = sum(r.run_id in records for r in runs)
+                    _write_table(spec, runs, records, directory)
+                    raise SweepInterrupted(done, len(runs), directory) from None
+                finally:
+                    if bar is not None:
+                        bar.close()
+        finally:
+            journal.close()
+        rows = _write_table(spec, runs, records, directory)
+    return SweepResult(spec=spec, rows=rows, directory=directory, table=directory / TABLE, ran=ran, reused=reused,
+                       wall_time=time.perf_counter() - t0, mode=mode)
+
+
+def _tty(progress: bool | None) -> bool:
+    return sys.stderr.isatty() if progress is None else progress
+
+
+def _write_table(spec: SweepSpec, runs: list[Run], records: dict[str, dict[str, Any]],
+                 directory: Path) -> list[dict[str, Any]]:
+    rows = build_rows(spec, runs, records)
+    try:
+        write_parquet(rows, directory / TABLE)
+    except ImportError as e:
+        raise ComanipError("writing the results needs pyarrow: pip install 'comanip[sweep]'") from e
+    return rows
