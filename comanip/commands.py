@@ -13,8 +13,6 @@ import re
 import sys
 import warnings
 
-import numpy as np
-
 from comanip.data import penducobot_urdf, shipped_urdfs
 from comanip.exceptions import ComanipWarning, InvalidParameter
 from comanip.robot import PlanarArm
@@ -88,37 +86,11 @@ def load_arm(scenario: Scenario, *, urdf: str | None = None, xml: str | None = N
 
 
 def _check(args: argparse.Namespace) -> int:
+    from comanip.anyarm_commands import check_report, format_report
+
     arm = arm_from_args(args)
-    lo = np.where(np.isfinite(arm.lower_limit), arm.lower_limit, -np.pi)
-    hi = np.where(np.isfinite(arm.upper_limit), arm.upper_limit, np.pi)
-    act = list(arm.active_indices)
-    degenerate = np.array([lo[i] >= hi[i] or hi[i] - lo[i] > 1e9 for i in act])
-    mid = np.where(degenerate, 0.0, 0.5 * (lo[act] + hi[act]))
-    eq = arm.hanging_equilibrium(mid)
-    report = {
-        "robot": arm.model.name,
-        "source": str(path_of(args)),
-        "active_joints": list(arm.active_names),
-        "passive_joint": arm.passive_name,
-        "handle_frame": arm.handle_frame,
-        "plane": {k: getattr(arm.plane, k).tolist() for k in ("origin", "e1", "e2", "normal")},
-        "damping": arm.damping.tolist(),
-        "effort_limit": [e if math.isfinite(e) else None for e in arm.effort_limit.tolist()],
-        "hanging_equilibrium": {
-            "q": eq.q.tolist(),
-            "active_torque": eq.active_torque.tolist(),
-            "stiffness": eq.stiffness,
-            "stable": eq.stable,
-        },
-    }
-    if args.json:
-        print(json.dumps(report, indent=2, allow_nan=False))
-        return 0
-    print(arm.summary())
-    qs = ", ".join(f"{n} {math.degrees(x):.2f}°" for n, x in zip(arm.joint_names, eq.q))
-    print(f"equilibrium  at {qs}: load hanging, {'stable' if eq.stable else 'UNSTABLE'} "
-          f"(∂²V/∂q_p² = {eq.stiffness:.4g} N·m/rad), holding torque "
-          + ", ".join(f"{t:.4g}" for t in eq.active_torque) + " N·m")
+    report = check_report(arm, source=path_of(args))
+    print(json.dumps(report, indent=2, allow_nan=False) if args.json else format_report(report, arm.summary()))
     return 0
 
 
@@ -127,13 +99,21 @@ def path_of(args: argparse.Namespace) -> str:
 
 
 def _simulate(args: argparse.Namespace) -> int:
+    from comanip.anyarm_commands import simulate_urdf_scenario, urdf_options_given
     from comanip.scenario import load_scenario, paper_scenario_path
     from comanip.sim.simulate import simulate
 
-    scenario = load_scenario(args.scenario or paper_scenario_path())
+    if urdf_options_given(args):
+        scenario = simulate_urdf_scenario(args)
+    else:
+        scenario = load_scenario(args.scenario or paper_scenario_path())
     if args.out is None and scenario.output.mcap:
         args.out = scenario.output.mcap
-    result = simulate(scenario, out=args.out, duration=args.duration, progress=None if not args.quiet else False)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", ComanipWarning)
+        result = simulate(scenario, out=args.out, duration=args.duration, progress=None if not args.quiet else False)
+    for w in caught:
+        print(f"comanip: warning: {w.message}", file=sys.stderr)
     rtf = result.real_time_factor
     print(f"{scenario.name}: {result.status}, {result.recording.count * scenario.run.dt:g} s simulated in "
           f"{result.wall_time:.2f} s ({rtf:.1f}× real time)")
@@ -159,6 +139,8 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from comanip.anyarm_commands import add_simulate_arguments
+
     p = sub.add_parser(
         "check",
         help="describe a robot model, or say why it is refused",
@@ -181,4 +163,5 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", metavar="S", type=float, help="simulated time [s] (overrides run.duration)")
     p.add_argument("--json", metavar="METRICS.json", help="write the metrics as JSON")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    add_simulate_arguments(p)
     p.set_defaults(func=_simulate)

@@ -106,7 +106,9 @@ class ControllerSection:
     bounded turning rate of the 2-D direction; Q, R: diagonals of the LQR weights on
     (q_active…, q_passive, q̇_active…, q̇_passive) and the active torques; discrete: discrete-time LQR at the
     control period; schedule_points: grid points per active joint of the gain schedule (1: the paper's single
-    design point at the initial configuration); compensate_operator: subtract the measured operator torque
+    design point at the initial configuration); schedule_tol: the grid is refined until the interpolated gain
+    is within this relative error of the exact one at every interval's midpoint; compensate_operator:
+    subtract the measured operator torque
     Jᵀ F from the command (the paper's τ = C_m + C_h).
     """
 
@@ -125,6 +127,7 @@ class ControllerSection:
     R: tuple[float, ...] | None = None
     discrete: bool = False
     schedule_points: int = 15
+    schedule_tol: float = 2e-3
     compensate_operator: bool = True
 
 
@@ -361,7 +364,7 @@ _POSITIVE = {
     "controller.v0", "controller.v_max", "controller.eps_r", "controller.eps_f", "run.duration", "run.dt",
     "run.tf_rate", "run.flush_every", "operator.period", "operator.rise", "operator.stiffness",
     "operator.f_max", "operator.release_distance", "operator.release_speed", "operator.regrab_distance",
-    "plant.max_velocity", "controller.schedule_points", "plant.substeps",
+    "plant.max_velocity", "controller.schedule_points", "plant.substeps", "controller.schedule_tol",
 }
 _NONNEGATIVE = {
     "controller.filter_tau", "sensor.noise", "sensor.cutoff", "sensor.latency", "operator.delay",

@@ -30,8 +30,9 @@ class Metrics:
             (including rise and fall, where a force that has already turned is not yet followed).
         tracking_rms_rad, tracking_max_rad: per joint (model order), |q − q_ref|.
         sway_max_deg: largest deviation of the passive joint from its hanging angle (for the current arm).
-        sway_residual_deg: largest sway over the last second of the run.
-        sway_settling_time_s: time from the last entry into STOP until the sway stays below
+        sway_residual_deg: amplitude of the swing over the last second of the run: the largest
+            √(sway² + (sway rate / ω)²), ω the load's swing frequency with the arm held.
+        sway_settling_time_s: time from the last entry into STOP until that amplitude stays below
             ``settle_tolerance_deg`` (NaN if it never settles within the run; 0 if it never exceeded it).
         peak_speed: largest handle speed [m/s]; peak_kinetic_energy [J].
         peak_torque: largest |τ| applied per active joint [N·m]; saturation_time_s: time with any torque clipped.
@@ -153,18 +154,27 @@ def compute_metrics(
     emax = tuple(float(x) for x in np.max(np.abs(err), axis=0))
 
     p = arm.passive_index
-    sway = np.degrees(q[:, p] - hanging_angles(arm, q, stride=max(1, len(t) // 2000)))
+    act = list(arm.active_indices)
+    hanging = hanging_angles(arm, q, stride=max(1, len(t) // 2000))
+    sway_rad = q[:, p] - hanging
+    sway = np.degrees(sway_rad)
+    # amplitude of the swing: sway and its rate combined at the load's own frequency (arm held still),
+    # so that a swing crossing zero does not count as settled
+    eq = arm.hanging_equilibrium(q[-1, act], near=float(q[-1, p]))
+    omega = math.sqrt(max(eq.stiffness, 1e-12) / float(arm.mass_matrix(eq.q)[p, p]))
+    rate = v[:, p] - (np.gradient(hanging, t) if len(t) > 2 else 0.0)
+    envelope = np.degrees(np.hypot(sway_rad, rate / omega))
     last = t >= t[-1] - 1.0
     stop_entries = np.flatnonzero((phase[1:] == STOP) & (phase[:-1] != STOP)) + 1
     settle = math.nan
-    if np.all(np.abs(sway) < settle_tolerance_deg):
+    if np.all(envelope < settle_tolerance_deg):
         settle = 0.0
     elif len(stop_entries) and phase[-1] == STOP:
         k0 = stop_entries[-1]
-        above = np.flatnonzero(np.abs(sway[k0:]) >= settle_tolerance_deg)
+        above = np.flatnonzero(envelope[k0:] >= settle_tolerance_deg)
         if len(above) == 0:
             settle = 0.0
-        elif above[-1] < len(sway[k0:]) - 1:
+        elif above[-1] < len(envelope[k0:]) - 1:
             settle = float(t[k0 + above[-1] + 1] - t[k0])
     ke = np.array([arm.kinetic_energy(q[i], v[i]) for i in range(0, len(t), max(1, len(t) // 5000))])
     work = float(np.sum(np.einsum("ij,ij->i", force, handle_velocity)) * dt)
@@ -176,7 +186,7 @@ def compute_metrics(
         tracking_rms_rad=rms,
         tracking_max_rad=emax,
         sway_max_deg=float(np.max(np.abs(sway))),
-        sway_residual_deg=float(np.max(np.abs(sway[last]))),
+        sway_residual_deg=float(np.max(envelope[last])),
         sway_settling_time_s=settle,
         settle_tolerance_deg=settle_tolerance_deg,
         peak_speed=float(np.max(speed)),

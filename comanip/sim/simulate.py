@@ -105,23 +105,11 @@ def build_operator(scenario: Scenario, arm: PlanarArm) -> Operator:
     )
 
 
-def default_weights(arm: PlanarArm, q0: np.ndarray) -> tuple[list[float], list[float]]:
-    """LQR weights scaled to the robot when the scenario gives none.
-
-    Bryson's rule on (q_active…, q_passive, q̇_active…, q̇_passive): an error of 1 mrad on the active joints
-    and 20 mrad on the load is as costly as the torque that holds the arm against gravity (or 1 N·m).
-    """
-    na = len(arm.active_indices)
-    u_ref = np.maximum(np.abs(arm.hanging_equilibrium(q0[list(arm.active_indices)]).active_torque), 1.0)
-    Q = [1.0 / 1e-3**2] * na + [1.0 / 0.02**2] + [1.0 / 0.01**2] * na + [1.0 / 0.2**2]
-    R = [float(1.0 / u**2) for u in u_ref]
-    return Q, R
-
-
 def build_controller(scenario: Scenario, arm: PlanarArm, q0: np.ndarray):  # type: ignore[no-untyped-def]
     """The controller that ``[controller]`` describes, starting at ``q0`` (gains precomputed here)."""
     from comanip.control.controller import Controller, ControllerParams
     from comanip.control.schedule import ScheduleSpec
+    from comanip.defaults import default_weights
     from comanip.otg import OTGParams, Thresholds
 
     c = scenario.controller
@@ -136,13 +124,16 @@ def build_controller(scenario: Scenario, arm: PlanarArm, q0: np.ndarray):  # typ
         v0=c.v0, eps_r=c.eps_r, eps_f=c.eps_f, dt=scenario.run.dt, thresholds=Thresholds(**th_kwargs),
         filter_tau=c.filter_tau, v_max=c.v_max, **otg_kwargs,
     )
-    Q, R = (c.Q, c.R) if c.Q is not None and c.R is not None else default_weights(arm, q0)
+    Q, R = (c.Q, c.R) if c.Q is not None and c.R is not None else default_weights(arm, q0, dt=scenario.run.dt)
     if c.Q is not None:
         Q = c.Q
     if c.R is not None:
         R = c.R
     act = list(arm.active_indices)
-    schedule = ScheduleSpec.single(q0[act].tolist()) if c.schedule_points == 1 else ScheduleSpec(points=c.schedule_points)
+    if c.schedule_points == 1:
+        schedule = ScheduleSpec.single(q0[act].tolist())
+    else:
+        schedule = ScheduleSpec(points=c.schedule_points, tol=c.schedule_tol)
     params = ControllerParams(
         otg=otg, Q=list(Q), R=list(R), schedule=schedule, discrete=c.discrete,
         compensate_operator=c.compensate_operator,

@@ -1,0 +1,69 @@
+"""Run metrics on signals whose answers are known in closed form."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from comanip.data import penducobot_urdf
+from comanip.robot import PlanarArm
+from comanip.sim.metrics import CRUISE, MOTION, STOP, compute_metrics
+
+mu, h, g0 = 2.0, 0.5, 9.81
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return PlanarArm.from_urdf(penducobot_urdf())
+
+
+def test_sway_amplitude_and_settling_of_a_decaying_swing(arm):
+    """Arm held at θ0, load swinging φ = φ_eq + A e^{−σt} cos(ωt) with ω = √(g/h): the amplitude
+    √(sway² + (rate/ω)²) lies within A e^{−σt} (1 ± σ/ω), so it settles below tol at ln(A/tol)/σ, give or
+    take ln(1 + σ/ω)/σ."""
+    dt, T = 1e-3, 12.0
+    t = np.arange(0.0, T, dt)
+    th0 = math.radians(-45.0)
+    w = math.sqrt(mu * g0 * h / (mu * h * h))  # √(stiffness / M_pp) = √(g/h)
+    A, sigma = math.radians(3.0), 0.5
+    phi = -th0 + A * np.exp(-sigma * t) * np.cos(w * t)
+    dphi = A * np.exp(-sigma * t) * (-sigma * np.cos(w * t) - w * np.sin(w * t))
+    q = np.column_stack([np.full_like(t, th0), phi])
+    v = np.column_stack([np.zeros_like(t), dphi])
+    n = len(t)
+    phase = np.full(n, STOP, dtype=np.int8)
+    phase[:10] = CRUISE  # so that the run "enters STOP" at t = 10 dt
+    m = compute_metrics(
+        arm, t=t, q=q, v=v, q_ref=q, torque=np.zeros((n, 1)), saturated=np.zeros(n, bool),
+        force=np.zeros((n, 2)), handle_velocity=np.zeros((n, 2)), phase=phase,
+        state=np.zeros(n, np.int8), v0=0.2, settle_tolerance_deg=0.5,
+    )
+    assert m.sway_max_deg == pytest.approx(3.0, rel=1e-3)
+    settle = math.log(3.0 / 0.5) / sigma - 10 * dt
+    slack = math.log(1 + sigma / w) / sigma
+    assert m.sway_settling_time_s == pytest.approx(settle, abs=slack)
+    assert m.sway_residual_deg == pytest.approx(3.0 * math.exp(-sigma * (T - 1.0 - dt)), rel=sigma / w)
+    assert m.tracking_max_rad == (0.0, 0.0)
+
+
+def test_collinearity_angle_and_operator_work(arm):
+    dt = 1e-3
+    t = np.arange(0.0, 2.0, dt)
+    n = len(t)
+    ang = math.radians(7.0)
+    force = np.column_stack([np.full(n, 10.0), np.zeros(n)])
+    vel = 0.2 * np.column_stack([np.full(n, math.cos(ang)), np.full(n, math.sin(ang))])
+    q = np.tile([math.radians(-45.0), math.radians(45.0)], (n, 1))
+    m = compute_metrics(
+        arm, t=t, q=q, v=np.zeros((n, 2)), q_ref=q, torque=np.full((n, 1), 5.0),
+        saturated=t > 1.5, force=force, handle_velocity=vel, phase=np.full(n, CRUISE, np.int8),
+        state=np.full(n, MOTION, np.int8), v0=0.2,
+    )
+    assert m.collinearity_cruise_mean_deg == pytest.approx(7.0)
+    assert m.collinearity_cruise_max_deg == pytest.approx(7.0)
+    assert m.operator_work == pytest.approx(10.0 * 0.2 * math.cos(ang) * 2.0, rel=1e-9)
+    assert m.saturation_time_s == pytest.approx(0.5, abs=2 * dt)
+    assert m.peak_speed == pytest.approx(0.2)
+    assert m.peak_torque == (5.0,)
