@@ -17,7 +17,12 @@ from comanip import __version__
 from comanip.exceptions import ComanipError
 
 # modules that provide a ``register(subparsers)`` function, in the order of the help text
-_COMMAND_MODULES = ("comanip.commands", "comanip.control.commands", "comanip.log.commands")
+_COMMAND_MODULES = (
+    "comanip.commands",
+    "comanip.control.commands",
+    "comanip.log.commands",
+    "comanip.sweep.commands",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
