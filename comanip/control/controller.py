@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from comanip.control.feedforward import Feedforward
+from comanip.control.guard import WorkspaceGuard
 from comanip.control.ik import ArcIK, IKParams, PlanarChain, PlanarIK2, make_ik
 from comanip.control.linearize import control_order, state_names
 from comanip.control.lqr import weight_matrix
@@ -174,6 +175,7 @@ class ControllerOutput:
         "u_ff",
         "v_error",
         "v_ref",
+        "workspace_limited",
     )
 
     def __init__(self, n: int, n_active: int) -> None:
@@ -195,6 +197,7 @@ class ControllerOutput:
         self.ik_singular = False
         self.schedule_clamped = False
         self.measurement_invalid = False
+        self.workspace_limited = False
 
     def copy(self) -> ControllerOutput:
         """An independent copy (the controller overwrites this object every cycle)."""
@@ -309,6 +312,9 @@ class Controller:
             self._arc = self.ik.geometry()
         else:
             self._chain = PlanarChain(arm)
+        self._guard = None if self._one else WorkspaceGuard(arm, self._chain, params.otg.v0, params.otg.eps_f)
+        self._qa_prev: list[float] = []
+        self._va_prev: list[float] = []
         self.reset(self._q0)
 
     # ------------------------------------------------------------------ setup
@@ -351,6 +357,10 @@ class Controller:
             self.ik.reset(qa)  # type: ignore[union-attr]
             x0 = self.arm.handle_position(q)
             self.otg.reset(float(x0[0]), float(x0[1]))  # type: ignore[call-arg]
+            self._qa_prev = [float(x) for x in qa]
+            self._va_prev = [0.0] * self.na
+            if self._guard is not None:
+                self._guard.reset()
         self.ff.reset(float(q[self._ip]))
         out = self._out
         for a in (out.tau, out.u, out.u_ff, out.u_fb, out.operator_torque, out.error, out.v_error):
@@ -359,6 +369,7 @@ class Controller:
         out.v_ref[:] = 0.0
         out.t = 0.0
         out.saturated = out.ik_singular = out.schedule_clamped = out.measurement_invalid = False
+        out.workspace_limited = False
         out.phase, out.state, out.events, out.fault = Phase.STOP, MotionState.IMMOBILITY, (), Fault.NONE
         out.otg = self.otg.output
         self.saturation_count = 0
@@ -468,13 +479,16 @@ class Controller:
             fx = fy = 0.0
         else:
             fx, fy = float(force[0]), float(force[1])
-        o = self.otg.update(t, fx, fy, fresh)  # type: ignore[call-arg]
+        guard = self._guard
+        gx, gy = guard.filter(fx, fy, self._qa_prev, self._va_prev, self.otg.output.phase is Phase.STOP)  # type: ignore[union-attr]
+        o = self.otg.update(t, gx, gy, fresh)  # type: ignore[call-arg]
         ik = self.ik
         if self._ik2:
             q1, q2, v1, v2, a1, a2 = ik.solve(o.x, o.y, o.vx, o.vy, o.ax, o.ay)  # type: ignore[misc]
             qa, va, aa = [q1, q2], [v1, v2], [a1, a2]
         else:
             qa, va, aa = ik.solve(o.x, o.y, o.vx, o.vy, o.ax, o.ay)  # type: ignore[misc]
+        self._qa_prev, self._va_prev = qa, va
         ff = self.ff
         out = self._out
         uff = ff.update(qa, va, aa)  # a list; writes the reference at this sample into out.q_ref, out.v_ref
@@ -528,6 +542,7 @@ class Controller:
         out.saturated = sat
         out.measurement_invalid = invalid
         out.ik_singular = ik.singular
+        out.workspace_limited = guard.blocked  # type: ignore[union-attr]
         out.schedule_clamped = self._clamped
         out.phase = o.phase
         out.state = o.state
