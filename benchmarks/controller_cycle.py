@@ -15,15 +15,14 @@ Target: ``ratio`` = controller update / aba ≤ 20.
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import platform
 import statistics
 import sys
 import time
 import warnings
 
 import numpy as np
+from _common import write_json  # benchmarks/ is on sys.path when a script runs
 
 TARGET_RATIO = 20.0
 
@@ -127,7 +126,6 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.seconds * 1000 < 2 * args.batch:
         ap.error("--seconds too short for two batches")
-    import pinocchio as pin
 
     results = [measure(*r, seconds=args.seconds, batch=args.batch) for r in robots()]
     target = f"≤ {TARGET_RATIO:g}"
@@ -142,16 +140,8 @@ def main(argv: list[str] | None = None) -> int:
         "results": results,
         "ratio": max(r["ratio"] for r in results),
         "target_ratio": TARGET_RATIO,
-        "python": sys.version.split()[0],
-        "pinocchio": pin.__version__,
-        "numpy": np.__version__,
-        "machine": platform.machine(),
-        "processor": platform.processor(),
     }
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(report, fh, indent=2, allow_nan=False)
-            fh.write("\n")
+    write_json(args.json, report)
     return 0
 
 

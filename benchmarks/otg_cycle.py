@@ -24,12 +24,12 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import math
-import platform
 import statistics
 import sys
 import time
+
+from _common import write_json  # benchmarks/ is on sys.path when a script runs
 
 from comanip.otg import OTG1D, OTG2D, MotionState, OTGParams
 
@@ -197,14 +197,8 @@ def main(argv: list[str] | None = None) -> int:
         "target_ratio": TARGET_RATIO,
         "meets_target": ratio <= TARGET_RATIO,
         "ruckig": getattr(ruckig, "__version__", "unknown"),
-        "python": sys.version.split()[0],
-        "machine": platform.machine(),
-        "processor": platform.processor(),
     }
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(report, fh, indent=2, allow_nan=False)
-            fh.write("\n")
+    write_json(args.json, report)
     return 0
 
 

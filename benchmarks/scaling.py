@@ -26,8 +26,6 @@ over 1 + 1: the second is the one-active-joint fast path, a different algorithm)
 from __future__ import annotations
 
 import argparse
-import json
-import platform
 import statistics
 import sys
 import tempfile
@@ -36,6 +34,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+from _common import write_json  # benchmarks/ is on sys.path when a script runs
 
 TARGET_RATIO = 4.0
 
@@ -122,7 +121,6 @@ def main(argv: list[str] | None = None) -> int:
     sizes = [int(s) for s in args.sizes.split(",")]
     if args.seconds * 1000 < 2 * args.batch:
         ap.error("--seconds too short for two batches")
-    import pinocchio as pin
 
     with tempfile.TemporaryDirectory() as tmp:
         results = []
@@ -161,16 +159,8 @@ def main(argv: list[str] | None = None) -> int:
         "ratio_32_to_2_total_joints": r32t,
         "target_ratio": TARGET_RATIO,
         "meets_target": None if r32 is None else r32 <= TARGET_RATIO,
-        "python": sys.version.split()[0],
-        "pinocchio": pin.__version__,
-        "numpy": np.__version__,
-        "machine": platform.machine(),
-        "processor": platform.processor(),
     }
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(report, fh, indent=2, allow_nan=False)
-            fh.write("\n")
+    write_json(args.json, report)
     return 0
 
 
