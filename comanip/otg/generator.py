@@ -537,6 +537,7 @@ class OTG2D(_Generator):
         "_c",
         "_ckp",
         "_cosrev",
+        "_cru",
         "_d",
         "_d0",
         "_dir2",
@@ -555,6 +556,7 @@ class OTG2D(_Generator):
         "_psi",
         "_r",
         "_sn",
+        "_stp",
         "_tgt",
         "_turned",
         "_xb",
@@ -563,6 +565,8 @@ class OTG2D(_Generator):
     _out: OTGOutput2D
     _c: float
     _ckp: bool
+    _cru: tuple | None
+    _stp: tuple | None
     _cosrev: float
     _d: float
     _d0: float
@@ -628,6 +632,8 @@ class OTG2D(_Generator):
         self._sn = _sin(psi)
         self._turned = False
         self._fast = 0
+        self._cru = None
+        self._stp = None
         self._lin = (x, y, 0.0, 0.0, 0.0, 0.0)
         self._xb = x  # position = (xb, yb) + s·(cos ψ, sin ψ) while ψ is constant
         self._yb = y
@@ -647,6 +653,46 @@ class OTG2D(_Generator):
     def update(self, t: float, fx: float, fy: float, fresh: bool = True) -> OTGOutput2D:
         """One control cycle at time t [s] with the force sample (fx, fy) [N] (ignored if not ``fresh``)."""
         out = self._out
+        cru = self._cru
+        if cru is not None and fresh:
+            # straight CRUISE, no filter, armed by the previous cycle: the same checks as the fast path below
+            # (request still on, force in range and collinear, same sense), read from one tuple
+            offp2, c, sn, kx, ckp, x0, y0, s0, vx, vy, v = cru
+            m2 = fx * fx + fy * fy
+            if offp2 <= m2 <= self._fmax2 and out.t <= t <= 1.7976931348623157e308:  # a fault closes _fmax2
+                cr = c * fy - sn * fx
+                if -1e-12 <= cr <= 1e-12 and ((fx if kx else fy) > 0.0) is ckp:
+                    self._tfresh = t
+                    out.fx = fx
+                    out.fy = fy
+                    if out.events:
+                        out.events = _NOEVENTS
+                    out.x = x0 + vx * t
+                    out.y = y0 + vy * t
+                    out.s = s0 + v * t
+                    out.t = t
+                    return out
+        stp = self._stp
+        if stp is not None and fresh:
+            # at STOP with no request, armed by the previous cycle: a force under the on-level that leaves the
+            # direction as it is changes nothing but the sample (the checks of the general path, in order)
+            onp2, dir2, c, sn, kx, ckp = stp
+            m2 = fx * fx + fy * fy
+            if (
+                m2 < onp2
+                and m2 <= self._fmax2
+                and out.t <= t <= 1.7976931348623157e308
+                and t < self._t1
+                and self._pend is None
+                and (m2 < dir2 or (-1e-12 <= c * fy - sn * fx <= 1e-12 and ((fx if kx else fy) > 0.0) is ckp))
+            ):
+                self._tfresh = t
+                out.fx = fx
+                out.fy = fy
+                if out.events:
+                    out.events = _NOEVENTS
+                out.t = t
+                return out
         if not out.t <= t <= 1.7976931348623157e308:  # time goes forward; refuses inf and NaN
             self._bad_time(t)
         m2 = fx * fx + fy * fy
@@ -700,7 +746,9 @@ class OTG2D(_Generator):
                         out.speed_rate = rate
                         out.t = t
                         return out
-                self._fast = 0  # the force turned or the segment ended: general path
+                self._fast = 0
+                self._cru = None
+                self._stp = None  # the force turned or the segment ended: general path
             if (m2 < self._offp2) if self._req else (m2 >= self._onp2):
                 self._slow(t, Fault.NONE)
             elif t >= self._t1:
@@ -721,6 +769,8 @@ class OTG2D(_Generator):
                 if cr > 1e-12 or cr < -1e-12 or ((fx if self._kx else fy) > 0.0) is not self._ckp:
                     self._tgt = _atan2(fy, fx)
                     self._snap()
+            if not self._req and not self._filt and self._live:  # arm the STOP shortcut at the top
+                self._stp = (self._onp2, self._dir2, self._c, self._sn, self._kx, self._ckp)
         else:
             om = self._om
             if m2 >= self._dir2:  # the force gives the direction
@@ -750,6 +800,9 @@ class OTG2D(_Generator):
                 s0 = self._s0 - v * self._t0
                 self._lin = (self._xb + s0 * c, self._yb + s0 * sn, s0, v * c, v * sn, v)
                 self._fast = 1
+                # the shortcut at the top of update(): everything a straight cruise cycle needs, in one tuple
+                self._cru = None if self._filt else (self._offp2, c, sn, self._kx, self._ckp, *self._lin)
+                self._stp = None
                 if self._pend is not None:
                     self._publish()
                 return out
@@ -824,6 +877,8 @@ class OTG2D(_Generator):
                     self._yb,
                 )
                 self._fast = 2
+                self._cru = None
+                self._stp = None
         out.t = t
         if self._pend is not None:
             self._publish()
@@ -856,6 +911,8 @@ class OTG2D(_Generator):
         y = self._yb + s * self._sn
         self._turned = False
         self._fast = 0
+        self._cru = None
+        self._stp = None
         self._psi = tgt
         self._om = 0.0
         c = self._c = _cos(tgt)
@@ -908,6 +965,8 @@ class OTG2D(_Generator):
             om = 0.0
         self._turned = True
         self._fast = 0
+        self._cru = None
+        self._stp = None
         self._psi = psi
         self._om = om
         c = self._c = _cos(psi)
@@ -928,6 +987,8 @@ class OTG2D(_Generator):
 
     def _slow(self, t: float, nfault: Fault) -> None:
         self._fast = 0
+        self._cru = None
+        self._stp = None
         out = self._out
         fx = out.fx
         fy = out.fy
@@ -1008,6 +1069,8 @@ class OTG2D(_Generator):
 
     def _reverse(self, t: float) -> None:
         self._fast = 0
+        self._cru = None
+        self._stp = None
         evs = self._pend if self._pend is not None else []
         ph = self._phase
         evs.append(self._raw(t, EventKind.REVERSAL, ph))
