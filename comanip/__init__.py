@@ -4,12 +4,48 @@ An event-controlled online trajectory generator turns the operator's force into
 a smooth, bounded reference for the interaction point; an inverse-dynamics
 feedforward and a scheduled LQR make a planar arm with one passive (load) joint
 track it. Dynamics come from Pinocchio.
+
+The main objects are importable from here; they load on first use, so that
+``import comanip`` (and ``comanip --version``) stays quick::
+
+    from comanip import PlanarArm, Controller, ControllerParams, OTGParams, load_scenario, simulate
 """
 
 from __future__ import annotations
 
-__version__ = "0.1.0"
+import importlib
+from typing import Any
 
 from comanip.exceptions import ComanipError
 
-__all__ = ["ComanipError", "__version__"]
+__version__ = "0.1.0"
+
+_LAZY = {
+    "PlanarArm": "comanip.robot",
+    "OTG1D": "comanip.otg",
+    "OTG2D": "comanip.otg",
+    "OTGParams": "comanip.otg",
+    "Thresholds": "comanip.otg",
+    "Controller": "comanip.control.controller",
+    "ControllerParams": "comanip.control.controller",
+    "Scenario": "comanip.scenario",
+    "load_scenario": "comanip.scenario",
+    "paper_scenario_path": "comanip.scenario",
+    "simulate": "comanip.sim.simulate",
+    "default_scenario": "comanip.defaults",
+}
+
+__all__ = ["ComanipError", "__version__", *sorted(_LAZY)]
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'comanip' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))

@@ -55,3 +55,9 @@ def test_check_reports_errors_without_traceback(capsys, tmp_path):
 def test_changelog_follows_keep_a_changelog():
     text = (ROOT / "CHANGELOG.md").read_text()
     assert "## [Unreleased]" in text and "keepachangelog.com" in text
+
+
+def test_every_public_name_resolves():
+    for name in comanip.__all__:
+        assert getattr(comanip, name) is not None, name
+    assert comanip.PlanarArm.__module__ == "comanip.robot"
