@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -115,15 +114,8 @@ def _sweep(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m comanip.sweep``: the ``sweep`` subcommand on its own (same options and exit codes)."""
-    parser = argparse.ArgumentParser(prog="python -m comanip")
-    register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(["sweep", *(sys.argv[1:] if argv is None else argv)])
-    logging.basicConfig(level=logging.WARNING, format="comanip: %(message)s")
-    try:
-        return int(args.func(args) or 0)
-    except ComanipError as exc:
-        print(f"comanip: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("comanip: interrupted", file=sys.stderr)
-        return 130
+    from comanip.cli import main as cli_main
+
+    return cli_main(["sweep", *(sys.argv[1:] if argv is None else argv)])
+
+
