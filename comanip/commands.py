@@ -8,31 +8,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-import re
 import sys
 import warnings
 
 from comanip.data import penducobot_urdf, shipped_urdfs
 from comanip.exceptions import ComanipWarning, InvalidParameter
 from comanip.robot import PlanarArm
-from comanip.scenario import Scenario
+from comanip.scenario import Scenario, parse_angle
 
 __all__ = ["add_robot_arguments", "arm_from_args", "load_arm", "parse_angles", "register"]
 
-_ANGLE = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(deg|rad)?\s*$")
-
-
 def parse_angles(text: str) -> list[float]:
     """Comma-separated angles in radians, or in degrees with a ``deg`` suffix: ``"-45deg,0.3"``."""
-    out = []
-    for item in text.split(","):
-        m = _ANGLE.match(item)
-        if not m:
-            raise InvalidParameter("angle", item, "a number in rad, or with a 'deg' suffix, e.g. -45deg or 0.3")
-        value = float(m.group(1))
-        out.append(math.radians(value) if m.group(2) == "deg" else value)
-    return out
+    return [parse_angle("angle", item) for item in text.split(",")]
 
 
 def _floats(text: str, what: str) -> list[float]:

@@ -38,6 +38,7 @@ __all__ = [
     "SensorSection",
     "load_scenario",
     "paper_scenario_path",
+    "parse_angle",
     "parse_scenario",
 ]
 
@@ -56,6 +57,11 @@ class ScenarioError(InvalidParameter):
 Angle = typing.NewType("Angle", float)  # radians; "…deg" strings accepted
 
 _DEG = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(deg|rad)?\s*$")
+
+
+def parse_angle(key: str, value: object) -> float:
+    """An angle [rad] from a number (radians) or a string ``"-45deg"`` / ``"0.3rad"`` / ``"0.3"``."""
+    return _angle(key, value)
 
 
 def _angle(key: str, value: object) -> float:
