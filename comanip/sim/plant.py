@@ -5,6 +5,12 @@ constant **in the handle frame** over the period: it is sampled at the start of 
 basis, turned into the handle frame's coordinates, and applied through Pinocchio's ``aba`` with an external
 force on the handle's parent joint. A force along the arm's tangent (the paper's C_h = L‖F_h‖) is therefore
 applied exactly; a force fixed in the world turns with the handle by at most ``θ̇·dt`` within one period.
+
+The nonlinear plant's period runs in compiled code (``comanip._native``, built at install from
+``comanip/native/``: the same RK4 on Pinocchio's C++ ``aba``) when it is available, else in Python; both give
+the same trajectory to round-off (``tests/test_sim_native.py``). After every period the plant also holds
+the handle's kinematics at its new state (``handle_pos``, ``handle_vel``, ``handle_jac``), which the
+simulator hands to the operator.
 """
 
 from __future__ import annotations
@@ -19,7 +25,15 @@ import scipy.linalg
 from comanip.exceptions import DivergenceError, InvalidParameter
 from comanip.robot import PlanarArm
 
-__all__ = ["DivergenceLimits", "LinearPlant", "NonlinearPlant"]
+try:  # built by `pip install` (scikit-build-core); absent when installed with SKBUILD_WHEEL_CMAKE=false
+    from comanip import _native
+except ImportError:  # pragma: no cover - depends on how comanip was installed
+    _native = None
+
+__all__ = ["NATIVE_AVAILABLE", "DivergenceLimits", "LinearPlant", "NonlinearPlant"]
+
+NATIVE_AVAILABLE = _native is not None
+_JOINT_CODES = {"RX": 0, "RY": 1, "RZ": 2, "RevoluteUnaligned": 3}  # as comanip/native/plant.cpp numbers them
 
 
 @dataclass(frozen=True)
@@ -52,7 +66,66 @@ class _Scatter:
         self.target[self.idx] = values
 
 
-class NonlinearPlant:
+class _HandleKinematics:
+    """The plant's state and the handle's kinematics there, in one buffer ``(q, v, pos, vel, J)``.
+
+    ``snapshot`` is its first ``2n + 4`` values (q, v, the handle's position and velocity): the simulator
+    records it as one row per period.
+    """
+
+    def _init_kinematics(self, n: int) -> None:
+        self._snap = np.zeros(4 * n + 4)
+        self.snapshot = self._snap[: 2 * n + 4]
+        self.handle_pos = self._snap[2 * n : 2 * n + 2]
+        self.handle_vel = self._snap[2 * n + 2 : 2 * n + 4]
+        self.handle_jac = self._snap[2 * n + 4 :].reshape(2, n)
+
+    def _store_kinematics(self, arm: PlanarArm) -> None:
+        q, v = np.array(self.q, dtype=float), np.array(self.v, dtype=float)
+        n = q.size
+        self._snap[:n] = q
+        self._snap[n : 2 * n] = v
+        pos, vel, jac = arm.handle_kinematics(q, v)
+        self.handle_pos[:] = pos
+        self.handle_vel[:] = vel
+        self.handle_jac[:] = jac
+
+
+def _native_model(arm: PlanarArm, dt: float, substeps: int, umax: np.ndarray | None) -> object:
+    """The compiled plant, built from the arm's own Pinocchio model (joints, placements, inertias)."""
+    m = arm.model
+    joints = range(1, m.njoints)
+    kinds, axes = [], np.zeros((m.njoints - 1, 3))
+    for j in joints:
+        short = m.joints[j].shortname().removeprefix("JointModel")
+        kinds.append(_JOINT_CODES[short])  # PlanarArm admits these four kinds only
+        if short == "RevoluteUnaligned":
+            axes[j - 1] = m.joints[j].extract().axis
+    frame = m.frames[arm.handle_frame_id]
+    act = [int(i) for i in arm.active_indices]
+    return _native.Rk4Plant(
+        parents=[int(m.parents[j]) for j in joints],
+        kinds=kinds,
+        axes=axes,
+        placements=[m.jointPlacements[j].homogeneous for j in joints],
+        masses=np.array([m.inertias[j].mass for j in joints]),
+        levers=np.array([m.inertias[j].lever for j in joints]).reshape(-1, 3),
+        rotational_inertias=[m.inertias[j].inertia for j in joints],
+        armature=np.asarray(m.armature, dtype=float),
+        gravity=np.asarray(m.gravity.linear, dtype=float),
+        damping=np.asarray(arm.damping, dtype=float),
+        active=act,
+        effort_limit=np.zeros(0) if umax is None else umax,
+        handle_joint=int(frame.parentJoint),
+        handle_placement=frame.placement.homogeneous,
+        plane_basis=np.asarray(arm.plane.basis, dtype=float),
+        plane_origin=np.asarray(arm.plane.origin, dtype=float),
+        dt=dt,
+        substeps=substeps,
+    )
+
+
+class NonlinearPlant(_HandleKinematics):
     """The arm's full dynamics, M q̈ + h = S u − D q̇ + Jᵀ F, integrated by fixed-step RK4.
 
     Args:
@@ -61,6 +134,8 @@ class NonlinearPlant:
         substeps: RK4 steps per control period.
         saturate: clip the active torques to the arm's effort limits (the actuators' own limits).
         limits: when the run counts as diverged.
+        backend: ``"native"`` (the compiled period), ``"python"`` (the same RK4 in Python, calling
+            ``pinocchio.aba``), or ``"auto"``: native when it was built.
     """
 
     def __init__(
@@ -71,11 +146,19 @@ class NonlinearPlant:
         substeps: int = 1,
         saturate: bool = True,
         limits: DivergenceLimits | None = None,
+        backend: str = "auto",
     ) -> None:
         if not (dt > 0 and math.isfinite(dt)):
             raise InvalidParameter("dt", dt, "the control period must be a finite number of seconds > 0")
         if not (isinstance(substeps, int) and substeps >= 1):
             raise InvalidParameter("substeps", substeps, "an integer ≥ 1 (RK4 steps per control period)")
+        if backend not in ("auto", "native", "python"):
+            raise InvalidParameter("backend", backend, "'auto', 'native' or 'python'")
+        if backend == "native" and _native is None:
+            raise InvalidParameter(
+                "backend", backend, "the compiled plant, which this installation lacks (it was installed "
+                "without building comanip/native): reinstall with a C++ compiler, or use 'python'",
+            )
         self.arm = arm
         self.dt = float(dt)
         self.substeps = substeps
@@ -137,6 +220,16 @@ class NonlinearPlant:
         self.saturated = False
         self.applied_torque = np.zeros(len(act))
         self.applied_force = np.zeros(2)
+        self._init_kinematics(n)
+        self.backend = "python" if backend == "python" or _native is None else "native"
+        self._nat = None
+        if self.backend == "native":
+            self._nat = _native_model(arm, self.dt, substeps, self._umax)
+            self._nat.set_limits(self.limits.max_velocity, self.limits.max_excursion)
+            self._nat.bind(self._snap[: 2 * n], self._snap[2 * n :], self.applied_torque, self.applied_force)
+            self._zero_force = np.zeros(2)
+            self.q, self.v = self._snap[:n], self._snap[n : 2 * n]  # the compiled step writes the state here
+        self.reset(np.zeros(n))
 
     def reset(self, q: np.ndarray, v: np.ndarray | None = None, t: float = 0.0) -> None:
         """Set the state: angles ``q`` [rad], velocities ``v`` [rad/s] (default 0), time ``t`` [s]."""
@@ -150,6 +243,10 @@ class NonlinearPlant:
         self.v[:] = v
         self._q0l = q.tolist()
         self.t = float(t)
+        if self._nat is not None:
+            self._nat.reset(q, v)  # also the handle's kinematics there
+        else:
+            self._store_kinematics(self.arm)
 
     def _set_force(self, force: np.ndarray | None) -> None:
         f6 = self._f6
@@ -174,6 +271,21 @@ class NonlinearPlant:
 
     def step(self, u: np.ndarray, force: np.ndarray | None = None) -> None:
         """Advance one control period with active torques ``u`` [N·m] and the operator's in-plane force [N]."""
+        nat = self._nat
+        if nat is not None:
+            if force is None:
+                force = self._zero_force
+            try:
+                r = nat.step(u, force)
+            except TypeError:  # not contiguous float64 vectors: lists, ints, strided views
+                r = nat.step(np.ascontiguousarray(u, dtype=float).reshape(-1),
+                             np.ascontiguousarray(force, dtype=float).reshape(-1))
+            self.saturated = bool(r & 1)
+            self.t += self.dt
+            if r > 1:
+                self._check()  # raises with what diverged and what to do
+                raise DivergenceError(self.t, self.snapshot[: 2 * self._n].tolist(), "the plant diverged")
+            return
         ul = u.tolist() if isinstance(u, np.ndarray) else [float(x) for x in u]
         if self._umaxl is not None:
             clipped = [min(max(x, -m), m) for x, m in zip(ul, self._umaxl)]
@@ -228,9 +340,10 @@ class NonlinearPlant:
             add(xv, tmp, out=xv)
         self.t += self.dt
         self._check()
+        self._store_kinematics(self.arm)
 
     def _check(self) -> None:
-        xl = self._x[: 2 * self._n].tolist()
+        xl = self.q.tolist() + self.v.tolist()
         n, lim = self._n, self.limits
         if not all(map(math.isfinite, xl)):
             raise DivergenceError(
@@ -263,7 +376,7 @@ class NonlinearPlant:
         return self.arm.kinetic_energy(self.q, self.v) + self.arm.potential_energy(self.q)
 
 
-class LinearPlant:
+class LinearPlant(_HandleKinematics):
     """The model linearised about an equilibrium, ż = A z + B w + B_F F, discretised exactly (ZOH).
 
     ``z = (q − q₀, q̇)`` in the model's joint order, ``w = u − u₀`` the active torques' deviation from the
@@ -273,12 +386,13 @@ class LinearPlant:
     Args:
         A: (2n × 2n) state matrix; B: (2n × n_active) torque input; B_F: (2n × 2) force input.
         q0: equilibrium angles [rad]; u0: holding torque [N·m]; dt: control period [s].
+        arm: the model whose handle kinematics the plant reports at its state (none: they stay 0).
     """
 
     def __init__(
         self, A: np.ndarray, B: np.ndarray, B_F: np.ndarray, q0: np.ndarray, u0: np.ndarray, dt: float,
         *, effort_limit: np.ndarray | None = None, limits: DivergenceLimits | None = None,
-        joint_names: tuple[str, ...] | None = None,
+        joint_names: tuple[str, ...] | None = None, arm: PlanarArm | None = None,
     ) -> None:
         if not (dt > 0 and math.isfinite(dt)):
             raise InvalidParameter("dt", dt, "the control period must be a finite number of seconds > 0")
@@ -305,6 +419,8 @@ class LinearPlant:
         self.saturated = False
         self.applied_torque = np.zeros(nu)
         self.applied_force = np.zeros(2)
+        self._arm = arm
+        self._init_kinematics(self.n)
 
     @property
     def q(self) -> np.ndarray:
@@ -318,6 +434,8 @@ class LinearPlant:
         self.z[: self.n] = np.asarray(q, dtype=float) - self.q0
         self.z[self.n :] = 0.0 if v is None else np.asarray(v, dtype=float)
         self.t = float(t)
+        if self._arm is not None:
+            self._store_kinematics(self._arm)
 
     def step(self, u: np.ndarray, force: np.ndarray | None = None) -> None:
         if self._umax is not None:
@@ -336,3 +454,5 @@ class LinearPlant:
                 self.t, np.concatenate([self.q, self.v]),
                 "the linearised closed loop is unstable (check the LQR weights and the sign convention)",
             )
+        if self._arm is not None:
+            self._store_kinematics(self._arm)
