@@ -4,19 +4,19 @@
 
 Runs examples/penducobot_paper.toml (no log) ``--repeat`` times and reports the median real-time factor,
 with the per-period cost split into its parts (controller update, plant step, the rest), each timed in
-the same run. Target: real_time_factor ≥ 50; stretch ≥ 200.
+the same run. The plant step is timed for both backends (compiled and pure Python), so their ratio comes
+from one run. Target: real_time_factor ≥ 50; stretch ≥ 200.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import platform
 import statistics
 import sys
 import time
 
 import numpy as np
+from _common import write_json  # benchmarks/ is on sys.path when a script runs
 
 from comanip.scenario import load_scenario, paper_scenario_path
 from comanip.sim.simulate import simulate
@@ -48,41 +48,55 @@ def main(argv: list[str] | None = None) -> int:
     arm = load_arm(scenario)
     q0 = initial_configuration(scenario, arm)
     ctrl = build_controller(scenario, arm, q0)
-    plant = NonlinearPlant(arm, scenario.run.dt)
-    plant.reset(q0)
+    plants = {b: NonlinearPlant(arm, scenario.run.dt, backend=b) for b in ("auto", "python")}
+    backend = plants["auto"].backend
     force = np.array([0.0, 6.0])
     n = 5000
+    plant = plants["auto"]
+    plant.reset(q0)
     t0 = time.perf_counter()
     for k in range(n):
         cmd = ctrl.update(k * scenario.run.dt, plant.q, plant.v, force, True)
     ctrl_us = (time.perf_counter() - t0) / n * 1e6
-    t0 = time.perf_counter()
-    for _ in range(n):
-        plant.step(cmd.tau, force)
-    plant_us = (time.perf_counter() - t0) / n * 1e6
+    step_us = {}
+    for name, p in plants.items():
+        samples = []
+        for _ in range(5):
+            p.reset(q0)
+            t0 = time.perf_counter()
+            for _ in range(n // 5):
+                p.step(cmd.tau, force)
+            samples.append((time.perf_counter() - t0) / (n // 5) * 1e6)
+        step_us[name] = statistics.median(samples)
+    plant_us = step_us["auto"]
 
-    print(f"{'quantity':<34} {'value':>10}")
-    print(f"{'real-time factor (median)':<34} {rtf:>10.1f}")
-    print(f"{'wall time per period [µs]':<34} {per_period_us:>10.1f}")
-    print(f"{'  controller update [µs]':<34} {ctrl_us:>10.1f}")
-    print(f"{'  plant step, RK4 [µs]':<34} {plant_us:>10.1f}")
-    print(f"{'  the rest [µs]':<34} {per_period_us - ctrl_us - plant_us:>10.1f}")
-    print(f"\nreal_time_factor = {rtf:.1f}  (target ≥ 50, stretch ≥ 200)")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump({
-                "benchmark": "simulate",
-                "scenario": scenario.name,
-                "duration_s": args.duration,
-                "repeat": args.repeat,
-                "real_time_factor": rtf,
-                "real_time_factors": rtfs,
-                "per_period_us": per_period_us,
-                "controller_update_us": ctrl_us,
-                "plant_step_us": plant_us,
-                "python": sys.version.split()[0],
-                "machine": platform.machine(),
-            }, f, indent=2)
+    rows = [
+        ("real-time factor (median)", f"{rtf:.1f}"),
+        ("wall time per period [µs]", f"{per_period_us:.1f}"),
+        ("  controller update [µs]", f"{ctrl_us:.1f}"),
+        (f"  plant step, RK4, {backend} [µs]", f"{plant_us:.1f}"),
+        ("  the rest [µs]", f"{per_period_us - ctrl_us - plant_us:.1f}"),
+        ("plant step, pure Python [µs]", f"{step_us['python']:.1f}"),
+        ("  python / " + backend, f"{step_us['python'] / plant_us:.1f}"),
+    ]
+    print(f"{'quantity':<36} {'value':>10}")
+    for name, value in rows:
+        print(f"{name:<36} {value:>10}")
+    print(f"\nreal_time_factor = {rtf:.1f}  (target ≥ 50, stretch ≥ 200), plant backend: {backend}")
+    write_json(args.json, {
+        "benchmark": "simulate",
+        "scenario": scenario.name,
+        "duration_s": args.duration,
+        "repeat": args.repeat,
+        "real_time_factor": rtf,
+        "real_time_factors": rtfs,
+        "per_period_us": per_period_us,
+        "controller_update_us": ctrl_us,
+        "plant_backend": backend,
+        "plant_step_us": plant_us,
+        "plant_step_python_us": step_us["python"],
+        "plant_python_over_backend": step_us["python"] / plant_us,
+    })
     return 0
 
 

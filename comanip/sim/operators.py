@@ -102,6 +102,8 @@ class _Profile(Operator):
 
     def force(self, t, position, velocity, tangent):  # type: ignore[no-untyped-def]
         f = self.magnitude(t)
+        if self.direction.kind == "tangent":  # the paper's case, per cycle: no call for the direction
+            return f * tangent[0], f * tangent[1]
         ux, uy = self.direction.unit(t, tangent)
         return f * ux, f * uy
 

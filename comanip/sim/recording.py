@@ -51,17 +51,21 @@ class Recording:
     def __post_init__(self) -> None:
         n, na, r = len(self.joint_names), len(self.active_names), self.rows
         self.t = np.zeros(r)
-        self.q = np.zeros((r, n))
-        self.v = np.zeros((r, n))
+        # q, v, handle_pos and handle_vel are column blocks of one array: the simulator fills a row of it
+        # with the plant's snapshot (q, v, pos, vel) in one copy per period
+        self.plant_state = np.zeros((r, 2 * n + 4))
+        self.q = self.plant_state[:, :n]
+        self.v = self.plant_state[:, n : 2 * n]
+        self.handle_pos = self.plant_state[:, 2 * n : 2 * n + 2]
+        self.handle_vel = self.plant_state[:, 2 * n + 2 :]
         self.q_ref = np.zeros((r, n))
         self.v_ref = np.zeros((r, n))
         self.u_ff = np.zeros((r, na))
         self.tau_cmd = np.zeros((r, na))
         self.tau = np.zeros((r, na))
-        self.force = np.zeros((r, 2))
-        self.force_meas = np.zeros((r, 2))
-        self.handle_pos = np.zeros((r, 2))
-        self.handle_vel = np.zeros((r, 2))
+        self.forces = np.zeros((r, 4))  # (force, force_meas): one copy per period
+        self.force = self.forces[:, :2]
+        self.force_meas = self.forces[:, 2:]
         self.ref_speed = np.zeros(r)
         self.phase = np.zeros(r, dtype=np.int8)
         self.state = np.zeros(r, dtype=np.int8)
@@ -73,6 +77,10 @@ class Recording:
         "t", "q", "v", "q_ref", "v_ref", "u_ff", "tau_cmd", "tau", "force", "force_meas", "handle_pos",
         "handle_vel", "ref_speed", "phase", "state", "saturated", "fault", "fresh",
     )
+
+    def fill_time(self, start: int, stop: int) -> None:
+        """Set ``t`` on rows ``start:stop`` (row k is at k·dt; written in blocks, not per period)."""
+        self.t[start:stop] = np.arange(start, stop) * self.dt
 
     def trimmed(self) -> Recording:
         """A copy holding only the filled rows."""

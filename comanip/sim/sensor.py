@@ -86,6 +86,15 @@ class ForceSensor:
         self._queue: deque[tuple[float, float]] = deque(maxlen=self._lag + 1)
         self._filtered: list[float] | None = None
         self._last = (0.0, 0.0)
+        p = self.params
+        ideal = (p.noise == 0 and tuple(p.bias) == (0.0, 0.0) and self._alpha == 1.0 and p.dropout == 0
+                 and self._lag == 0 and not p.faults)
+        # an ideal sensor passes the force through: per-cycle code, so skip the pipeline's bookkeeping
+        self.measure = self._pass_through if ideal else self._measure  # type: ignore[method-assign]
+
+    @staticmethod
+    def _pass_through(t: float, fx: float, fy: float) -> tuple[float, float, bool]:
+        return fx, fy, True
 
     def _fault(self, t: float) -> str | None:
         for f in self.params.faults:
@@ -94,6 +103,10 @@ class ForceSensor:
         return None
 
     def measure(self, t: float, fx: float, fy: float) -> tuple[float, float, bool]:
+        """The measurement at ``t`` of the true force ``(fx, fy)`` [N]: ``(fx_m, fy_m, fresh)``."""
+        return self._measure(t, fx, fy)  # replaced per instance in reset()
+
+    def _measure(self, t: float, fx: float, fy: float) -> tuple[float, float, bool]:
         p = self.params
         self._queue.append((fx, fy))
         x, y = self._queue[0]  # latency

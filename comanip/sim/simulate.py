@@ -247,7 +247,7 @@ def simulate(
     limits = DivergenceLimits(max_velocity=scenario.plant.max_velocity)
     plant: NonlinearPlant | LinearPlant
     if scenario.plant.model == "linear":
-        plant = _linear_plant(arm, q0, dt, limits)
+        plant = _linear_plant(arm, q0, dt, limits, parm)
     else:
         plant = NonlinearPlant(parm, dt, substeps=scenario.plant.substeps, limits=limits)
     x0 = q0.copy()
@@ -277,9 +277,10 @@ def simulate(
 
     status, error = "completed", None
     first_active = arm.active_indices[0]
-    force_meas = np.zeros(2)
-    force_true = np.zeros(2)
-    handle_kin = parm.handle_kinematics
+    forces = np.zeros(4)  # the true force, then the measured one: one row of the recording
+    force_true, force_meas = forces[:2], forces[2:]
+    # the handle's kinematics at the plant's state: the plant keeps them up to date (views, read in place)
+    pos, vel, jac = plant.handle_pos, plant.handle_vel, plant.handle_jac
     from comanip.log import finish_on_signals
     from comanip.otg import MotionState, Phase
 
@@ -290,48 +291,49 @@ def simulate(
     t_wall0 = time.perf_counter()
     try:
         with finish_on_signals(logger) as stop:
+            # per-period code: the recording's arrays and the plant's buffers are bound to locals once
+            r_plant, r_qref, r_vref, r_uff, r_cmd = rec.plant_state, rec.q_ref, rec.v_ref, rec.u_ff, rec.tau_cmd
+            r_forces, r_speed, r_phase, r_state = rec.forces, rec.ref_speed, rec.phase, rec.state
+            r_fault, r_fresh, r_tau, r_sat = rec.fault, rec.fresh, rec.tau, rec.saturated
+            snapshot, applied = plant.snapshot, plant.applied_torque
+            op_force, measure, update, step = operator.force, sensor.measure, controller.update, plant.step
+            hypot = math.hypot
+            jac_col = jac[:, first_active]  # the first active joint's column: the handle's tangent
             for k in range(rows):
                 if stop.requested:
                     status, error = "interrupted", f"stopped by {stop.signal_name} at t = {k * dt:.3f} s"
                     break
                 t = k * dt
                 q, v = plant.q, plant.v
-                pos, vel, jac = handle_kin(q, v)
-                jx, jy = float(jac[0, first_active]), float(jac[1, first_active])
-                norm = math.hypot(jx, jy) or 1.0
-                fx, fy = operator.force(t, pos, vel, (jx / norm, jy / norm))
-                mx, my, fresh = sensor.measure(t, fx, fy)
-                force_meas[0], force_meas[1] = mx, my
-                force_true[0], force_true[1] = fx, fy
-                cmd = controller.update(t, q, v, force_meas, fresh)
-                otg = cmd.otg
+                jx, jy = jac_col.tolist()
+                norm = hypot(jx, jy) or 1.0
+                fx, fy = op_force(t, pos, vel, (jx / norm, jy / norm))
+                mx, my, fresh = measure(t, fx, fy)
+                forces[0], forces[1], forces[2], forces[3] = fx, fy, mx, my
+                cmd = update(t, q, v, force_meas, fresh)
                 # record before stepping: the row is the state at t and what was applied from t on
-                rec.t[k] = t
-                rec.q[k] = q
-                rec.v[k] = v
-                rec.q_ref[k] = cmd.q_ref
-                rec.v_ref[k] = cmd.v_ref
-                rec.u_ff[k] = cmd.u_ff
-                rec.tau_cmd[k] = cmd.tau
-                rec.force[k] = force_true
-                rec.force_meas[k] = force_meas
-                rec.handle_pos[k] = pos
-                rec.handle_vel[k] = vel
-                rec.ref_speed[k] = otg.speed
-                rec.phase[k] = phase_code[cmd.phase]
-                rec.state[k] = state_code[cmd.state]
-                rec.fault[k] = bool(cmd.fault)
-                rec.fresh[k] = fresh
+                r_plant[k] = snapshot  # q, v, the handle's position and velocity
+                r_qref[k] = cmd.q_ref
+                r_vref[k] = cmd.v_ref
+                r_uff[k] = cmd.u_ff
+                r_cmd[k] = cmd.tau
+                r_forces[k] = forces
+                r_speed[k] = cmd.otg.speed
+                r_phase[k] = phase_code[cmd.phase]
+                r_state[k] = state_code[cmd.state]
+                r_fault[k] = bool(cmd.fault)
+                r_fresh[k] = fresh
                 if cmd.events:
                     for ev in cmd.events:
                         rec.events.append(_event(ev))
-                plant.step(cmd.tau, force_true)
-                rec.tau[k] = plant.applied_torque
-                rec.saturated[k] = plant.saturated or cmd.saturated
+                step(cmd.tau, force_true)
+                r_tau[k] = applied
+                r_sat[k] = plant.saturated or cmd.saturated
                 rec.count = k + 1
                 if on_row is not None:
                     on_row(k)
                 if rec.count - flushed >= flush_rows:
+                    rec.fill_time(flushed, rec.count)
                     if logger is not None:
                         logger.write_rows(rec, flushed, rec.count)
                     flushed = rec.count
@@ -342,12 +344,14 @@ def simulate(
         rec.events.append(Event(e.time, "divergence", str(e), 5))
         _log.error("%s", e)
     except BaseException as e:  # a second signal, a bug: keep what was logged, then let it through
+        rec.fill_time(flushed, rec.count)
         if logger is not None:
             logger.abort(f"run stopped by {type(e).__name__}: {e}")
         raise
     finally:
         bar.close()
     wall = time.perf_counter() - t_wall0
+    rec.fill_time(flushed, rec.count)
     if status == "interrupted":
         rec.events.append(Event(rec.count * dt, "interrupted", error or "interrupted", 3))
     trimmed = rec.trimmed()
@@ -389,7 +393,9 @@ def _metrics(arm: PlanarArm, rec: Recording, scenario: Scenario) -> Metrics:
     )
 
 
-def _linear_plant(arm: PlanarArm, q0: np.ndarray, dt: float, limits: DivergenceLimits) -> LinearPlant:
+def _linear_plant(
+    arm: PlanarArm, q0: np.ndarray, dt: float, limits: DivergenceLimits, parm: PlanarArm
+) -> LinearPlant:
     """The model linearised at the initial equilibrium, in the model's joint order, with the force input."""
     from comanip.control.linearize import linear_matrices
 
@@ -399,4 +405,4 @@ def _linear_plant(arm: PlanarArm, q0: np.ndarray, dt: float, limits: DivergenceL
     minv = np.linalg.inv(arm.mass_matrix(eq.q))
     BF = np.vstack([np.zeros((n, 2)), minv @ arm.handle_jacobian(eq.q).T])
     return LinearPlant(A, B, BF, eq.q, eq.active_torque, dt, effort_limit=arm.effort_limit[list(arm.active_indices)],
-                       limits=limits, joint_names=arm.joint_names)
+                       limits=limits, joint_names=arm.joint_names, arm=parm)
