@@ -134,12 +134,28 @@ def test_saturation_to_the_urdf_effort_limit(pend_schedule):
     assert not out.saturated and out.tau[0] == pytest.approx(out.u[0])
 
 
-def test_invalid_measurement_drops_the_feedback(pend, pend_schedule):
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_invalid_measurement_drops_the_feedback(pend, pend_schedule, bad):
     ctrl = Controller(pend, ControllerParams(otg=OTGParams(), Q=Q1, R=R1, schedule=pend_schedule), q0=[THETA0])
-    out = ctrl.update(0.0, np.array([math.nan, 0.0]), np.zeros(2), np.zeros(2))
+    out = ctrl.update(0.0, np.array([bad, 0.0]), np.zeros(2), np.zeros(2))
     assert out.measurement_invalid
     assert np.all(np.isfinite(out.tau)) and out.u_fb[0] == 0.0
     assert out.tau[0] == pytest.approx(out.u_ff[0])
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_invalid_measured_angle_of_a_chain_drops_the_feedback(bad):
+    arm = PlanarArm.from_xml(planar_chain_urdf(3))
+    q0 = np.array([-0.4, -0.6, 0.9])
+    params = ControllerParams(otg=OTGParams(v0=0.2), Q=[1e4] * 3 + [1.0] + [10.0] * 4, R=[1e-4] * 3,
+                              schedule=ScheduleSpec.single(q0))
+    ctrl = Controller(arm, params, q0=q0)
+    q = np.array(ctrl.q0)
+    q[1] = bad
+    out = ctrl.update(0.0, q, np.zeros(arm.n), np.array([6.0, 3.0]))
+    assert out.measurement_invalid
+    assert np.all(np.isfinite(out.tau)) and np.all(out.u_fb == 0.0)
+    np.testing.assert_allclose(out.tau, out.u_ff, rtol=1e-12)
 
 
 def test_reset_starts_again(pend, pend_schedule):

@@ -23,12 +23,18 @@ One call of :meth:`Controller.update` per control period ``dt``:
 The cycle calls Pinocchio twice (the feedforward's ``rnea`` and ``crba``), works on plain floats (one
 active joint) or short lists (several: numpy's per-call overhead dominates on vectors this small; the
 IK and ``Jᵀ F`` use :class:`~comanip.control.ik.PlanarChain`), and never solves a Riccati equation.
+
+Its per-cycle code is written for the interpreter's costs on a handful of floats: index loops rather than
+``zip``/``map``/comprehensions, the state error computed by numpy straight into the output buffer (where the
+gain's product reads it), the other outputs written by one ``struct.pack_into`` call (a bit copy of the
+floats, half the cost of ``array[:] = values``). The arithmetic, and the order of every sum, is that of the
+formulas above: the outputs are those of the plain code bit for bit.
 """
 
 from __future__ import annotations
 
 import math
-import operator
+import struct
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -50,9 +56,9 @@ __all__ = ["Controller", "ControllerOutput", "ControllerParams"]
 _TWO_PI = 2.0 * math.pi
 _INV_TWO_PI = 1.0 / _TWO_PI
 _isfinite = math.isfinite
-_sub = operator.sub
-_add = operator.add
 _PI = math.pi
+_STOP = Phase.STOP
+_subtract = np.subtract
 
 
 def _wrap(x: float) -> float:
@@ -146,6 +152,8 @@ class ControllerOutput:
         operator_torque: the operator's joint torque ``(Jᵀ F)_active`` [N·m] at the measured configuration.
         saturated: some torque was clipped to its effort limit this cycle.
         q_ref, v_ref: the full joint reference [rad, rad/s] (n,), model order.
+        reference: ``(q_ref, v_ref)`` as one vector (2n,) (they are views of it); torques: ``(u_ff, tau)``
+            (2 n_active,) likewise: a recorder copies each with one call.
         error, v_error: ``q − q_ref`` (wrapped to (−π, π]) and ``q̇ − q̇_ref`` (n,), model order.
         phase, state, events, fault: the trajectory generator's (see :mod:`comanip.otg`).
         otg: the trajectory generator's own output object (arc length ``s`` or position ``x, y`` of the IP…).
@@ -165,11 +173,13 @@ class ControllerOutput:
         "otg",
         "phase",
         "q_ref",
+        "reference",
         "saturated",
         "schedule_clamped",
         "state",
         "t",
         "tau",
+        "torques",
         "u",
         "u_fb",
         "u_ff",
@@ -180,15 +190,16 @@ class ControllerOutput:
 
     def __init__(self, n: int, n_active: int) -> None:
         self.t = 0.0
-        # the torques are views into one buffer, the errors into another: the controller writes each at once
-        tb = np.zeros(5 * n_active)
+        # the five torque vectors and then the two error vectors are views into one buffer, so that the
+        # controller can write them with one numpy call (numpy's per-call cost dominates on vectors this small)
         na = n_active
-        self.tau, self.u, self.u_ff, self.u_fb, self.operator_torque = (tb[k * na : (k + 1) * na] for k in range(5))
+        buf = np.zeros(5 * na + 2 * n)
+        self.u_ff, self.tau, self.u, self.u_fb, self.operator_torque = (buf[k * na : (k + 1) * na] for k in range(5))
+        self.torques = buf[: 2 * na]  # (u_ff, tau): what a recorder copies, in one call
         self.saturated = False
         self.q_ref = np.zeros(n)
         self.v_ref = np.zeros(n)
-        eb = np.zeros(2 * n)
-        self.error, self.v_error = eb[:n], eb[n:]
+        self.error, self.v_error = buf[5 * na : 5 * na + n], buf[5 * na + n :]
         self.phase = Phase.STOP
         self.state = MotionState.IMMOBILITY
         self.events: tuple = ()
@@ -292,11 +303,17 @@ class Controller:
         self._clamped = False
         out = ControllerOutput(n, na)
         out.q_ref = self.ff.q_ref  # shared: the feedforward writes the reference in place
+        out.reference = self.ff.reference  # (q_ref, v_ref), of which the two are views
         out.v_ref = self.ff.v_ref
         self._out = out
-        self._tbuf = out.tau.base  # the five torque vectors, one buffer
-        self._ebuf = out.error.base  # (error, v_error)
-        self._ebuf_l = [0.0] * (2 * n)
+        self._obuf = out.tau.base  # (u_ff, tau, u, u_fb, operator_torque, error, v_error): one buffer
+        self._ebuf = self._obuf[5 * na :]  # (error, v_error)
+        self._obuf_l = [0.0] * (5 * na + 2 * n)  # scratch of the one-joint path (other layouts)
+        self._std1 = (self._ia, self._ip) == (0, 1)  # one active joint, then the passive one
+        # Writers of Python floats into the output buffer (contiguous float64) in one C call: struct.pack_into
+        # copies the values' bits as `buf[:] = values` would, at half of numpy's per-call cost.
+        self._write_out = struct.Struct(f"{5 * na + 2 * n}d").pack_into  # torques and errors
+        self._write_tau = struct.Struct(f"{5 * na}d").pack_into  # the five torque vectors
         self._hold = self.schedule.hold_steps(params.schedule_hold) if params.schedule_hold > 0 else [0.0] * na
         self._hold1 = self._hold[0]
         self._k_at: list[float] | None = None  # where the held gain was interpolated
@@ -306,7 +323,9 @@ class Controller:
         self._order_l = [int(i) for i in self._order]
         self._order_identity = self._order_l == list(range(n))
         self._act_l = [int(i) for i in self._act]
+        self._act_first = self._act_l == list(range(na))  # the active joints are the first na: q[:na]
         self._eff_l = eff.tolist()
+        self._K_dot = self._K.dot  # K is interpolated in place: the bound method stays valid
         self._ik2 = isinstance(self.ik, PlanarIK2)
         if isinstance(self.ik, ArcIK):
             self._arc = self.ik.geometry()
@@ -372,6 +391,7 @@ class Controller:
         out.workspace_limited = False
         out.phase, out.state, out.events, out.fault = Phase.STOP, MotionState.IMMOBILITY, (), Fault.NONE
         out.otg = self.otg.output
+        self._otg_out = out.otg  # the generator's output object (the same object every cycle)
         self.saturation_count = 0
         self._k_at = None
 
@@ -408,8 +428,13 @@ class Controller:
 
     def _update1(self, t: float, q: np.ndarray, v: np.ndarray, force: np.ndarray | None,
                  fresh: bool) -> ControllerOutput:
+        # Per-cycle code in plain floats (see _update_n); every output array is written by one numpy call.
         ia, ip = self._ia, self._ip
-        th, ph, thd, phd = float(q[ia]), float(q[ip]), float(v[ia]), float(v[ip])
+        if type(q) is np.ndarray and type(v) is np.ndarray:  # one conversion each instead of four scalars
+            ql, vl = q.tolist(), v.tolist()
+            th, ph, thd, phd = float(ql[ia]), float(ql[ip]), float(vl[ia]), float(vl[ip])
+        else:
+            th, ph, thd, phd = float(q[ia]), float(q[ip]), float(v[ia]), float(v[ip])
         if force is None:
             fx = fy = 0.0
         else:
@@ -417,11 +442,13 @@ class Controller:
         # signed force along the IP's tangent at the measured angle
         sign, dx, dy, r = self._arc
         psi = sign * th
-        c, s = math.cos(psi), math.sin(psi)
+        if psi - psi == 0.0:
+            c, s = math.cos(psi), math.sin(psi)
+        else:  # a measured angle of ±inf or NaN: the force along the tangent is unknown (the OTG faults)
+            c = s = math.nan
         f = sign * (fx * -(s * dx + c * dy) + fy * (c * dx - s * dy)) / r
         o = self.otg.update(t, f, fresh)  # type: ignore[call-arg]
-        ik = self.ik
-        thr = ik.theta0 + o.s / r  # type: ignore[union-attr]
+        thr = self.ik.theta0 + o.s / r  # type: ignore[union-attr]
         thdr, thddr = o.v / r, o.a / r
         ff = self.ff
         phr, phdr = ff._qp, ff._vp  # the passive reference at this sample (before the feedforward's advance)
@@ -457,13 +484,17 @@ class Controller:
         if sat:
             self.saturation_count += 1
         out.t = t
-        self._tbuf[:] = (cmd, u, ud, ufb, op)
-        eb = self._ebuf_l
-        eb[ia] = e0
-        eb[ip] = e1
-        eb[2 + ia] = e2
-        eb[2 + ip] = e3
-        self._ebuf[:] = eb
+        # (u_ff, tau, u, u_fb, operator_torque, error, v_error), errors in model order
+        if self._std1:
+            self._write_out(self._obuf, 0, ud, cmd, u, ufb, op, e0, e1, e2, e3)
+        else:
+            b = self._obuf_l
+            b[0], b[1], b[2], b[3], b[4] = ud, cmd, u, ufb, op
+            b[5 + ia] = e0
+            b[5 + ip] = e1
+            b[7 + ia] = e2
+            b[7 + ip] = e3
+            self._write_out(self._obuf, 0, *b)
         out.saturated = sat
         out.measurement_invalid = invalid
         out.schedule_clamped = self._clamped
@@ -475,12 +506,15 @@ class Controller:
 
     def _update_n(self, t: float, q: np.ndarray, v: np.ndarray, force: np.ndarray | None,
                   fresh: bool) -> ControllerOutput:
+        # Per-cycle code on a handful of floats: index loops over lists (cheaper than zip, map and
+        # comprehensions here), numpy only where it writes the output arrays in one call, and no attribute
+        # chains. The arithmetic is that of the plain formulas of the module docstring, in the same order.
         if force is None:
             fx = fy = 0.0
         else:
             fx, fy = float(force[0]), float(force[1])
         guard = self._guard
-        gx, gy = guard.filter(fx, fy, self._qa_prev, self._va_prev, self.otg.output.phase is Phase.STOP)  # type: ignore[union-attr]
+        gx, gy = guard.filter(fx, fy, self._qa_prev, self._va_prev, self._otg_out.phase is _STOP)  # type: ignore[union-attr]
         o = self.otg.update(t, gx, gy, fresh)  # type: ignore[call-arg]
         ik = self.ik
         if self._ik2:
@@ -492,52 +526,70 @@ class Controller:
         ff = self.ff
         out = self._out
         uff = ff.update(qa, va, aa)  # a list; writes the reference at this sample into out.q_ref, out.v_ref
-        K = self._K
+        na = self.na
+        # the held gain, interpolated again once the active reference has moved by more than the hold
         at = self._k_at
         stale = at is None
         if not stale:
-            for a, b, h in zip(qa, at, self._hold):  # type: ignore[arg-type]
-                if a - b > h or b - a > h:
+            hold = self._hold
+            for k in range(na):
+                d = qa[k] - at[k]  # type: ignore[index]
+                h = hold[k]
+                if d > h or -d > h:
                     stale = True
                     break
         if stale:
-            self.schedule.gain_into(qa, K)
+            self.schedule.gain_into(qa, self._K)
             self._k_at = list(qa)
             self._clamped = self.schedule.clamped
-        ql = q.tolist() if isinstance(q, np.ndarray) else [float(x) for x in q]
-        vl = v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]
-        ref = ff.ref_list  # (q_ref, v_ref) at this sample, model order
-        pi = _PI
-        err = [d if -pi < d < pi else _wrap(d) for d in map(_sub, ql, ref)]
-        verr = list(map(_sub, vl, ref[self.n :]))
-        if self._order_identity:
-            e = err + verr
+        # errors x − x_d straight into the output buffer (model order), positions wrapped to (−π, π]
+        _subtract(q, out.q_ref, out=out.error)
+        _subtract(v, out.v_ref, out=out.v_error)
+        eb = self._ebuf
+        el = eb.tolist()
+        # one test for the usual case, every error (velocities too) within (−π, π); min/max return NaN or
+        # skip it, and a NaN error stays NaN in _wrap: the result is that of wrapping each position error
+        if not (-_PI < min(el) and max(el) < _PI):
+            for i in range(self.n):
+                d = el[i]
+                if not -_PI < d < _PI:
+                    el[i] = eb[i] = _wrap(d)
+        if self._order_identity:  # control order = model order: the buffer is the state error
+            ufb = self._K_dot(eb).tolist()
         else:
-            order = self._order_l
-            e = [err[i] for i in order] + [verr[i] for i in order]
-        ufb = np.dot(K, e).tolist()
+            order, n = self._order_l, self.n
+            ufb = np.dot(self._K, [el[i] for i in order] + [el[n + i] for i in order]).tolist()
         # operator torque (Jᵀ F)_active at the measured configuration
-        op = self._chain.joint_torque([ql[i] for i in self._act_l], fx, fy)
+        ql = q.tolist() if isinstance(q, np.ndarray) else [float(x) for x in q]
+        qsum = sum(ql)
+        if qsum - qsum == 0.0:
+            op = self._chain.joint_torque(ql if self._act_first else [ql[i] for i in self._act_l], fx, fy)
+        else:  # a measured angle of ±inf or NaN: no compensation (the cycle is flagged invalid below)
+            op = [math.nan] * na
         chk = sum(ufb) + sum(op)
         invalid = chk - chk != 0.0  # NaN or inf somewhere
         if invalid:  # a measurement is not finite: feedforward only (the OTG faults on a non-finite force)
-            ufb = [0.0] * self.na
-            op = [0.0] * self.na
-        u = list(map(_add, uff, ufb))
-        cmd = list(map(_sub, u, op)) if self._comp else list(u)
+            ufb = [0.0] * na
+            op = [0.0] * na
+        # U = U_d + K (x − x_d); τ = U − (Jᵀ F)_active if compensating; clipped to the effort limits
+        u = [0.0] * na
+        cmd = [0.0] * na
+        comp, clip, lim = self._comp, self._sat, self._eff_l
         sat = False
-        if self._sat:
-            lim = self._eff_l
-            for k in range(self.na):
-                c, m = cmd[k], lim[k]
+        for k in range(na):
+            uk = uff[k] + ufb[k]
+            u[k] = uk
+            c = uk - op[k] if comp else uk
+            if clip:
+                m = lim[k]
                 if c > m:
-                    cmd[k], sat = m, True
+                    c, sat = m, True
                 elif c < -m:
-                    cmd[k], sat = -m, True
-            if sat:
-                self.saturation_count += 1
-        self._tbuf[:] = cmd + u + uff + ufb + op
-        self._ebuf[:] = err + verr
+                    c, sat = -m, True
+            cmd[k] = c
+        if sat:
+            self.saturation_count += 1
+        self._write_tau(self._obuf, 0, *uff, *cmd, *u, *ufb, *op)
         out.t = t
         out.saturated = sat
         out.measurement_invalid = invalid

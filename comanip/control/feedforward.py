@@ -42,11 +42,13 @@ with two Pinocchio calls.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Sequence
 
 import numpy as np
 import pinocchio as pin
 
+from comanip.compiled import NATIVE_AVAILABLE, arm_model, native_module
 from comanip.exceptions import InvalidParameter
 from comanip.robot import PlanarArm
 
@@ -87,6 +89,7 @@ class Feedforward:
         self._ref = np.zeros(2 * n)  # (q_ref, v_ref): one buffer, written at once
         self.q_ref = self._ref[:n]
         self.v_ref = self._ref[n:]
+        self.reference = self._ref  # (q_ref, v_ref) as one vector
         self._u_l = [0.0] * na
         self.a_passive = 0.0
         # midpoint state
@@ -106,6 +109,31 @@ class Feedforward:
         self._last = self._act_l == list(range(n - 1)) and self._p == n - 1
         self.ref_list = [0.0] * (2 * n)  # (q_ref, v_ref) of the last update as one list
         self._aa_prev_l = [0.0] * na
+        # constants of the midpoint scheme (the same expressions as in update)
+        self._h = 0.5 * self.dt
+        self._hh = 0.5 * self._h * self._h
+        self._inv_dt = 1.0 / self.dt
+        # Writers of Python floats into the (contiguous, float64) midpoint and reference buffers in one C call:
+        # struct.pack_into copies the values' bits as `a[:] = values` would, at half of numpy's per-call cost.
+        self._write_mid = struct.Struct(f"{3 * n}d").pack_into
+        self._write_ref = struct.Struct(f"{2 * n}d").pack_into
+        # RNEA and the passive row of CRBA at the midpoint: one call of the compiled module when it is built
+        # (the two Python bindings' calls cost most of a cycle on an arm this small), else Pinocchio's Python
+        self._nid = (native_module().InverseDynamics(arm_model(arm.model), self._p) if NATIVE_AVAILABLE
+                     else None)
+        self._id_out = np.zeros(2 * n)  # (rnea(q_m, v_m, a_m), M(q_m)[p, :])
+        self._write_id = self._nid.passive_row if self._nid is not None else None
+
+    def _passive_row(self) -> tuple[list[float], list[float]]:
+        """``(rnea(q_m, v_m, a_m), M(q_m)[p, :])`` as lists, at the midpoint held in the ``_mid`` buffer."""
+        n = self.n
+        if self._write_id is not None:
+            self._write_id(self._mid, self._id_out)
+            both = self._id_out.tolist()
+            return both[:n], both[n:]
+        model, data = self._model, self._data
+        tau = pin.rnea(model, data, self._qm, self._vm, self._am).tolist()
+        return tau, pin.crba(model, data, self._qm)[self._p].tolist()  # row p = column p (symmetric)
 
     @property
     def u(self) -> np.ndarray:
@@ -132,6 +160,8 @@ class Feedforward:
             qa, va, aa: the active joint's reference angle [rad], velocity [rad/s], acceleration [rad/s²].
             restart: the trajectory generator started a new profile at this sample (no jerk estimate).
         """
+        if not (self._first or restart) and self._last:
+            return self._update1_steady(qa, va, aa)
         dt = self.dt
         h = 0.5 * dt
         passes = 1
@@ -149,24 +179,58 @@ class Feedforward:
         vmid_a = va + h * (aa + 0.5 * h * jerk)
         vm[a1] = vmid_a
         am[a1] = aa + h * jerk
-        model, data = self._model, self._data
         for _ in range(passes):
             ap0 = self._ap_prev
             qm[p] = qp + h * (vp + 0.5 * h * ap0)
             vmid_p = vp + h * ap0
             vm[p] = vmid_p
-            tau = pin.rnea(model, data, qm, vm, am)
-            tp = float(tau[p]) + self._dp * vmid_p
-            ta = float(tau[a1]) + self._da1 * vmid_a
-            M = pin.crba(model, data, qm)
-            ap = -tp / float(M[p, p])
+            tau, mrow = self._passive_row()
+            tp = tau[p] + self._dp * vmid_p
+            ta = tau[a1] + self._da1 * vmid_a
+            ap = -tp / mrow[p]
             self._ap_prev = ap
-        u = ta + float(M[a1, p]) * ap
+        u = ta + mrow[a1] * ap  # M[a1, p] = M[p, a1]
         # outputs at this sample
         self.q_ref[a1] = qa
         self.q_ref[p] = qp
         self.v_ref[a1] = va
         self.v_ref[p] = vp
+        self._u_l[0] = u
+        self.a_passive = ap
+        # advance the passive reference over the period with the midpoint acceleration
+        self._qp = qp + dt * (vp + 0.5 * dt * ap)
+        self._vp = vp + dt * ap
+        return u
+
+    def _update1_steady(self, qa: float, va: float, aa: float) -> float:
+        """:meth:`update1` in the steady state (one evaluation) for the active joint 0 and the passive joint 1:
+        the controller's every cycle but the first. The same arithmetic, with one conversion per Pinocchio
+        result instead of one per element (numpy's per-element cost dominates here)."""
+        dt = self.dt
+        h = self._h
+        jerk = (aa - self._aa_prev1) / dt
+        self._aa_prev1 = aa
+        qp, vp, ap0 = self._qp, self._vp, self._ap_prev
+        vmid_a = va + h * (aa + 0.5 * h * jerk)
+        vmid_p = vp + h * ap0
+        # (q_m, v_m, a_m), the passive joint's acceleration 0
+        self._write_mid(self._mid, 0, qa + h * (va + 0.5 * h * aa), qp + h * (vp + 0.5 * h * ap0), vmid_a, vmid_p,
+                        aa + h * jerk, 0.0)
+        if self._write_id is not None:
+            self._write_id(self._mid, self._id_out)
+            t0, t1, m10, m11 = self._id_out.tolist()
+        else:
+            model, data = self._model, self._data
+            t0, t1 = pin.rnea(model, data, self._qm, self._vm, self._am).tolist()
+            M = pin.crba(model, data, self._qm)
+            m10, m11 = M.item(0, 1), M.item(1, 1)  # M[1, 0] = M[0, 1]
+        tp = t1 + self._dp * vmid_p
+        ta = t0 + self._da1 * vmid_a
+        ap = -tp / m11
+        self._ap_prev = ap
+        u = ta + m10 * ap
+        # outputs at this sample
+        self._write_ref(self._ref, 0, qa, qp, va, vp)
         self._u_l[0] = u
         self.a_passive = ap
         # advance the passive reference over the period with the midpoint acceleration
@@ -191,6 +255,8 @@ class Feedforward:
             va = va.tolist()
         if isinstance(aa, np.ndarray):
             aa = aa.tolist()
+        if self._last and not (self._first or restart):
+            return self._update_steady(qa, va, aa)
         dt = self.dt
         h = 0.5 * dt
         hh = 0.5 * h * h
@@ -205,7 +271,6 @@ class Feedforward:
         self._aa_prev_l = list(aa)
         act, p, n = self._act_l, self._p, self.n
         qp, vp = self._qp, self._vp
-        model, data = self._model, self._data
         D = self._D_l
         if self._last:
             # the usual layout (active joints first, the passive one last): whole-list arithmetic
@@ -222,8 +287,7 @@ class Feedforward:
                 ap0 = self._ap_prev
                 vpm = vp + h * ap0
                 self._mid[:] = [*qm_a, qp + h * vp + hh * ap0, *vm_a, vpm, *am_a]
-                tau = pin.rnea(model, data, self._qm, self._vm, self._am).tolist()
-                mcol = pin.crba(model, data, self._qm)[p].tolist()  # row p = column p (symmetric)
+                tau, mcol = self._passive_row()
                 ap = -(tau[p] + D[p] * vpm) / mcol[p]
                 self._ap_prev = ap
             u = [t + d * w + m * ap for t, d, w, m in zip(tau, D, vm_a, mcol)]
@@ -243,8 +307,7 @@ class Feedforward:
                 mid[p] = qp + h * vp + hh * ap0
                 mid[n + p] = vp + h * ap0
                 self._mid[:] = mid
-                tau = pin.rnea(model, data, self._qm, self._vm, self._am).tolist()
-                mcol = pin.crba(model, data, self._qm)[p].tolist()  # row p = column p (symmetric)
+                tau, mcol = self._passive_row()
                 ap = -(tau[p] + D[p] * mid[n + p]) / mcol[p]
                 self._ap_prev = ap
             u = [tau[i] + D[i] * mid[n + i] + mcol[i] * ap for i in act]
@@ -257,6 +320,47 @@ class Feedforward:
             self._ref[:] = ref
         self._u_l = u
         self.a_passive = ap
+        self._qp = qp + dt * (vp + 0.5 * dt * ap)
+        self._vp = vp + dt * ap
+        return u
+
+    def _update_steady(self, qa: list[float], va: list[float], aa: list[float]) -> list[float]:
+        """:meth:`update` for the usual layout (active joints first, the passive one last) in the steady
+        state (a previous acceleration for the jerk, one evaluation): the controller's every cycle but the
+        first. Same arithmetic as the general path, with index loops over preallocated lists and constants
+        computed once (zip, comprehensions and list unpacking cost more than indexing on a few elements)."""
+        h, hh, inv = self._h, self._hh, self._inv_dt
+        n = self.n
+        na = n - 1
+        n2 = 2 * n
+        prev = self._aa_prev_l
+        mid = self._mid_l  # (q_m, v_m, a_m) as one list; a_m of the passive joint stays 0
+        for k in range(na):
+            v = va[k]
+            a = aa[k]
+            j = (a - prev[k]) * inv
+            mid[k] = qa[k] + h * v + hh * a
+            mid[n + k] = v + h * a + hh * j
+            mid[n2 + k] = a + h * j
+        self._aa_prev_l = list(aa)
+        qp, vp, ap0 = self._qp, self._vp, self._ap_prev
+        vpm = vp + h * ap0
+        mid[na] = qp + h * vp + hh * ap0
+        mid[n + na] = vpm
+        self._write_mid(self._mid, 0, *mid)
+        tau, mcol = self._passive_row()  # p = na here
+        D = self._D_l
+        ap = -(tau[na] + D[na] * vpm) / mcol[na]
+        self._ap_prev = ap
+        u = [0.0] * na
+        for k in range(na):
+            u[k] = tau[k] + D[k] * mid[n + k] + mcol[k] * ap
+        ref = [*qa, qp, *va, vp]
+        self.ref_list = ref
+        self._write_ref(self._ref, 0, *ref)
+        self._u_l = u
+        self.a_passive = ap
+        dt = self.dt
         self._qp = qp + dt * (vp + 0.5 * dt * ap)
         self._vp = vp + dt * ap
         return u

@@ -97,10 +97,13 @@ class WorkspaceGuard:
         ``stopped``: the generator is at rest (STOP), so a latched block may be released.
         """
         if not self.blocked:
-            look = self._look
-            for q, v, lo, hi, vm in zip(qa, va, self._lo, self._hi, self._vmax):  # the cheap test first
-                p = q + v * look
-                if p > hi or p < lo or v > vm or -v > vm:
+            # the cheap test first (every cycle: an index loop, cheaper than zip on a few joints)
+            look, lo, hi, vmax = self._look, self._lo, self._hi, self._vmax
+            for k in range(len(lo)):  # qa, va: one entry per active joint
+                v = va[k]
+                p = qa[k] + v * look
+                vm = vmax[k]
+                if p > hi[k] or p < lo[k] or v > vm or -v > vm:
                     why = self._violation(qa, va)
                     if why:
                         self.blocked, self.reason = True, why

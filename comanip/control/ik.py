@@ -286,6 +286,10 @@ class PlanarChain:
                          for i in range(len(self.chain))]
         self.reach = float(sum(math.hypot(dx, dy) for dx, dy in self.segments))
         self._full = self.chain == list(range(self.n_active))  # every active joint carries the IP
+        # the same as flat lists for joint_torque (per cycle)
+        self._sig = list(self.sigma)
+        self._segx = [dx for dx, _ in self.segments]
+        self._segy = [dy for _, dy in self.segments]
 
     def evaluate(self, qa: Sequence[float], va: Sequence[float] | None = None
                  ) -> tuple[float, float, list[float], list[float], float, float]:
@@ -335,17 +339,24 @@ class PlanarChain:
 
         ``τ_k = σ_k ⊥(x − c_k)·F = σ_k Σ_{i ≥ k} (r_i × F)`` with ``r_i`` the rotated segments.
         """
+        # called every cycle by the controller: index loops over lists prepared in __init__
+        sig, segx, segy, chn = self._sig, self._segx, self._segy, self.chain
+        nc = len(chn)
+        moments = [0.0] * nc  # r_i × F
+        cos, sin = math.cos, math.sin
         phi = 0.0
-        moments = []
-        for sg, k, (dx, dy) in zip(self.sigma, self.chain, self.segments):
-            phi += sg * qa[k]
-            c, s = math.cos(phi), math.sin(phi)
-            moments.append((c * dx - s * dy) * fy - (s * dx + c * dy) * fx)
+        for j in range(nc):
+            phi += sig[j] * qa[chn[j]]
+            c = cos(phi)
+            s = sin(phi)
+            dx = segx[j]
+            dy = segy[j]
+            moments[j] = (c * dx - s * dy) * fy - (s * dx + c * dy) * fx
         out = [0.0] * self.n_active
         acc = 0.0
-        for j in range(len(moments) - 1, -1, -1):
+        for j in range(nc - 1, -1, -1):
             acc += moments[j]
-            out[self.chain[j]] = self.sigma[j] * acc
+            out[chn[j]] = sig[j] * acc
         return out
 
 
@@ -393,6 +404,20 @@ class RedundantIK:
         self._jx = [0.0] * self.na  # scratch: the Jacobian's rows and the posture term
         self._jy = [0.0] * self.na
         self._pt = [0.0] * self.na
+        # the chain and the constants of solve() as plain locals-to-be (no attribute chains in the cycle)
+        ch = self.chain
+        self._sig = list(ch.sigma)
+        self._chn = list(ch.chain)
+        self._segx = [sx for sx, _ in ch.segments]
+        self._segy = [sy for _, sy in ch.segments]
+        self._rx = [0.0] * len(self._chn)  # scratch: the rotated segments
+        self._ry = [0.0] * len(self._chn)
+        self._bx, self._by = ch.base
+        self._vmax = self._kp_sqrt * self._emax  # bound of the clamped velocity error
+        self._sig02 = self._sig0 * self._sig0
+        self._lam_max2 = self._lam_max * self._lam_max
+        self._lam_min2 = 1e-12 * self.reach * self.reach
+        self._hh = 0.5 * self.dt * self.dt
         self.reset(q_active0)
 
     def reset(self, q_active0: Sequence[float], v_active0: Sequence[float] | None = None) -> None:
@@ -415,34 +440,42 @@ class RedundantIK:
     def solve(self, x: float, y: float, vx: float, vy: float, ax: float, ay: float
               ) -> tuple[list[float], list[float], list[float]]:
         """The active reference ``(q, q̇, q̈)`` (lists) at this sample, then advance the IK's state by a period."""
+        # Per-cycle code: index loops over preallocated lists, constants precomputed in __init__ (with this
+        # interpreter, zip and comprehensions cost more than indexing on three or four elements). The
+        # arithmetic, and the order of every sum, is that of the plain formulas in the class docstring.
         q, v = self.q, self.v
-        ch = self.chain
         cos, sin = math.cos, math.sin
-        # forward kinematics along the chain (PlanarChain.evaluate, inlined): segments and drift J̇q̇
+        sig, segx, segy, chn = self._sig, self._segx, self._segy, self._chn
+        rxs, rys = self._rx, self._ry
+        nc = len(sig)
+        # forward kinematics along the chain (PlanarChain.evaluate, inlined): rotated segments, drift J̇q̇
         phi = om = dx0 = dy0 = 0.0
-        rs = []
-        for sg, k, (sx, sy) in zip(ch.sigma, ch.chain, ch.segments):
+        for j in range(nc):
+            sg = sig[j]
+            k = chn[j]
             phi += sg * q[k]
             om += sg * v[k]
-            c, s = cos(phi), sin(phi)
-            rx, ry = c * sx - s * sy, s * sx + c * sy
-            rs.append((rx, ry))
+            c = cos(phi)
+            s = sin(phi)
+            sx = segx[j]
+            sy = segy[j]
+            rx = c * sx - s * sy
+            ry = s * sx + c * sy
+            rxs[j] = rx
+            rys[j] = ry
             w2 = om * om
             dx0 -= w2 * rx
             dy0 -= w2 * ry
-        # Jacobian from the suffix sums x − c_k = Σ_{i ≥ k} r_i, with in the same pass the sums J q̇, J Jᵀ,
-        # the posture term p_k = K_n (q_post − q) − D_n q̇ and J p
+        # Jacobian from the suffix sums x − c_k = Σ_{i ≥ k} r_i, with in the same pass the sums J q̇ and J Jᵀ
         jx, jy, pt = self._jx, self._jy, self._pt
-        kn, dn = self._kn, self._dn
-        post, sig, chn = self.posture, ch.sigma, ch.chain
         sx = sy = jvx = jvy = a = b = c = ptx = pty = 0.0
-        for j in range(len(rs) - 1, -1, -1):
-            rx, ry = rs[j]
-            sx += rx
-            sy += ry
+        for j in range(nc - 1, -1, -1):
+            sx += rxs[j]
+            sy += rys[j]
             sg = sig[j]
             k = chn[j]
-            gx, gy = -sg * sy, sg * sx
+            gx = -sg * sy
+            gy = sg * sx
             jx[k] = gx
             jy[k] = gy
             vk = v[k]
@@ -451,12 +484,15 @@ class RedundantIK:
             a += gx * gx
             b += gx * gy
             c += gy * gy
-        for k in range(self.na):
+        # the posture term p_k = K_n (q_post − q) − D_n q̇ and J p
+        kn, dn, post = self._kn, self._dn, self.posture
+        na = self.na
+        for k in range(na):
             pk = kn * (post[k] - q[k]) - dn * v[k]
             pt[k] = pk
             ptx += jx[k] * pk
             pty += jy[k] * pk
-        px, py = ch.base[0] + sx, ch.base[1] + sy
+        px, py = self._bx + sx, self._by + sy
         # task errors (clamped so that an unreachable target or a jump gives a bounded, smooth command)
         ex, ey = x - px, y - py
         evx, evy = vx - jvx, vy - jvy
@@ -466,7 +502,7 @@ class RedundantIK:
         if err > emax:
             ex, ey = ex * (emax / err), ey * (emax / err)
         everr = math.hypot(evx, evy)
-        vmax = self._kp_sqrt * emax
+        vmax = self._vmax
         if everr > vmax:
             evx, evy = evx * (vmax / everr), evy * (vmax / everr)
         kp, kd = self._kp, self._kd
@@ -476,10 +512,11 @@ class RedundantIK:
         # damped inverse of J Jᵀ (2 × 2)
         tr, det0 = a + c, a * c - b * b
         smin2 = 0.5 * (tr - math.sqrt(max(0.0, tr * tr - 4.0 * det0)))
-        s0 = self._sig0
-        if smin2 < s0 * s0:
-            lam2 = self._lam_max * self._lam_max * (1.0 - smin2 / (s0 * s0))
-            lam2 = max(lam2, 1e-12 * self.reach * self.reach)
+        s02 = self._sig02
+        if smin2 < s02:
+            lam2 = self._lam_max2 * (1.0 - smin2 / s02)
+            if lam2 < self._lam_min2:
+                lam2 = self._lam_min2
             self.singular = True
         else:
             lam2 = 0.0
@@ -491,16 +528,16 @@ class RedundantIK:
         wy = (a * ry - b * rx) / det
         # q̈ = p + Jᵀ W r; outputs are the state at this sample; advance it with constant acceleration
         h = self.dt
-        hh = 0.5 * h * h
-        acc: list[float] = []
-        nq: list[float] = []
-        nv: list[float] = []
-        pa, pq, pv = acc.append, nq.append, nv.append
-        for pk, gx, gy, qk, vk in zip(pt, jx, jy, q, v):
-            ak = pk + gx * wx + gy * wy
-            pa(ak)
-            pq(qk + h * vk + hh * ak)
-            pv(vk + h * ak)
+        hh = self._hh
+        acc = [0.0] * na
+        nq = [0.0] * na
+        nv = [0.0] * na
+        for k in range(na):
+            ak = pt[k] + jx[k] * wx + jy[k] * wy
+            acc[k] = ak
+            vk = v[k]
+            nq[k] = q[k] + h * vk + hh * ak
+            nv[k] = vk + h * ak
         self.q, self.v = nq, nv
         return q, v, acc
 

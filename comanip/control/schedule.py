@@ -187,6 +187,7 @@ class GainSchedule:
                 base = sum(index[b] * self._strides[ax] for b, ax in enumerate(self._live))
                 cells[ci] = self._flat[[base + o for o in offs]]
             self._cells = cells
+            self._ncorners = len(offs)
         if self.na == 1:
             self._rows1 = [tuple(row) for row in self._flat.tolist()]
             # per interval: (start row, slope per unit of w) for a branch-free blend of the 4 gains
@@ -245,12 +246,17 @@ class GainSchedule:
         if not self._live:
             flat_out[:] = self._flat[0]
             return out
+        # the cell's corner weights, corner bit b ↔ live axis b: each axis doubles the list, the lower corners
+        # first (index loops: list comprehensions cost more than the arithmetic on these few weights; no
+        # scratch kept on the schedule, which several controllers may share)
         cell = 0
-        ws = [1.0]
+        ws = [1.0] * self._ncorners
+        nw = 1
         clamped = False
-        for ax, cst in zip(self._live, self._cell_strides):
-            br = self._axl[ax]
-            x = float(q_active[ax])
+        axl, live, cst = self._axl, self._live, self._cell_strides
+        for b in range(len(live)):
+            br = axl[live[b]]
+            x = float(q_active[live[b]])
             if x <= br[0]:
                 clamped |= x < br[0]
                 i, w = 0, 0.0
@@ -260,11 +266,15 @@ class GainSchedule:
             else:
                 i = bisect.bisect_right(br, x) - 1
                 w = (x - br[i]) / (br[i + 1] - br[i])
-            cell += i * cst
+            cell += i * cst[b]
             w1 = 1.0 - w
-            ws = [c * w1 for c in ws] + [c * w for c in ws]
+            for k in range(nw):
+                c = ws[k]
+                ws[k] = c * w1
+                ws[nw + k] = c * w
+            nw += nw
         self.clamped = clamped
-        np.dot(np.array(ws), self._cells[cell], out=flat_out)
+        np.array(ws).dot(self._cells[cell], out=flat_out)
         return out
 
     def hold_steps(self, fraction: float) -> list[float]:

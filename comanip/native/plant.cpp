@@ -1,4 +1,5 @@
-// comanip._native: the nonlinear plant's control period in C++ (Pinocchio's ABA, fixed-step RK4).
+// comanip._native: per-period code in C++ on Pinocchio: the nonlinear plant's control period (ABA, RK4)
+// and the feedforward's inverse dynamics (RNEA and a row of CRBA's mass matrix).
 //
 // The Python plant (comanip/sim/plant.py) spends most of a 1 ms period in interpreter overhead around four
 // `aba` calls; this module runs the same period in one call. The model is rebuilt here from the Python
@@ -15,6 +16,8 @@
 
 #include <pinocchio/multibody.hpp>
 #include <pinocchio/algorithm/aba.hpp>
+#include <pinocchio/algorithm/crba.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/kinematics.hpp>
@@ -52,10 +55,11 @@ pinocchio::SE3 to_se3(const Eigen::Matrix4d & h)
   return pinocchio::SE3(h.topLeftCorner<3, 3>(), h.topRightCorner<3, 1>());
 }
 
-class Rk4Plant
+// A Pinocchio model rebuilt from the Python model's joints (parent, kind, axis, placement) and inertias.
+class ArmModel
 {
 public:
-  Rk4Plant(
+  ArmModel(
     const std::vector<int> & parents,
     const std::vector<int> & kinds,
     const Eigen::MatrixXd & axes,             // (njoints-1) x 3: axis of each RevoluteUnaligned joint
@@ -64,7 +68,82 @@ public:
     const Eigen::MatrixXd & levers,           // (njoints-1) x 3: centre of mass in the joint frame
     const std::vector<Eigen::Matrix3d> & rotational_inertias,  // about the centre of mass
     const Eigen::VectorXd & armature,
-    const Eigen::Vector3d & gravity,
+    const Eigen::Vector3d & gravity)
+  {
+    const std::size_t nj = parents.size();
+    if (kinds.size() != nj || placements.size() != nj || rotational_inertias.size() != nj
+        || static_cast<std::size_t>(masses.size()) != nj || static_cast<std::size_t>(levers.rows()) != nj
+        || static_cast<std::size_t>(axes.rows()) != nj)
+      throw std::invalid_argument("ArmModel: one parent, kind, axis, placement and inertia per joint");
+    for (std::size_t k = 0; k < nj; ++k)
+    {
+      const pinocchio::SE3 placement = to_se3(placements[k]);
+      const std::string name = "j" + std::to_string(k + 1);
+      pinocchio::JointIndex id;
+      switch (kinds[k])
+      {
+      case RX: id = model.addJoint(parents[k], pinocchio::JointModelRX(), placement, name); break;
+      case RY: id = model.addJoint(parents[k], pinocchio::JointModelRY(), placement, name); break;
+      case RZ: id = model.addJoint(parents[k], pinocchio::JointModelRZ(), placement, name); break;
+      case REVOLUTE_UNALIGNED:
+        id = model.addJoint(
+          parents[k], pinocchio::JointModelRevoluteUnaligned(axes.row(k).transpose()), placement, name);
+        break;
+      default: throw std::invalid_argument("ArmModel: unsupported joint kind " + std::to_string(kinds[k]));
+      }
+      model.inertias[id] = pinocchio::Inertia(masses[k], levers.row(k).transpose(), rotational_inertias[k]);
+    }
+    if (armature.size() != model.nv)
+      throw std::invalid_argument("ArmModel: one armature value per joint");
+    model.armature = armature;
+    model.gravity = pinocchio::Motion(gravity, Eigen::Vector3d::Zero());
+  }
+
+  int n() const { return model.nv; }
+
+  Model model;
+};
+
+// The feedforward's two Pinocchio calls in one: RNEA at the period's midpoint and the passive joint's row
+// of the mass matrix (CRBA), written into a bound buffer.
+class InverseDynamics
+{
+public:
+  InverseDynamics(const ArmModel & arm, int passive)
+  : model_(arm.model), data_(model_), n_(model_.nv), p_(passive)
+  {
+    if (p_ < 0 || p_ >= n_)
+      throw std::invalid_argument("InverseDynamics: the passive index is out of range");
+  }
+
+  // `mid` = (q, v, a) at the midpoint (3n); writes (rnea(q, v, a), M[p, :]) into `out` (2n).
+  void passive_row(Vec mid, Vec out)
+  {
+    const std::size_t n = static_cast<std::size_t>(n_);
+    if (mid.shape(0) != 3 * n || out.shape(0) != 2 * n)
+      throw std::invalid_argument("InverseDynamics.passive_row: mid needs 3n values, out 2n");
+    Eigen::Map<const VecX> q(mid.data(), n_), v(mid.data() + n_, n_), a(mid.data() + 2 * n_, n_);
+    const VecX & tau = pinocchio::rnea(model_, data_, q, v, a);
+    pinocchio::crba(model_, data_, q);  // fills the upper triangle of data_.M
+    double * o = out.data();
+    for (int j = 0; j < n_; ++j)
+    {
+      o[j] = tau[j];
+      o[n_ + j] = j <= p_ ? data_.M(j, p_) : data_.M(p_, j);
+    }
+  }
+
+private:
+  Model model_;
+  Data data_;
+  int n_, p_;
+};
+
+class Rk4Plant
+{
+public:
+  Rk4Plant(
+    const ArmModel & arm,
     const Eigen::VectorXd & damping,
     const std::vector<int> & active,          // indices (in v) of the actuated joints
     const Eigen::VectorXd & effort_limit,     // one per active joint; empty: no saturation
@@ -74,38 +153,14 @@ public:
     const Eigen::Vector3d & plane_origin,
     double dt,
     int substeps)
+  : model_(arm.model)
   {
-    const std::size_t nj = parents.size();
-    if (kinds.size() != nj || placements.size() != nj || rotational_inertias.size() != nj
-        || static_cast<std::size_t>(masses.size()) != nj || static_cast<std::size_t>(levers.rows()) != nj
-        || static_cast<std::size_t>(axes.rows()) != nj)
-      throw std::invalid_argument("Rk4Plant: one parent, kind, axis, placement and inertia per joint");
+    const std::size_t nj = static_cast<std::size_t>(model_.njoints - 1);
     if (!(dt > 0) || substeps < 1)
       throw std::invalid_argument("Rk4Plant: dt must be > 0 and substeps >= 1");
-    for (std::size_t k = 0; k < nj; ++k)
-    {
-      const pinocchio::SE3 placement = to_se3(placements[k]);
-      const std::string name = "j" + std::to_string(k + 1);
-      pinocchio::JointIndex id;
-      switch (kinds[k])
-      {
-      case RX: id = model_.addJoint(parents[k], pinocchio::JointModelRX(), placement, name); break;
-      case RY: id = model_.addJoint(parents[k], pinocchio::JointModelRY(), placement, name); break;
-      case RZ: id = model_.addJoint(parents[k], pinocchio::JointModelRZ(), placement, name); break;
-      case REVOLUTE_UNALIGNED:
-        id = model_.addJoint(
-          parents[k], pinocchio::JointModelRevoluteUnaligned(axes.row(k).transpose()), placement, name);
-        break;
-      default: throw std::invalid_argument("Rk4Plant: unsupported joint kind " + std::to_string(kinds[k]));
-      }
-      model_.inertias[id] =
-        pinocchio::Inertia(masses[k], levers.row(k).transpose(), rotational_inertias[k]);
-    }
     n_ = model_.nv;
-    if (armature.size() != n_ || damping.size() != n_)
-      throw std::invalid_argument("Rk4Plant: one armature and one damping value per joint");
-    model_.armature = armature;
-    model_.gravity = pinocchio::Motion(gravity, Eigen::Vector3d::Zero());
+    if (damping.size() != n_)
+      throw std::invalid_argument("Rk4Plant: one damping value per joint");
     if (handle_joint < 1 || handle_joint > static_cast<int>(nj))
       throw std::invalid_argument("Rk4Plant: the handle's parent joint is not in the model");
     handle_joint_ = handle_joint;
@@ -319,19 +374,26 @@ private:
 
 NB_MODULE(_native, m)
 {
-  m.doc() = "comanip's compiled per-period code: the nonlinear plant's RK4 step on Pinocchio's ABA.";
+  m.doc() = "comanip's compiled per-period code on Pinocchio: the plant's RK4 step, the feedforward's inverse dynamics.";
   m.attr("pinocchio_version") = PINOCCHIO_VERSION;
-  nb::class_<Rk4Plant>(m, "Rk4Plant")
+  nb::class_<ArmModel>(m, "ArmModel")
     .def(
       nb::init<
         const std::vector<int> &, const std::vector<int> &, const Eigen::MatrixXd &,
         const std::vector<Eigen::Matrix4d> &, const Eigen::VectorXd &, const Eigen::MatrixXd &,
-        const std::vector<Eigen::Matrix3d> &, const Eigen::VectorXd &, const Eigen::Vector3d &,
-        const Eigen::VectorXd &, const std::vector<int> &, const Eigen::VectorXd &, int,
-        const Eigen::Matrix4d &, const Eigen::MatrixXd &, const Eigen::Vector3d &, double, int>(),
+        const std::vector<Eigen::Matrix3d> &, const Eigen::VectorXd &, const Eigen::Vector3d &>(),
       nb::arg("parents"), nb::arg("kinds"), nb::arg("axes"), nb::arg("placements"), nb::arg("masses"),
-      nb::arg("levers"), nb::arg("rotational_inertias"), nb::arg("armature"), nb::arg("gravity"),
-      nb::arg("damping"), nb::arg("active"), nb::arg("effort_limit"), nb::arg("handle_joint"),
+      nb::arg("levers"), nb::arg("rotational_inertias"), nb::arg("armature"), nb::arg("gravity"))
+    .def_prop_ro("n", &ArmModel::n);
+  nb::class_<InverseDynamics>(m, "InverseDynamics")
+    .def(nb::init<const ArmModel &, int>(), nb::arg("model"), nb::arg("passive"))
+    .def("passive_row", &InverseDynamics::passive_row, nb::arg("mid"), nb::arg("out"));
+  nb::class_<Rk4Plant>(m, "Rk4Plant")
+    .def(
+      nb::init<
+        const ArmModel &, const Eigen::VectorXd &, const std::vector<int> &, const Eigen::VectorXd &, int,
+        const Eigen::Matrix4d &, const Eigen::MatrixXd &, const Eigen::Vector3d &, double, int>(),
+      nb::arg("model"), nb::arg("damping"), nb::arg("active"), nb::arg("effort_limit"), nb::arg("handle_joint"),
       nb::arg("handle_placement"), nb::arg("plane_basis"), nb::arg("plane_origin"), nb::arg("dt"),
       nb::arg("substeps"))
     .def_prop_ro("n", &Rk4Plant::n)

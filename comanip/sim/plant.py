@@ -22,18 +22,13 @@ import numpy as np
 import pinocchio as pin
 import scipy.linalg
 
+from comanip.compiled import NATIVE_AVAILABLE, arm_model, native_module
 from comanip.exceptions import DivergenceError, InvalidParameter
 from comanip.robot import PlanarArm
 
-try:  # built by `pip install` (scikit-build-core); absent when installed with SKBUILD_WHEEL_CMAKE=false
-    from comanip import _native
-except ImportError:  # pragma: no cover - depends on how comanip was installed
-    _native = None
-
 __all__ = ["NATIVE_AVAILABLE", "DivergenceLimits", "LinearPlant", "NonlinearPlant"]
 
-NATIVE_AVAILABLE = _native is not None
-_JOINT_CODES = {"RX": 0, "RY": 1, "RZ": 2, "RevoluteUnaligned": 3}  # as comanip/native/plant.cpp numbers them
+_native = native_module()  # None when comanip was installed without its compiled part
 
 
 @dataclass(frozen=True)
@@ -93,28 +88,11 @@ class _HandleKinematics:
 
 def _native_model(arm: PlanarArm, dt: float, substeps: int, umax: np.ndarray | None) -> object:
     """The compiled plant, built from the arm's own Pinocchio model (joints, placements, inertias)."""
-    m = arm.model
-    joints = range(1, m.njoints)
-    kinds, axes = [], np.zeros((m.njoints - 1, 3))
-    for j in joints:
-        short = m.joints[j].shortname().removeprefix("JointModel")
-        kinds.append(_JOINT_CODES[short])  # PlanarArm admits these four kinds only
-        if short == "RevoluteUnaligned":
-            axes[j - 1] = m.joints[j].extract().axis
-    frame = m.frames[arm.handle_frame_id]
-    act = [int(i) for i in arm.active_indices]
+    frame = arm.model.frames[arm.handle_frame_id]
     return _native.Rk4Plant(
-        parents=[int(m.parents[j]) for j in joints],
-        kinds=kinds,
-        axes=axes,
-        placements=[m.jointPlacements[j].homogeneous for j in joints],
-        masses=np.array([m.inertias[j].mass for j in joints]),
-        levers=np.array([m.inertias[j].lever for j in joints]).reshape(-1, 3),
-        rotational_inertias=[m.inertias[j].inertia for j in joints],
-        armature=np.asarray(m.armature, dtype=float),
-        gravity=np.asarray(m.gravity.linear, dtype=float),
+        model=arm_model(arm.model),
         damping=np.asarray(arm.damping, dtype=float),
-        active=act,
+        active=[int(i) for i in arm.active_indices],
         effort_limit=np.zeros(0) if umax is None else umax,
         handle_joint=int(frame.parentJoint),
         handle_placement=frame.placement.homogeneous,

@@ -1,0 +1,59 @@
+"""comanip's compiled per-period code (``comanip._native``, built from ``comanip/native/`` at install).
+
+Two pieces of per-cycle work call Pinocchio's C++ directly instead of going through its Python bindings,
+where the bindings' per-call cost is most of the work on arms this small:
+
+- the nonlinear plant's control period (RK4 on ABA): :class:`comanip.sim.plant.NonlinearPlant`;
+- the feedforward's inverse dynamics (RNEA and the passive joint's row of CRBA's mass matrix):
+  :class:`comanip.control.feedforward.Feedforward`.
+
+Both rebuild the arm's Pinocchio model in C++ from the Python model's joints, placements and inertias
+(comanip loads revolute joints only), with the headers of the same PyPI Pinocchio. Without a compiler at
+install (``SKBUILD_WHEEL_CMAKE=false pip install .``) the module is absent, :data:`NATIVE_AVAILABLE` is
+False and both fall back to the Python bindings: same results to round-off, slower.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+try:
+    from comanip import _native
+except ImportError:  # pragma: no cover - depends on how comanip was installed
+    _native = None
+
+__all__ = ["NATIVE_AVAILABLE", "arm_model", "native_module"]
+
+NATIVE_AVAILABLE = _native is not None
+_JOINT_CODES = {"RX": 0, "RY": 1, "RZ": 2, "RevoluteUnaligned": 3}  # as comanip/native/plant.cpp numbers them
+
+
+def native_module() -> Any:
+    """The compiled module, or None when comanip was installed without it."""
+    return _native
+
+
+def arm_model(model: Any) -> Any:
+    """The compiled copy of a Pinocchio model (``pinocchio.Model`` of revolute joints), for ``_native``."""
+    joints = range(1, model.njoints)
+    kinds, axes = [], np.zeros((model.njoints - 1, 3))
+    for j in joints:
+        short = model.joints[j].shortname().removeprefix("JointModel")
+        if short not in _JOINT_CODES:  # PlanarArm admits these four kinds only
+            raise ValueError(f"joint {model.names[j]!r} is a {short} joint; the compiled model takes revolute joints")
+        kinds.append(_JOINT_CODES[short])
+        if short == "RevoluteUnaligned":
+            axes[j - 1] = model.joints[j].extract().axis
+    return _native.ArmModel(
+        parents=[int(model.parents[j]) for j in joints],
+        kinds=kinds,
+        axes=axes,
+        placements=[model.jointPlacements[j].homogeneous for j in joints],
+        masses=np.array([model.inertias[j].mass for j in joints]),
+        levers=np.array([model.inertias[j].lever for j in joints]).reshape(-1, 3),
+        rotational_inertias=[model.inertias[j].inertia for j in joints],
+        armature=np.asarray(model.armature, dtype=float),
+        gravity=np.asarray(model.gravity.linear, dtype=float),
+    )
