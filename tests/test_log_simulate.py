@@ -29,9 +29,21 @@ def simulator():
     return simulate, scenario
 
 
-def _start(out: Path, duration: float) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "comanip.cli", "simulate", "--out", str(out), "--duration", str(duration), "-q"]
+def _start(out: Path, duration: float, scenario: Path | None = None) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "comanip.cli", "simulate", *([str(scenario)] if scenario else []),
+           "--out", str(out), "--duration", str(duration), "-q"]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _sparse_flushes(tmp: Path, every: float) -> Path:
+    """The paper scenario flushing every ``every`` simulated seconds: at 40–50× real time the default 1 s is
+    20–25 ms of wall time, less than one poll of the unfinished file takes."""
+    from comanip.scenario import paper_scenario_path
+
+    text = paper_scenario_path().read_text().replace("[run]\n", f"[run]\nflush_every = {every}\n", 1)
+    path = tmp / "sparse_flushes.toml"
+    path.write_text(text)
+    return path
 
 
 def _size(p: Path) -> int:
@@ -71,9 +83,10 @@ def _wait_for_rows(proc: subprocess.Popen, part: Path, rows: int, tmp: Path, tim
 def test_simulate_killed_with_sigkill_is_recovered_up_to_its_last_flush(simulator, tmp_path):
     out = tmp_path / "killed.mcap"
     part = part_path(out)
+    scenario = _sparse_flushes(tmp_path, 5.0)
     for _attempt in range(5):
-        proc = _start(out, 60.0)
-        snapshot = _wait_for_rows(proc, part, 3000, tmp_path)
+        proc = _start(out, 120.0, scenario)
+        snapshot = _wait_for_rows(proc, part, 5000, tmp_path)
         proc.send_signal(signal.SIGKILL)
         proc.communicate(timeout=30)
         if part.read_bytes() == snapshot:  # killed before the next flush: a clean measurement
@@ -83,8 +96,8 @@ def test_simulate_killed_with_sigkill_is_recovered_up_to_its_last_flush(simulato
     assert not out.exists()
     at_flush = _rows(snapshot, tmp_path)
     report = recover(part, out)
-    # every row up to the last flush is back; the run was less than one flush period (1 s) past it
-    assert report.per_topic[STATE_TOPIC] == at_flush >= 3000
+    # every row up to the last flush is back; the run was less than one flush period (5 s) past it
+    assert report.per_topic[STATE_TOPIC] == at_flush >= 5000
     log = read_log(out)
     t = log.state["t"]
     assert len(t) == at_flush and np.all(np.diff(t) > 0) and t[0] == 0.0

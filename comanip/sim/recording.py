@@ -58,10 +58,12 @@ class Recording:
         self.v = self.plant_state[:, n : 2 * n]
         self.handle_pos = self.plant_state[:, 2 * n : 2 * n + 2]
         self.handle_vel = self.plant_state[:, 2 * n + 2 :]
-        self.q_ref = np.zeros((r, n))
-        self.v_ref = np.zeros((r, n))
-        self.u_ff = np.zeros((r, na))
-        self.tau_cmd = np.zeros((r, na))
+        self.reference = np.zeros((r, 2 * n))  # (q_ref, v_ref): the controller's reference, one copy per period
+        self.q_ref = self.reference[:, :n]
+        self.v_ref = self.reference[:, n:]
+        self.torques = np.zeros((r, 2 * na))  # (u_ff, tau_cmd) likewise
+        self.u_ff = self.torques[:, :na]
+        self.tau_cmd = self.torques[:, na:]
         self.tau = np.zeros((r, na))
         self.forces = np.zeros((r, 4))  # (force, force_meas): one copy per period
         self.force = self.forces[:, :2]

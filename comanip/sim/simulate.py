@@ -292,13 +292,15 @@ def simulate(
     try:
         with finish_on_signals(logger) as stop:
             # per-period code: the recording's arrays and the plant's buffers are bound to locals once
-            r_plant, r_qref, r_vref, r_uff, r_cmd = rec.plant_state, rec.q_ref, rec.v_ref, rec.u_ff, rec.tau_cmd
+            r_plant, r_ref, r_torques = rec.plant_state, rec.reference, rec.torques
             r_forces, r_speed, r_phase, r_state = rec.forces, rec.ref_speed, rec.phase, rec.state
             r_fault, r_fresh, r_tau, r_sat = rec.fault, rec.fresh, rec.tau, rec.saturated
             snapshot, applied = plant.snapshot, plant.applied_torque
             op_force, measure, update, step = operator.force, sensor.measure, controller.update, plant.step
             hypot = math.hypot
             jac_col = jac[:, first_active]  # the first active joint's column: the handle's tangent
+            last_phase = last_state = None
+            phase_now = state_now = 0
             for k in range(rows):
                 if stop.requested:
                     status, error = "interrupted", f"stopped by {stop.signal_name} at t = {k * dt:.3f} s"
@@ -313,14 +315,18 @@ def simulate(
                 cmd = update(t, q, v, force_meas, fresh)
                 # record before stepping: the row is the state at t and what was applied from t on
                 r_plant[k] = snapshot  # q, v, the handle's position and velocity
-                r_qref[k] = cmd.q_ref
-                r_vref[k] = cmd.v_ref
-                r_uff[k] = cmd.u_ff
-                r_cmd[k] = cmd.tau
+                r_ref[k] = cmd.reference  # q_ref, v_ref
+                r_torques[k] = cmd.torques  # u_ff, tau_cmd
                 r_forces[k] = forces
                 r_speed[k] = cmd.otg.speed
-                r_phase[k] = phase_code[cmd.phase]
-                r_state[k] = state_code[cmd.state]
+                if cmd.phase is not last_phase:  # Enum hashing is Python code: look the codes up on changes only
+                    last_phase, last_state = cmd.phase, cmd.state
+                    phase_now, state_now = phase_code[last_phase], state_code[last_state]
+                elif cmd.state is not last_state:
+                    last_state = cmd.state
+                    state_now = state_code[last_state]
+                r_phase[k] = phase_now
+                r_state[k] = state_now
                 r_fault[k] = bool(cmd.fault)
                 r_fresh[k] = fresh
                 if cmd.events:
