@@ -36,6 +36,7 @@ def test_version_everywhere():
     out = subprocess.run([sys.executable, "-m", "comanip.cli", "--version"], capture_output=True, text=True)
     assert out.stdout.strip() == f"comanip {comanip.__version__}"
     assert f'__version__ = "{comanip.__version__}"' in (ROOT / "comanip" / "__init__.py").read_text()
+    assert f'\nversion = "{comanip.__version__}"' in (ROOT / "pyproject.toml").read_text()
 
 
 def test_check_prints_the_penducobot(capsys):
