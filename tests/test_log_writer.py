@@ -319,6 +319,25 @@ def test_batched_and_plain_writes_are_byte_identical(tmp_path, arm):
     assert a.read_bytes() == b.read_bytes()
 
 
+def test_compiled_and_python_state_formatting_are_byte_identical(tmp_path, arm, monkeypatch):
+    """The compiled formatter (std::to_chars) writes the state messages printf's %.10g would, byte for byte;
+    the recording's numbers span many magnitudes, zeros, and the ±1e308 that stand for infinities."""
+    from comanip.log import writer as writer_module
+
+    if writer_module._native is None:
+        pytest.skip("comanip was installed without its compiled part")
+    rec = synthetic_recording(arm, duration=1.5)
+    rng = np.random.default_rng(5)
+    rec.q[:, 0] *= 10.0 ** rng.integers(-14, 14, rec.count)
+    rec.v[::7, 1] = 0.0
+    rec.tau[3, 0] = np.inf
+    a, b = tmp_path / "compiled.mcap", tmp_path / "python.mcap"
+    write_log(a, arm, rec, step=0.6, scenario=SCENARIO, metrics=METRICS)
+    monkeypatch.setattr(writer_module, "_native", None)
+    write_log(b, arm, rec, step=0.6, scenario=SCENARIO, metrics=METRICS)
+    assert a.read_bytes() == b.read_bytes()
+
+
 def test_non_finite_rows_are_flagged_and_written_as_numbers(tmp_path, arm):
     rec = synthetic_recording(arm, duration=0.5, events=False)
     rec.q[100:105, 1] = np.nan

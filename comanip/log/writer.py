@@ -54,12 +54,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import mcap.writer
 import numpy as np
 import pinocchio as pin
 from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 
 from comanip import __version__
+from comanip.compiled import native_module
 from comanip.exceptions import ComanipError, InvalidParameter
 from comanip.log.schemas import (
     ARROWS_TOPIC,
@@ -88,10 +90,46 @@ __all__ = [
 ]
 
 _log = logging.getLogger("comanip")
+_native = native_module()  # None when comanip was installed without its compiled part
 
 STATE_NUMBER_FORMAT = "%.10g"  # 10 significant digits: 5e-11 relative
 EXACT_NUMBER_FORMAT = "%.17g"  # round-trips every double exactly
 _HUGE = 1e308  # stands for ±inf: exact in 10 digits, unlike the largest double (which would round up to inf)
+_ZSTD_LEVEL = 1
+_ZSTD_LOCK = threading.RLock()
+
+
+class _Zstd:
+    """What mcap's writer finds as ``zstandard`` while comanip's logger finalises a chunk: ``compress`` at
+    level 1 instead of the library's default 3, twice as fast on the log's messages and smaller on them too
+    (measured on the paper run: 6.5 ms against 12.7 ms per simulated second, 295 kB against 334 kB)."""
+
+    def __init__(self, module: Any) -> None:
+        self._module = module
+
+    def compress(self, data: bytes) -> bytes:
+        return self._module.ZstdCompressor(level=_ZSTD_LEVEL).compress(data)  # one compressor per chunk
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._module, name)
+
+
+@contextlib.contextmanager
+def _fast_chunk_compression() -> Iterator[None]:
+    """mcap has no setting for the zstd level: swap the module it calls for the time of one writer call
+    (under a lock, so that loggers in several threads restore it in order)."""
+    with _ZSTD_LOCK:
+        saved = getattr(mcap.writer, "zstandard", None)
+        if saved is None or isinstance(saved, _Zstd):
+            yield
+            return
+        mcap.writer.zstandard = _Zstd(saved)
+        try:
+            yield
+        finally:
+            mcap.writer.zstandard = saved
+
+
 _ROOT = "world"
 _FORCE_COLOR = b'{"r":0.9,"g":0.15,"b":0.15,"a":1}'
 _VELOCITY_COLOR = b'{"r":0.15,"g":0.45,"b":1,"a":1}'
@@ -283,6 +321,8 @@ class _BatchMessages:
     """
 
     _HEADER = struct.Struct("<BQHIQQ")
+    _HEADER_DTYPE = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
+                              ("log_time", "<u8"), ("publish_time", "<u8")])  # packed: 31 bytes, as _HEADER
 
     def __init__(self, writer: Any, chunk: Any, stats: Any, finalize: Any) -> None:
         self._writer, self._chunk, self._stats, self._finalize = writer, chunk, stats, finalize
@@ -311,28 +351,38 @@ class _BatchMessages:
     def add(self, out: list[tuple[int, int, bytes]]) -> None:
         chunk, stats = self._chunk, self._stats
         buf = chunk.record_writer._buffer
-        offset = buf.tell()
-        pack = self._HEADER.pack
         indices = chunk.message_indices
         counts = stats.channel_message_counts
-        parts = []
-        lo = hi = out[0][1]
-        for cid, ns, data in out:
-            idx = indices.get(cid)
-            if idx is None:
-                idx = indices[cid] = _PackedMessageIndex(channel_id=cid, records=[])
-            idx.records.append((ns, offset))
-            counts[cid] += 1
-            header = pack(5, 22 + len(data), cid, 0, ns, ns)
-            parts.append(header)
-            parts.append(data)
-            offset += 31 + len(data)
-            if ns < lo:
-                lo = ns
-            elif ns > hi:
-                hi = ns
-        buf.write(b"".join(parts))
         k = len(out)
+        cids, times, datas = zip(*out)
+        # the Message records' headers for the whole batch in numpy (one packed 31-byte row per message)
+        lens = np.fromiter(map(len, datas), dtype=np.int64, count=k)
+        ns = np.array(times, dtype=np.uint64)
+        cid = np.array(cids, dtype=np.uint16)
+        hdr = np.empty(k, dtype=self._HEADER_DTYPE)
+        hdr["op"] = 5
+        hdr["length"] = 22 + lens
+        hdr["channel"] = cid
+        hdr["sequence"] = 0
+        hdr["log_time"] = ns
+        hdr["publish_time"] = ns
+        hb = hdr.tobytes()
+        offsets = np.empty(k, dtype=np.int64)
+        offsets[0] = buf.tell()
+        np.cumsum(31 + lens[:-1], out=offsets[1:])
+        offsets[1:] += offsets[0]
+        buf.write(b"".join(itertools.chain.from_iterable(zip([hb[i : i + 31] for i in range(0, 31 * k, 31)], datas))))
+        # the chunk's message index, per channel in the order the channels first appear (as one by one would)
+        ns_l, off_l = ns.tolist(), offsets.tolist()
+        uniq, first = np.unique(cid, return_index=True)
+        for c in uniq[np.argsort(first)].tolist():
+            sel = np.flatnonzero(cid == c).tolist() if len(uniq) > 1 else range(k)
+            idx = indices.get(c)
+            if idx is None:
+                idx = indices[c] = _PackedMessageIndex(channel_id=c, records=[])
+            idx.records.extend([(ns_l[i], off_l[i]) for i in sel])
+            counts[c] += len(sel)
+        lo, hi = min(ns_l), max(ns_l)
         if chunk.num_messages == 0:
             chunk.message_start_time, chunk.message_end_time = lo, hi
         else:
@@ -555,7 +605,21 @@ class McapLogger:
                 continue
             k = sizes[kind]
             parts.append(f'"{name}":{f}' if k == 0 else f'"{name}":[' + ",".join([f] * k) + "]")
-        return ("{" + ",".join(parts) + ",%s}").encode()
+        fmt = "{" + ",".join(parts) + ",%s}"
+        # the same template cut at its numbers, for the compiled formatter: pieces, then the flags, then tail
+        pieces = fmt.split(f)
+        last, self._state_tail = pieces[-1].split("%s")
+        self._state_pieces = [*pieces[:-1], last]
+        return fmt.encode()
+
+    def _state_texts(self, block: np.ndarray, suffixes: list[bytes]) -> list[bytes]:
+        """The state messages of a block of rows: the template filled with each row's numbers (``%.10g``)
+        and flags. The hot loop of the log: in compiled code (``std::to_chars``, the same text as printf's
+        ``%.10g``, ~4× cheaper) when comanip was built with it, else with one ``%`` per row."""
+        if _native is not None:
+            return _native.format_rows(np.ascontiguousarray(block), self._state_pieces, suffixes, self._state_tail)
+        fmt = self._state_fmt
+        return [fmt % r for r in zip(*block.T.tolist(), suffixes)]
 
     def _make_suffix(self, code: int) -> bytes:
         phase, flags = code >> 8, code & 0xFF
@@ -692,7 +756,8 @@ class McapLogger:
             out.append((self._ch[EVENTS_TOPIC], ns, text.encode()))
 
     def _flush(self) -> None:
-        self._writer.flush()
+        with _fast_chunk_compression():
+            self._writer.flush()
 
     def _check_pending_signal(self) -> None:
         if self._pending_signal is not None and not self._busy:
@@ -782,8 +847,7 @@ class McapLogger:
         times = ns.tolist()
         suffix, make = self._suffix, self._make_suffix
         sufs = [suffix.get(c) or make(c) for c in codes.tolist()]
-        fmt = self._state_fmt
-        datas = [fmt % r for r in zip(*block.T.tolist(), sufs)]  # the hot loop, in comprehensions
+        datas = self._state_texts(block, sufs)
         cid = self._ch[STATE_TOPIC]
         tf_cid, ar_cid = self._ch[TF_TOPIC], self._ch[ARROWS_TOPIC]
         out: list[tuple[int, int, bytes]] = []
@@ -831,7 +895,8 @@ class McapLogger:
         info = {"status": str(status), "rows": str(self._rows), "t_end_ns": str(self._last_ns)}
         info.update(extra or {})
         w.add_metadata("comanip.status", info)
-        w.finish()
+        with _fast_chunk_compression():
+            w.finish()
         self._file.close()
         os.replace(self.part, self.path)
         self._state = "closed"

@@ -25,8 +25,10 @@
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 #include <nanobind/eigen/dense.h>
+#include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
+#include <charconv>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -370,12 +372,42 @@ private:
   Eigen::Vector2d pos_ = Eigen::Vector2d::Zero(), vel_h_ = Eigen::Vector2d::Zero();
 };
 
+// The log's state messages: row r is pieces[0] num(r,0) pieces[1] ... num(r,c-1) pieces[c] suffixes[r] tail,
+// every number printed as printf's "%.10g" (std::to_chars, general format, precision 10; C locale).
+nb::list format_rows(Mat block, const std::vector<std::string> & pieces, const std::vector<nb::bytes> & suffixes,
+                     const std::string & tail)
+{
+  const std::size_t rows = block.shape(0), cols = block.shape(1);
+  if (pieces.size() != cols + 1 || suffixes.size() != rows)
+    throw std::invalid_argument("format_rows: one piece per number plus one, one suffix per row");
+  const double * d = block.data();
+  std::string buf;
+  nb::list out;
+  char num[32];
+  for (std::size_t r = 0; r < rows; ++r)
+  {
+    buf.clear();
+    for (std::size_t c = 0; c < cols; ++c)
+    {
+      buf += pieces[c];
+      const auto res = std::to_chars(num, num + sizeof(num), d[r * cols + c], std::chars_format::general, 10);
+      buf.append(num, res.ptr);
+    }
+    buf += pieces[cols];
+    buf.append(suffixes[r].c_str(), suffixes[r].size());
+    buf += tail;
+    out.append(nb::bytes(buf.data(), buf.size()));
+  }
+  return out;
+}
+
 }  // namespace
 
 NB_MODULE(_native, m)
 {
   m.doc() = "comanip's compiled per-period code on Pinocchio: the plant's RK4 step, the feedforward's inverse dynamics.";
   m.attr("pinocchio_version") = PINOCCHIO_VERSION;
+  m.def("format_rows", &format_rows, nb::arg("block"), nb::arg("pieces"), nb::arg("suffixes"), nb::arg("tail"));
   nb::class_<ArmModel>(m, "ArmModel")
     .def(
       nb::init<
