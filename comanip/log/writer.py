@@ -348,7 +348,8 @@ class _BatchMessages:
             return None
         return cls(writer, chunk, stats, finalize) if ok else None
 
-    def add(self, out: list[tuple[int, int, bytes]]) -> None:
+    def add(self, out: list[tuple[int, int, bytes]]) -> dict[int, int]:
+        """Add the messages; returns how many went to each channel."""
         chunk, stats = self._chunk, self._stats
         buf = chunk.record_writer._buffer
         indices = chunk.message_indices
@@ -375,6 +376,7 @@ class _BatchMessages:
         # the chunk's message index, per channel in the order the channels first appear (as one by one would)
         ns_l, off_l = ns.tolist(), offsets.tolist()
         uniq, first = np.unique(cid, return_index=True)
+        added: dict[int, int] = {}
         for c in uniq[np.argsort(first)].tolist():
             sel = np.flatnonzero(cid == c).tolist() if len(uniq) > 1 else range(k)
             idx = indices.get(c)
@@ -382,6 +384,7 @@ class _BatchMessages:
                 idx = indices[c] = _PackedMessageIndex(channel_id=c, records=[])
             idx.records.extend([(ns_l[i], off_l[i]) for i in sel])
             counts[c] += len(sel)
+            added[c] = len(sel)
         lo, hi = min(ns_l), max(ns_l)
         if chunk.num_messages == 0:
             chunk.message_start_time, chunk.message_end_time = lo, hi
@@ -396,6 +399,7 @@ class _BatchMessages:
             stats.message_end_time = max(stats.message_end_time, hi)
         stats.message_count += k
         self._finalize()
+        return added
 
 
 class McapLogger:
@@ -451,6 +455,8 @@ class McapLogger:
         self.batch = bool(batch)
         self._batch: _BatchMessages | None = None
         self._topic_of: dict[int, str] = {}
+        self._tf_pieces: dict[tuple[bytes, bytes], list[str]] = {}
+        self._arrow_pieces: dict[bytes, list[str]] = {}
 
         self._state = "new"  # new -> open -> closed
         self._busy = 0
@@ -465,6 +471,8 @@ class McapLogger:
         self._last_ns = 0
         self._rows = 0
         self._suffix: dict[int, bytes] = {}
+        # the same texts by code (phase << 8 | flags), for the compiled formatter
+        self._suffix_table: list[bytes] = [b""] * 1024
         self.message_counts: dict[str, int] = {}
         self._prepare_kinematics()
 
@@ -550,8 +558,16 @@ class McapLogger:
                 quat = _qmul(_qmul(np.broadcast_to(qa, (k, 4)), qj), np.broadcast_to(qb, (k, 4)))
                 rtb = (np.outer(c, tb) + np.outer(s_, np.cross(ax, tb)) + np.outer((1.0 - c) * float(ax @ tb), ax))
                 tr = ta + rtb @ ra.T
-                vals = np.hstack([tr, quat]).tolist()
-                cols.append([_TF_BODY % (pj, cj, *v) for v in vals])
+                vals = np.hstack([tr, quat])
+                if _native is not None:  # the same text as _TF_BODY's %.17g, in compiled code
+                    pieces = self._tf_pieces.get((pj, cj))
+                    if pieces is None:
+                        parts = _TF_BODY.split(b"%.17g")
+                        pieces = self._tf_pieces[(pj, cj)] = [(parts[0] % (pj, cj)).decode()] + [
+                            x.decode() for x in parts[1:]]
+                    cols.append(_native.format_rows(vals, pieces, 17, np.zeros(k, dtype=np.int64), [b""], ""))
+                else:
+                    cols.append([_TF_BODY % (pj, cj, *v) for v in vals.tolist()])
             else:
                 _, par, fid, pj, cj = pair
                 col = []
@@ -586,12 +602,19 @@ class McapLogger:
                 qv[flip] = [ax[0], ax[1], ax[2], 0.0]
             qv /= np.linalg.norm(qv, axis=1)[:, None]
             head_len = np.minimum(0.2, 0.4 * length)
-            vals = np.column_stack([pos, qv, length - head_len, head_len])
-            vals = np.nan_to_num(vals).tolist()
+            vals = np.nan_to_num(np.column_stack([pos, qv, length - head_len, head_len]))
             mags = np.nan_to_num(mag, nan=0.0, posinf=0.0, neginf=0.0).tolist()
             shows = show.tolist()
-            ents.append([_ENTITY % (name, mags[i], _ARROW % (*vals[i], color) if shows[i] else b"")
-                         for i in range(len(vals))])
+            if _native is not None:  # the same text as _ARROW's %.9g, in compiled code
+                pieces = self._arrow_pieces.get(color)
+                if pieces is None:
+                    parts = _ARROW.split(b"%.9g")
+                    pieces = self._arrow_pieces[color] = [x.decode() for x in parts[:-1]] + [
+                        (parts[-1] % color).decode()]
+                arrows = _native.format_rows(vals, pieces, 9, np.zeros(len(vals), dtype=np.int64), [b""], "")
+            else:
+                arrows = [_ARROW % (*v, color) for v in vals.tolist()]
+            ents.append([_ENTITY % (name, mags[i], arrows[i] if shows[i] else b"") for i in range(len(vals))])
         out = list(zip(ents[0], ents[1]))
         return out
 
@@ -612,14 +635,21 @@ class McapLogger:
         self._state_pieces = [*pieces[:-1], last]
         return fmt.encode()
 
-    def _state_texts(self, block: np.ndarray, suffixes: list[bytes]) -> list[bytes]:
+    def _state_texts(self, block: np.ndarray, codes: np.ndarray) -> list[bytes]:
         """The state messages of a block of rows: the template filled with each row's numbers (``%.10g``)
-        and flags. The hot loop of the log: in compiled code (``std::to_chars``, the same text as printf's
-        ``%.10g``, ~4× cheaper) when comanip was built with it, else with one ``%`` per row."""
-        if _native is not None:
-            return _native.format_rows(np.ascontiguousarray(block), self._state_pieces, suffixes, self._state_tail)
-        fmt = self._state_fmt
-        return [fmt % r for r in zip(*block.T.tolist(), suffixes)]
+        and the flags of its code. The hot loop of the log: in compiled code (``std::to_chars``, the same
+        text as printf's ``%.10g``, ~3× cheaper) when comanip was built with it, else one ``%`` per row."""
+        table = self._suffix_table
+        for c in np.unique(codes).tolist():
+            if c not in self._suffix:
+                s = self._make_suffix(c)
+                if 0 <= c < len(table):
+                    table[c] = s
+        if _native is not None and 0 <= int(codes.min()) and int(codes.max()) < len(table):
+            return _native.format_rows(np.ascontiguousarray(block), self._state_pieces, 10, codes, table,
+                                       self._state_tail)
+        fmt, suffix = self._state_fmt, self._suffix
+        return [fmt % r for r in zip(*block.T.tolist(), [suffix[c] for c in codes.tolist()])]
 
     def _make_suffix(self, code: int) -> bytes:
         phase, flags = code >> 8, code & 0xFF
@@ -733,16 +763,17 @@ class McapLogger:
         if not out:
             return
         if self._batch is not None:
-            self._batch.add(out)
+            added = self._batch.add(out)
         else:
             add = self._writer.add_message
+            added = {}
             for cid, ns, data in out:
                 add(cid, ns, data, ns)
+                added[cid] = added.get(cid, 0) + 1
         counts = self.message_counts
-        topics = self._topic_of
-        for cid, _, _ in out:
-            t = topics[cid]
-            counts[t] = counts.get(t, 0) + 1
+        for cid, c in added.items():
+            t = self._topic_of[cid]
+            counts[t] = counts.get(t, 0) + c
 
     def _log_event(self, ns: int, name: str, message: str, level: int,
                    out: list[tuple[int, int, bytes]] | None = None) -> None:
@@ -845,9 +876,7 @@ class McapLogger:
             self._next_event += 1
 
         times = ns.tolist()
-        suffix, make = self._suffix, self._make_suffix
-        sufs = [suffix.get(c) or make(c) for c in codes.tolist()]
-        datas = self._state_texts(block, sufs)
+        datas = self._state_texts(block, codes)
         cid = self._ch[STATE_TOPIC]
         tf_cid, ar_cid = self._ch[TF_TOPIC], self._ch[ARROWS_TOPIC]
         out: list[tuple[int, int, bytes]] = []

@@ -30,6 +30,7 @@
 
 #include <charconv>
 #include <cmath>
+#include <cstdint>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -45,6 +46,8 @@ using Mat6X = Eigen::Matrix<double, 6, Eigen::Dynamic>;
 // a float64 vector owned by Python, shared with the plant (no copy per call)
 using Vec = nb::ndarray<double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 using Mat = nb::ndarray<double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using MatC = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using Vec64 = nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
 // Joint kinds, as the Python side encodes them.
 enum JointKind { RX = 0, RY = 1, RZ = 2, REVOLUTE_UNALIGNED = 3 };
@@ -372,29 +375,36 @@ private:
   Eigen::Vector2d pos_ = Eigen::Vector2d::Zero(), vel_h_ = Eigen::Vector2d::Zero();
 };
 
-// The log's state messages: row r is pieces[0] num(r,0) pieces[1] ... num(r,c-1) pieces[c] suffixes[r] tail,
-// every number printed as printf's "%.10g" (std::to_chars, general format, precision 10; C locale).
-nb::list format_rows(Mat block, const std::vector<std::string> & pieces, const std::vector<nb::bytes> & suffixes,
-                     const std::string & tail)
+// The log's message texts, one per row of `block`: pieces[0] num(r,0) pieces[1] ... num(r,c-1) pieces[c]
+// table[codes[r]] tail, every number printed as printf's "%.<precision>g" (std::to_chars in the general
+// format: the same text, C locale). `table` holds the rows' flag texts by code (the state messages' flags).
+nb::list format_rows(MatC block, const std::vector<std::string> & pieces, int precision, Vec64 codes,
+                     const std::vector<nb::bytes> & table, const std::string & tail)
 {
   const std::size_t rows = block.shape(0), cols = block.shape(1);
-  if (pieces.size() != cols + 1 || suffixes.size() != rows)
-    throw std::invalid_argument("format_rows: one piece per number plus one, one suffix per row");
+  if (pieces.size() != cols + 1 || codes.shape(0) != rows || precision < 1 || precision > 17)
+    throw std::invalid_argument(
+      "format_rows: one piece per number plus one, one code per row, a precision in 1..17");
   const double * d = block.data();
+  const std::int64_t * code = codes.data();
   std::string buf;
   nb::list out;
-  char num[32];
+  char num[48];
   for (std::size_t r = 0; r < rows; ++r)
   {
     buf.clear();
     for (std::size_t c = 0; c < cols; ++c)
     {
       buf += pieces[c];
-      const auto res = std::to_chars(num, num + sizeof(num), d[r * cols + c], std::chars_format::general, 10);
+      const auto res =
+        std::to_chars(num, num + sizeof(num), d[r * cols + c], std::chars_format::general, precision);
       buf.append(num, res.ptr);
     }
     buf += pieces[cols];
-    buf.append(suffixes[r].c_str(), suffixes[r].size());
+    const std::int64_t k = code[r];
+    if (k < 0 || static_cast<std::size_t>(k) >= table.size())
+      throw std::invalid_argument("format_rows: a code is outside the table");
+    buf.append(table[k].c_str(), table[k].size());
     buf += tail;
     out.append(nb::bytes(buf.data(), buf.size()));
   }
@@ -407,7 +417,8 @@ NB_MODULE(_native, m)
 {
   m.doc() = "comanip's compiled per-period code on Pinocchio: the plant's RK4 step, the feedforward's inverse dynamics.";
   m.attr("pinocchio_version") = PINOCCHIO_VERSION;
-  m.def("format_rows", &format_rows, nb::arg("block"), nb::arg("pieces"), nb::arg("suffixes"), nb::arg("tail"));
+  m.def("format_rows", &format_rows, nb::arg("block"), nb::arg("pieces"), nb::arg("precision"), nb::arg("codes"),
+        nb::arg("table"), nb::arg("tail"));
   nb::class_<ArmModel>(m, "ArmModel")
     .def(
       nb::init<
