@@ -297,14 +297,26 @@ def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 class _PackedMessageIndex(MessageIndex):
-    """A MessageIndex record written with one struct call instead of two per message (the same bytes)."""
+    """A MessageIndex record written in one call (the same bytes). Its ``records`` hold ``(log time, offset)``
+    tuples, as mcap's own, or whole (m × 2) uint64 blocks of them, as :class:`_BatchMessages` adds them."""
 
     def write(self, stream: Any) -> None:
+        pieces, run = [], []
+        for r in self.records:
+            if isinstance(r, tuple):
+                run.append(r)
+                continue
+            if run:
+                pieces.append(np.array(run, dtype=np.uint64).reshape(-1, 2))
+                run = []
+            pieces.append(r)
+        if run:
+            pieces.append(np.array(run, dtype=np.uint64).reshape(-1, 2))
+        entries = np.concatenate(pieces) if pieces else np.zeros((0, 2), dtype=np.uint64)
         stream.start_record(Opcode.MESSAGE_INDEX)
         stream.write2(self.channel_id)
-        stream.write4(len(self.records) * 16)
-        flat = [x for pair in self.records for x in pair]
-        stream.write(struct.pack(f"<{len(flat)}Q", *flat))
+        stream.write4(entries.shape[0] * 16)
+        stream.write(entries.astype("<u8").tobytes())
         stream.finish_record()
 
 
@@ -374,18 +386,21 @@ class _BatchMessages:
         offsets[1:] += offsets[0]
         buf.write(b"".join(itertools.chain.from_iterable(zip([hb[i : i + 31] for i in range(0, 31 * k, 31)], datas))))
         # the chunk's message index, per channel in the order the channels first appear (as one by one would)
-        ns_l, off_l = ns.tolist(), offsets.tolist()
+        entries = np.column_stack([ns, offsets.astype(np.uint64)])  # (log time, offset) per message
         uniq, first = np.unique(cid, return_index=True)
         added: dict[int, int] = {}
         for c in uniq[np.argsort(first)].tolist():
-            sel = np.flatnonzero(cid == c).tolist() if len(uniq) > 1 else range(k)
+            block = entries[cid == c] if len(uniq) > 1 else entries
             idx = indices.get(c)
             if idx is None:
                 idx = indices[c] = _PackedMessageIndex(channel_id=c, records=[])
-            idx.records.extend([(ns_l[i], off_l[i]) for i in sel])
-            counts[c] += len(sel)
-            added[c] = len(sel)
-        lo, hi = min(ns_l), max(ns_l)
+            if isinstance(idx, _PackedMessageIndex):
+                idx.records.append(block)
+            else:  # mcap's own index (a message added one by one before): its tuples
+                idx.records.extend(map(tuple, block.tolist()))
+            counts[c] += len(block)
+            added[c] = len(block)
+        lo, hi = int(ns.min()), int(ns.max())
         if chunk.num_messages == 0:
             chunk.message_start_time, chunk.message_end_time = lo, hi
         else:
