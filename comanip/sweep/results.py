@@ -108,6 +108,12 @@ class Journal:
         self._file.flush()
         os.fsync(self._file.fileno())
 
+    def flush(self) -> None:
+        """Put what was appended on disk (after an interrupted :meth:`append`)."""
+        if self._file is not None:
+            self._file.flush()
+            os.fsync(self._file.fileno())
+
     def close(self) -> None:
         if self._file is not None:
             self._file.close()

@@ -455,6 +455,10 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike[str], *, workers: int | No
                     if bar is not None:
                         bar.close()
                         bar = None
+                    # the journal is the record of what finished: a signal between its append and the
+                    # in-memory update (fast runs make that likelier) must not drop the run from the table
+                    journal.flush()
+                    records.update(journal.read())
                     done = sum(r.run_id in records for r in runs)
                     _write_table(spec, runs, records, directory)
                     raise SweepInterrupted(done, len(runs), directory) from None
