@@ -1,16 +1,18 @@
 """comanip's compiled per-period code (``comanip._native``, built from ``comanip/native/`` at install).
 
-Two pieces of per-cycle work call Pinocchio's C++ directly instead of going through its Python bindings,
-where the bindings' per-call cost is most of the work on arms this small:
+Work whose cost in Python is mostly per-call overhead runs there:
 
-- the nonlinear plant's control period (RK4 on ABA): :class:`comanip.sim.plant.NonlinearPlant`;
+- the nonlinear plant's control period (RK4 on Pinocchio's C++ ABA): :class:`comanip.sim.plant.NonlinearPlant`;
 - the feedforward's inverse dynamics (RNEA and the passive joint's row of CRBA's mass matrix):
-  :class:`comanip.control.feedforward.Feedforward`.
+  :class:`comanip.control.feedforward.Feedforward`;
+- the MCAP log's message texts (``format_rows``: printf's ``%.Ng`` by ``std::to_chars``):
+  :class:`comanip.log.McapLogger`.
 
-Both rebuild the arm's Pinocchio model in C++ from the Python model's joints, placements and inertias
-(comanip loads revolute joints only), with the headers of the same PyPI Pinocchio. Without a compiler at
-install (``SKBUILD_WHEEL_CMAKE=false pip install .``) the module is absent, :data:`NATIVE_AVAILABLE` is
-False and both fall back to the Python bindings: same results to round-off, slower.
+The first two rebuild the arm's Pinocchio model in C++ from the Python model's joints, placements and
+inertias (comanip loads revolute joints only), with the headers of the same PyPI Pinocchio. Without a
+compiler at install (``SKBUILD_WHEEL_CMAKE=false pip install .``) the module is absent,
+:data:`NATIVE_AVAILABLE` is False and all three fall back to Python: the same results (to round-off for the
+dynamics, byte for byte for the log), slower.
 """
 
 from __future__ import annotations

@@ -47,7 +47,6 @@ import logging
 import math
 import os
 import signal
-import struct
 import threading
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
@@ -326,15 +325,16 @@ class _BatchMessages:
     ``Writer.add_message`` costs ~7–10 µs per message in Python (a record object, a dozen small writes, the
     index and statistics updated one message at a time), more than formatting a state message. This does the
     same updates for a whole batch: the Message records (opcode, length, channel id, sequence 0, log time,
-    publish time, data) are packed with one precompiled struct, the chunk's message index and time range, the
+    publish time, data) are packed from one numpy structured array, the chunk's message index and time range, the
     writer's statistics, then the writer's own check for a full chunk. It uses the writer's private state, so it
     attaches only to a writer that has exactly the state it expects (mcap 1.x), and the logger falls back to
     ``add_message`` otherwise; ``tests/test_log_writer.py`` checks that both produce byte-identical files.
     """
 
-    _HEADER = struct.Struct("<BQHIQQ")
+    # a Message record's header: opcode, record length, channel id, sequence, log time, publish time
+    # (packed: 31 bytes, struct "<BQHIQQ")
     _HEADER_DTYPE = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
-                              ("log_time", "<u8"), ("publish_time", "<u8")])  # packed: 31 bytes, as _HEADER
+                              ("log_time", "<u8"), ("publish_time", "<u8")])
 
     def __init__(self, writer: Any, chunk: Any, stats: Any, finalize: Any) -> None:
         self._writer, self._chunk, self._stats, self._finalize = writer, chunk, stats, finalize
