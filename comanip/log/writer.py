@@ -470,8 +470,7 @@ class McapLogger:
         self.batch = bool(batch)
         self._batch: _BatchMessages | None = None
         self._topic_of: dict[int, str] = {}
-        self._tf_pieces: dict[tuple[bytes, bytes], list[str]] = {}
-        self._arrow_pieces: dict[bytes, list[str]] = {}
+        self._pieces: dict[tuple[bytes, tuple[bytes, ...], tuple[bytes, ...]], list[str]] = {}  # see _fill
 
         self._state = "new"  # new -> open -> closed
         self._busy = 0
@@ -573,16 +572,7 @@ class McapLogger:
                 quat = _qmul(_qmul(np.broadcast_to(qa, (k, 4)), qj), np.broadcast_to(qb, (k, 4)))
                 rtb = (np.outer(c, tb) + np.outer(s_, np.cross(ax, tb)) + np.outer((1.0 - c) * float(ax @ tb), ax))
                 tr = ta + rtb @ ra.T
-                vals = np.hstack([tr, quat])
-                if _native is not None:  # the same text as _TF_BODY's %.17g, in compiled code
-                    pieces = self._tf_pieces.get((pj, cj))
-                    if pieces is None:
-                        parts = _TF_BODY.split(b"%.17g")
-                        pieces = self._tf_pieces[(pj, cj)] = [(parts[0] % (pj, cj)).decode()] + [
-                            x.decode() for x in parts[1:]]
-                    cols.append(_native.format_rows(vals, pieces, 17, np.zeros(k, dtype=np.int64), [b""], ""))
-                else:
-                    cols.append([_TF_BODY % (pj, cj, *v) for v in vals.tolist()])
+                cols.append(self._fill(_TF_BODY, np.hstack([tr, quat]), 17, head=(pj, cj)))
             else:
                 _, par, fid, pj, cj = pair
                 col = []
@@ -620,18 +610,26 @@ class McapLogger:
             vals = np.nan_to_num(np.column_stack([pos, qv, length - head_len, head_len]))
             mags = np.nan_to_num(mag, nan=0.0, posinf=0.0, neginf=0.0).tolist()
             shows = show.tolist()
-            if _native is not None:  # the same text as _ARROW's %.9g, in compiled code
-                pieces = self._arrow_pieces.get(color)
-                if pieces is None:
-                    parts = _ARROW.split(b"%.9g")
-                    pieces = self._arrow_pieces[color] = [x.decode() for x in parts[:-1]] + [
-                        (parts[-1] % color).decode()]
-                arrows = _native.format_rows(vals, pieces, 9, np.zeros(len(vals), dtype=np.int64), [b""], "")
-            else:
-                arrows = [_ARROW % (*v, color) for v in vals.tolist()]
+            arrows = self._fill(_ARROW, vals, 9, tail=(color,))
             ents.append([_ENTITY % (name, mags[i], arrows[i] if shows[i] else b"") for i in range(len(vals))])
         out = list(zip(ents[0], ents[1]))
         return out
+
+    def _fill(self, template: bytes, vals: np.ndarray, digits: int, head: tuple[bytes, ...] = (),
+              tail: tuple[bytes, ...] = ()) -> list[bytes]:
+        """``template % (*head, *row, *tail)`` for each row of ``vals``, the numbers as ``%.<digits>g`` (the
+        template's ``%s`` fields all before or all after them): in compiled code when it is built."""
+        if _native is None:
+            return [template % (*head, *v, *tail) for v in vals.tolist()]
+        key = (template, head, tail)
+        pieces = self._pieces.get(key)
+        if pieces is None:  # the template cut at its numbers, the %s fields filled in
+            parts = template.split(b"%%.%dg" % digits)
+            parts[0] = parts[0] % head if head else parts[0]
+            parts[-1] = parts[-1] % tail if tail else parts[-1]
+            pieces = self._pieces[key] = [x.decode() for x in parts]
+        return _native.format_rows(np.ascontiguousarray(vals), pieces, digits, np.zeros(len(vals), dtype=np.int64),
+                                   [b""], "")
 
     def _build_state_format(self) -> bytes:
         n, na = self.arm.n, len(self.arm.active_indices)
