@@ -140,16 +140,18 @@ class UnsupportedJoint(ComanipError):
 class NonParallelAxes(ComanipError):
     """The joint axes are not all parallel, so the arm does not move in one plane."""
 
-    def __init__(self, joint: str, axis: Iterable[float], normal: Iterable[float]) -> None:
+    def __init__(self, joint: str, axis: Iterable[float], normal: Iterable[float], reference: str = "") -> None:
         self.joint = joint
         self.axis = tuple(float(a) for a in axis)
         self.normal = tuple(float(n) for n in normal)
+        self.reference = reference
         ax = ", ".join(f"{a:+.3g}" for a in self.axis)
         nm = ", ".join(f"{n:+.3g}" for n in self.normal)
+        first = f"the first joint {reference!r}" if reference else "the first joint"
         super().__init__(
-            f"joint {joint!r} turns about ({ax}) in the world, not parallel to the motion plane's normal "
-            f"({nm}) set by the first joint: the arm is not planar. Lock the out-of-plane joints with "
-            f"lock=[...] (--lock {joint}) to obtain a planar sub-chain."
+            f"the joint axes are not parallel: joint {joint!r} turns about ({ax}) in the world, {first} about "
+            f"({nm}), the motion plane's normal: the arm is not planar. Make the axes parallel in the URDF, or "
+            f"lock the out-of-plane joints with lock=[...] (--lock {joint}) to obtain a planar sub-chain."
         )
 
 

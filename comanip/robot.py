@@ -49,7 +49,7 @@ from comanip.exceptions import (
     URDFFileNotFound,
 )
 
-__all__ = ["Equilibrium", "PlanarArm", "Plane"]
+__all__ = ["Equilibrium", "PlanarArm", "Plane", "as_vector"]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _PARALLEL_TOL = 1e-9  # |sin| of the angle between a joint axis and the plane's normal
@@ -79,6 +79,27 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def as_vector(x: ArrayLike, n: int, name: str, what: str) -> np.ndarray:
+    """``x`` as a float64 vector of ``n`` numbers: a list, a tuple or an array (no copy when it already is one);
+    with ``n == 1`` a plain number too.
+
+    Raises:
+        InvalidParameter: ``x`` is not ``n`` numbers; the message names the argument ``name`` and says what
+            to pass (``what``: the quantity and its unit, e.g. "joint angles [rad], one per joint [...]").
+    """
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        a = None
+    if a is not None and a.ndim == 0 and n == 1:
+        a = a.reshape(1)
+    if a is None or a.shape != (n,):
+        got = "" if a is None else f"; got shape {a.shape}"
+        raise InvalidParameter(name, x, f"needs {n} value{'s' if n != 1 else ''}: {what} (a list, tuple or "
+                               f"numpy array{got})")
+    return a
+
+
 @dataclass(frozen=True)
 class Plane:
     """The motion plane: ``origin`` [m], in-plane orthonormal basis ``e1, e2`` and ``normal = e1 × e2``.
@@ -95,15 +116,15 @@ class Plane:
 
     def to_plane(self, p: np.ndarray) -> np.ndarray:
         """In-plane coordinates [m] of the world point ``p`` (3,)."""
-        return self.basis.T @ (np.asarray(p, dtype=float) - self.origin)
+        return self.basis.T @ (as_vector(p, 3, "p", "a world point [m]") - self.origin)
 
     def vector_to_plane(self, v: np.ndarray) -> np.ndarray:
         """In-plane components of the world vector ``v`` (3,)."""
-        return self.basis.T @ np.asarray(v, dtype=float)
+        return self.basis.T @ as_vector(v, 3, "v", "a world vector")
 
     def vector_to_world(self, v2: Sequence[float]) -> np.ndarray:
         """World vector (3,) of the in-plane vector ``v2`` (2,)."""
-        return self.basis @ np.asarray(v2, dtype=float)
+        return self.basis @ as_vector(v2, 2, "v2", "an in-plane vector (components along e1, e2)")
 
 
 @dataclass(frozen=True)
@@ -220,8 +241,9 @@ class PlanarArm:
         self._active = tuple(i for i in range(n) if i != self._passive)
         self._handle_id = self._find_handle(model, handle, handle_offset)
         self._data = model.createData()  # frames may have been added
-        self._check_inertias(model)
+        # the plane first: an axis off the plane can leave M(q) singular, which is not an inertia problem
         self._plane = self._compute_plane()
+        self._check_inertias(model)
         self._check_handle_independent_of_passive()
 
         self._damping = _readonly(model.damping)
@@ -406,7 +428,7 @@ class PlanarArm:
         normal = axes[0]
         for i, axis in enumerate(axes[1:], start=2):
             if np.linalg.norm(np.cross(axis, normal)) > _PARALLEL_TOL:
-                raise NonParallelAxes(model.names[i], axis, normal)
+                raise NonParallelAxes(model.names[i], axis, normal, reference=model.names[1])
         g = np.asarray(model.gravity.linear, dtype=float)
         gn = float(np.linalg.norm(g))
         if gn > 0.0:
@@ -545,46 +567,73 @@ class PlanarArm:
         return "\n".join(lines)
 
     # ------------------------------------------------------------------ #
+    # argument checks                                                     #
+    # ------------------------------------------------------------------ #
+    def _joints(self, x: ArrayLike, name: str, unit: str) -> np.ndarray:
+        return as_vector(x, self.n, name, f"{unit}, one per joint {list(self._joint_names)}")
+
+    def _q(self, q: ArrayLike, name: str = "q") -> np.ndarray:
+        return self._joints(q, name, "joint angles [rad]")
+
+    def _v(self, v: ArrayLike, name: str = "v") -> np.ndarray:
+        return self._joints(v, name, "joint velocities [rad/s]")
+
+    def _u(self, u: ArrayLike) -> np.ndarray:
+        return as_vector(u, len(self._active), "u", f"torques [N·m], one per active joint {list(self.active_names)}")
+
+    @staticmethod
+    def _force(force: ArrayLike) -> np.ndarray:
+        return as_vector(force, 2, "force", "the handle force [N] in the plane's basis (e1, e2)")
+
+    # ------------------------------------------------------------------ #
     # dynamics                                                            #
     # ------------------------------------------------------------------ #
-    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+    def mass_matrix(self, q: ArrayLike) -> np.ndarray:
         """M(q) [kg·m²], the full symmetric joint-space inertia matrix."""
-        q = np.asarray(q, dtype=float)
-        return pin.crba(self._model, self._data, q)  # full symmetric, a fresh array
+        return pin.crba(self._model, self._data, self._q(q))  # full symmetric, a fresh array
 
-    def nonlinear_effects(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    def nonlinear_effects(self, q: ArrayLike, v: ArrayLike) -> np.ndarray:
         """h(q, q̇) = C(q, q̇) q̇ + g(q) [N·m]."""
-        q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
-        return pin.nonLinearEffects(self._model, self._data, q, v)
+        return pin.nonLinearEffects(self._model, self._data, self._q(q), self._v(v))
 
-    def gravity(self, q: np.ndarray) -> np.ndarray:
+    def gravity(self, q: ArrayLike) -> np.ndarray:
         """g(q) [N·m], the generalised gravity torques."""
-        q = np.asarray(q, dtype=float)
-        return pin.computeGeneralizedGravity(self._model, self._data, q)
+        return pin.computeGeneralizedGravity(self._model, self._data, self._q(q))
 
-    def damping_torque(self, v: np.ndarray) -> np.ndarray:
+    def damping_torque(self, v: ArrayLike) -> np.ndarray:
         """D q̇ [N·m]; the viscous friction torque acting on the joints is −D q̇."""
-        return self._D * np.asarray(v, dtype=float)
+        return self._D * self._v(v)
 
-    def joint_torque(self, u: np.ndarray) -> np.ndarray:
+    def joint_torque(self, u: ArrayLike) -> np.ndarray:
         """S u: the active torques ``u`` (n_active,) placed in joint space (0 on the passive joint)."""
         tau = np.zeros(self.n)
-        tau[self._active_arr] = u
+        tau[self._active_arr] = self._u(u)
         return tau
 
     def forward_dynamics(
-        self, q: np.ndarray, v: np.ndarray, u: np.ndarray, force: np.ndarray | None = None
+        self, q: ArrayLike, v: ArrayLike, u: ArrayLike, force: ArrayLike | None = None
     ) -> np.ndarray:
         """q̈ = M⁻¹(S u − h − D q̇ + Jᵀ F) [rad/s²].
 
-        This is per-cycle code: the arguments must already be float64 numpy arrays (no conversion).
+        Per-cycle code: float64 numpy arrays go straight to Pinocchio; anything else (lists, tuples, other
+        dtypes) is converted and checked only when that call refuses it.
 
         Args:
             q: joint angles [rad] (n,).
             v: joint velocities [rad/s] (n,).
             u: torques of the active joints [N·m] (n_active,).
             force: operator's force at the handle [N], in-plane components (2,), or None for no force.
+
+        Raises:
+            InvalidParameter: an argument is not a vector of the right length.
         """
+        try:
+            return self._forward_dynamics(q, v, u, force)
+        except (TypeError, ValueError):  # Boost.Python's ArgumentError is a TypeError
+            f = None if force is None else self._force(force)
+            return self._forward_dynamics(self._q(q), self._v(v), self._u(u), f)
+
+    def _forward_dynamics(self, q: np.ndarray, v: np.ndarray, u: np.ndarray, force: np.ndarray | None) -> np.ndarray:
         tau = self._tau
         np.multiply(self._negD, v, out=tau)
         if self._tau_active is not None:
@@ -595,79 +644,89 @@ class PlanarArm:
             tau += self.handle_jacobian(q).T @ force
         return pin.aba(self._model, self._data, q, v, tau)  # a fresh array (eigenpy copies)
 
-    def forward_dynamics_tau(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """q̈ = M⁻¹(τ − h − D q̇) for a full joint-space torque ``τ`` (n,) [N·m] (no handle force)."""
+    def forward_dynamics_tau(self, q: ArrayLike, v: ArrayLike, tau: ArrayLike) -> np.ndarray:
+        """q̈ = M⁻¹(τ − h − D q̇) for a full joint-space torque ``τ`` (n,) [N·m] (no handle force).
+
+        Per-cycle code, converted and checked like :meth:`forward_dynamics`."""
+        try:
+            return self._forward_dynamics_tau(q, v, tau)
+        except (TypeError, ValueError):
+            return self._forward_dynamics_tau(self._q(q), self._v(v), self._joints(tau, "tau", "torques [N·m]"))
+
+    def _forward_dynamics_tau(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         t = self._tau
         np.multiply(self._D, v, out=t)
         np.subtract(tau, t, out=t)
         return pin.aba(self._model, self._data, q, v, t)
 
-    def kinetic_energy(self, q: np.ndarray, v: np.ndarray) -> float:
+    def kinetic_energy(self, q: ArrayLike, v: ArrayLike) -> float:
         """½ q̇ᵀ M(q) q̇ [J]."""
-        q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
-        return float(pin.computeKineticEnergy(self._model, self._data, q, v))
+        return float(pin.computeKineticEnergy(self._model, self._data, self._q(q), self._v(v)))
 
-    def potential_energy(self, q: np.ndarray) -> float:
+    def potential_energy(self, q: ArrayLike) -> float:
         """Gravitational potential energy [J] (zero at the world origin's height)."""
-        q = np.asarray(q, dtype=float)
-        return float(pin.computePotentialEnergy(self._model, self._data, q))
+        return float(pin.computePotentialEnergy(self._model, self._data, self._q(q)))
 
     # ------------------------------------------------------------------ #
     # interaction point                                                   #
     # ------------------------------------------------------------------ #
-    def handle_position(self, q: np.ndarray) -> np.ndarray:
+    def handle_position(self, q: ArrayLike) -> np.ndarray:
         """In-plane position [m] of the interaction point (2,)."""
-        q = np.asarray(q, dtype=float)
-        pin.framesForwardKinematics(self._model, self._data, q)
+        pin.framesForwardKinematics(self._model, self._data, self._q(q))
         p = self._data.oMf[self._handle_id].translation
         return self._basisT @ (p - self._plane.origin)
 
-    def handle_jacobian(self, q: np.ndarray) -> np.ndarray:
+    def handle_jacobian(self, q: ArrayLike) -> np.ndarray:
         """In-plane Jacobian J(q) (2 × n) of the interaction point: ẋ = J q̇ (its passive column is 0)."""
-        q = np.asarray(q, dtype=float)
-        j6 = pin.computeFrameJacobian(self._model, self._data, q, self._handle_id, _LWA)
+        j6 = pin.computeFrameJacobian(self._model, self._data, self._q(q), self._handle_id, _LWA)
         return self._basisT @ j6[:3]
 
-    def handle_kinematics(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def handle_kinematics(self, q: ArrayLike, v: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position [m], velocity [m/s] (both (2,)) and Jacobian (2 × n) of the interaction point, from one
-        Pinocchio call (per-cycle code: float64 arrays expected)."""
+        Pinocchio call (per-cycle code, converted and checked like :meth:`forward_dynamics`)."""
+        try:
+            return self._handle_kinematics(q, v)
+        except (TypeError, ValueError):
+            return self._handle_kinematics(self._q(q), self._v(v))
+
+    def _handle_kinematics(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         j6 = pin.computeFrameJacobian(self._model, self._data, q, self._handle_id, _LWA)
         jac = self._basisT @ j6[:3]
         pos = self._basisT @ (self._data.oMf[self._handle_id].translation - self._plane.origin)
         return pos, jac @ v, jac
 
-    def handle_velocity(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    def handle_velocity(self, q: ArrayLike, v: ArrayLike) -> np.ndarray:
         """In-plane velocity [m/s] of the interaction point (2,)."""
-        q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
-        pin.forwardKinematics(self._model, self._data, q, v)
+        pin.forwardKinematics(self._model, self._data, self._q(q), self._v(v))
         vel = pin.getFrameVelocity(self._model, self._data, self._handle_id, _LWA).linear
         return self._basisT @ vel
 
-    def handle_acceleration(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+    def handle_acceleration(self, q: ArrayLike, v: ArrayLike, a: ArrayLike) -> np.ndarray:
         """In-plane (classical) acceleration [m/s²] of the interaction point (2,): J q̈ + J̇ q̇."""
-        q, v, a = (np.asarray(x, dtype=float) for x in (q, v, a))
-        pin.forwardKinematics(self._model, self._data, q, v, a)
+        acc_q = self._joints(a, "a", "joint accelerations [rad/s²]")
+        pin.forwardKinematics(self._model, self._data, self._q(q), self._v(v), acc_q)
         acc = pin.getFrameClassicalAcceleration(self._model, self._data, self._handle_id, _LWA).linear
         return self._basisT @ acc
 
-    def force_to_world(self, force: Sequence[float]) -> np.ndarray:
+    def force_to_world(self, force: ArrayLike) -> np.ndarray:
         """World vector (3,) of an in-plane force (2,)."""
-        return self._plane.vector_to_world(force)
+        return self._plane.basis @ self._force(force)
 
     # ------------------------------------------------------------------ #
     # equilibrium                                                         #
     # ------------------------------------------------------------------ #
     def configuration(self, q_active: ArrayLike, q_passive: float = 0.0) -> np.ndarray:
         """Full configuration (n,) from the active angles and the passive angle [rad]."""
-        qa = np.atleast_1d(np.asarray(q_active, dtype=float))
-        if qa.shape != (len(self._active),):
-            raise InvalidParameter(
-                "q_active", q_active, f"{len(self._active)} angle(s) [rad], one per active joint "
-                f"{list(self.active_names)}"
-            )
+        qa = as_vector(q_active, len(self._active), "q_active",
+                       f"angles [rad], one per active joint {list(self.active_names)}")
+        try:
+            qp = float(q_passive)
+        except (TypeError, ValueError):
+            raise InvalidParameter("q_passive", q_passive, f"one angle [rad] of the passive joint "
+                                   f"{self.passive_name!r}") from None
         q = np.empty(self.n)
         q[self._active_arr] = qa
-        q[self._passive] = q_passive
+        q[self._passive] = qp
         return q
 
     def hanging_equilibrium(self, q_active: ArrayLike, near: float = 0.0) -> Equilibrium:
