@@ -9,8 +9,8 @@ prints in one line (exit code 2).
 
 ``comanip simulate --urdf URDF [--passive NAME] [--handle FRAME] [--handle-offset X,Y,Z] [--lock …]
 [--operator sine|goal]`` runs :func:`comanip.defaults.default_scenario` on that robot
-(:func:`simulate_urdf_scenario` builds it from the parsed arguments; :func:`add_simulate_arguments` adds the
-options to the ``simulate`` parser).
+(:func:`simulate_urdf_scenario` builds it from the parsed arguments; :func:`add_simulate_arguments`, defined in
+:mod:`comanip.commands` so that the parser is built without numpy, adds the options to the ``simulate`` parser).
 """
 
 from __future__ import annotations
@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import math
-import re
 import warnings
 from typing import Any
 
@@ -28,7 +27,6 @@ from comanip.control.ik import make_ik
 from comanip.control.linearize import WARN_BELOW, check_controllability, linear_matrices
 from comanip.control.schedule import default_points
 from comanip.defaults import (
-    OPERATORS,
     default_bandwidth,
     default_q_active,
     default_scenario,
@@ -38,6 +36,7 @@ from comanip.defaults import (
     schedule_range,
     swing_frequency,
 )
+from comanip.commands import _SIMULATE_OPTIONS, _floats, add_simulate_arguments, urdf_options_given
 from comanip.exceptions import ComanipError, ComanipWarning, InvalidParameter
 from comanip.robot import PlanarArm
 from comanip.scenario import Scenario
@@ -50,9 +49,6 @@ __all__ = [
     "urdf_options_given",
     "workspace_controllability",
 ]
-
-_SIMULATE_OPTIONS = (("--urdf", "urdf"), ("--passive", "passive"), ("--handle", "handle"),
-                     ("--handle-offset", "handle_offset"), ("--lock", "lock"), ("--operator", "operator"))
 
 _MAX_GRID = 256  # largest number of linearisations of the workspace check
 _SAMPLES = 64  # random configurations when a grid would be larger (more than four active joints)
@@ -227,31 +223,6 @@ def format_report(report: dict[str, Any], summary: str | None = None) -> str:
         f"gain schedule {d['schedule_points']} points per active joint (multilinear interpolation)"
     )
     return "\n".join(lines)
-
-
-def _floats(text: str, what: str) -> list[float]:
-    try:
-        return [float(x) for x in text.split(",")]
-    except ValueError:
-        raise InvalidParameter(what, text, "comma-separated numbers, e.g. 0,0,0.1") from None
-
-
-def add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
-    """The ``simulate`` options for a default scenario on any URDF (``--urdf`` and the robot's names)."""
-    g = parser.add_argument_group("default scenario on any URDF (instead of SCENARIO)")
-    g.add_argument("--urdf", metavar="URDF", help="a URDF file or a shipped robot's name (e.g. crane_2dof)")
-    g.add_argument("--passive", metavar="NAME", help="the passive (load) joint (default: the one with effort 0)")
-    g.add_argument("--handle", metavar="FRAME", help="the interaction frame (default: handle)")
-    g.add_argument("--handle-offset", metavar="X,Y,Z", help="offset [m] of the interaction point in that frame")
-    g.add_argument("--lock", metavar="NAME[,NAME…]", help="joints to lock at their neutral position")
-    g.add_argument("--operator", choices=OPERATORS, help="sine (default) or goal (a virtual operator)")
-    # let "--handle-offset -0.1,0,0" through as a value
-    parser._negative_number_matcher = re.compile(r"^-\.?\d")  # type: ignore[attr-defined]
-
-
-def urdf_options_given(args: argparse.Namespace) -> bool:
-    """Some option of :func:`add_simulate_arguments` was given (then :func:`simulate_urdf_scenario` applies)."""
-    return any(getattr(args, attr, None) for _, attr in _SIMULATE_OPTIONS)
 
 
 def simulate_urdf_scenario(args: argparse.Namespace) -> Scenario:

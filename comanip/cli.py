@@ -2,7 +2,12 @@
 
 Subcommands register themselves through a ``register(subparsers)`` function in their own module; each sets
 ``func`` to a callable taking the parsed arguments and returning the exit code. A :class:`ComanipError` ends
-the command with a one-line message on stderr and exit code 2, never a traceback.
+the command with a one-line message on stderr and exit code 2, never a traceback; a signal that stops a command
+gives ``128 + signal`` (130 for SIGINT, 143 for SIGTERM).
+
+Only the module of the command being run is imported (``comanip --help`` and ``comanip check --help`` import
+neither Pinocchio nor numpy): :data:`COMMANDS` says which module registers which command, and the other commands
+are listed with their one-line help only.
 """
 
 from __future__ import annotations
@@ -10,22 +15,48 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import signal
 import sys
 from collections.abc import Sequence
 
 from comanip import __version__
 from comanip.exceptions import ComanipError
 
-# modules that provide a ``register(subparsers)`` function, in the order of the help text
-_COMMAND_MODULES = (
-    "comanip.commands",
-    "comanip.control.commands",
-    "comanip.log.commands",
-    "comanip.sweep.commands",
-)
+__all__ = ["COMMANDS", "build_parser", "main"]
+
+# command → (module whose ``register(subparsers)`` adds it, its one-line help), in the order of the help text;
+# a new command goes here too (tests/test_cli_outputs.py checks this table against the modules' own parsers)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "check": ("comanip.commands", "describe a robot model, or say why it is refused"),
+    "simulate": ("comanip.commands", "run a co-manipulation scenario (default: the paper's)"),
+    "gains": ("comanip.control.commands",
+              "linearise at an equilibrium and print A, B, the LQR gain K and the closed-loop poles"),
+    "inspect": ("comanip.log.commands", "topics, schemas, message counts, duration and metrics of a log"),
+    "plot": ("comanip.log.commands", "the paper's Figure 7-9 plots from a log alone (needs matplotlib)"),
+    "recover": ("comanip.log.commands", "rewrite a truncated or unfinished log into a valid indexed file"),
+    "layout": ("comanip.log.commands", "a Foxglove / Lichtblick layout for the robot of a log"),
+    "sweep": ("comanip.sweep.commands", "run a parameter sweep or a Monte-Carlo study (on Dask)"),
+}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _command_in(argv: Sequence[str]) -> str | None:
+    """The subcommand ``argv`` names: its first argument that is not an option (the top-level options take no
+    value), or None."""
+    for arg in argv:
+        if arg == "--":
+            continue
+        if not arg.startswith("-"):
+            return arg if arg in COMMANDS else None
+    return None
+
+
+def build_parser(command: str | None = None, *, full: bool = True) -> argparse.ArgumentParser:
+    """The ``comanip`` parser.
+
+    With ``full`` (the default) every command module registers its commands; otherwise only the module of
+    ``command`` does (if any), and every other command is a placeholder with its help line, so that building the
+    parser imports nothing heavy.
+    """
     parser = argparse.ArgumentParser(
         prog="comanip",
         description="Human-robot co-manipulation of heavy, swinging loads.",
@@ -33,13 +64,29 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"comanip {__version__}")
     parser.add_argument("-v", "--verbose", action="store_true", help="log what comanip does (to stderr)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in _COMMAND_MODULES:
-        importlib.import_module(name).register(sub)
+    modules = list(dict.fromkeys(m for m, _ in COMMANDS.values()))
+    if not full:
+        modules = [COMMANDS[command][0]] if command in COMMANDS else []
+    for module in modules:
+        importlib.import_module(module).register(sub)
+    registered = set(sub.choices)
+    for name, (_, help_text) in COMMANDS.items():
+        if name not in registered:  # a placeholder: never parsed, since main registers the command it runs
+            sub.add_parser(name, help=help_text, add_help=False)
     return parser
 
 
+def _exit_code_of_signal(exc: BaseException) -> int:
+    return 128 + int(getattr(exc, "signum", signal.SIGINT))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        parser = build_parser(_command_in(argv), full=False)
+    except ComanipError as exc:  # e.g. the URDF folder missing: shown in the --help of a command
+        print(f"comanip: error: {exc}", file=sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="comanip: %(message)s")
     if args.command is None:
@@ -50,9 +97,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ComanipError as exc:
         print(f"comanip: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # Ctrl-C, or a second SIGINT/SIGTERM during a run (it carries ``signum``)
         print("comanip: interrupted", file=sys.stderr)
-        return 130
+        return _exit_code_of_signal(exc)
     except BrokenPipeError:  # output piped into `head` and the like
         sys.stderr.close()
         return 0

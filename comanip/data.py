@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import importlib.metadata
+import os
 from pathlib import Path
 
 from comanip.exceptions import ComanipError, URDFFileNotFound
 
-__all__ = ["example_robot_data_urdf", "penducobot_urdf", "shipped_urdf", "shipped_urdfs"]
+__all__ = ["example_robot_data_urdf", "penducobot_urdf", "resolve_urdf", "shipped_urdf", "shipped_urdfs"]
 
 
 def _urdf_dir() -> Path:
@@ -32,6 +33,26 @@ def shipped_urdf(name: str) -> Path:
     if name not in robots:
         raise URDFFileNotFound(f"{name} (shipped robots: {', '.join(robots) or 'none'})")
     return robots[name]
+
+
+def resolve_urdf(urdf: str | os.PathLike[str], base_dir: str | os.PathLike[str] | None = None) -> Path:
+    """The URDF file that ``urdf`` names: a shipped robot's name (``"crane_2dof"``, see :func:`shipped_urdfs`)
+    or a path, relative to ``base_dir`` (default: the current directory). A shipped name wins over a file of
+    the same name in the current directory; write ``./crane_2dof`` for the file.
+
+    Raises:
+        URDFFileNotFound: neither a shipped name nor a file (the message lists the shipped names).
+    """
+    shipped = shipped_urdfs()
+    name = os.fspath(urdf)
+    if name in shipped:
+        return shipped[name]
+    p = Path(name)
+    if base_dir is not None and not p.is_absolute():
+        p = Path(base_dir) / p
+    if not p.is_file():
+        raise URDFFileNotFound(str(p), shipped=list(shipped))
+    return p
 
 
 def penducobot_urdf() -> Path:

@@ -24,6 +24,7 @@ __all__ = [
     "MalformedURDF",
     "NoPassiveJoint",
     "NonParallelAxes",
+    "OutputPathError",
     "SeveralPassiveJoints",
     "URDFFileNotFound",
     "UnsupportedJoint",
@@ -49,13 +50,15 @@ class ComanipWarning(UserWarning):
 # Robot description                                                            #
 # --------------------------------------------------------------------------- #
 class URDFFileNotFound(ComanipError, FileNotFoundError):
-    """The URDF path does not point to a readable file."""
+    """The URDF path does not point to a readable file; ``shipped`` lists the robots a name may stand for."""
 
-    def __init__(self, path: str) -> None:
+    def __init__(self, path: str, shipped: Sequence[str] = ()) -> None:
         self.path = str(path)
+        self.shipped = tuple(shipped)
+        names = f", name a shipped robot ({', '.join(self.shipped)})" if self.shipped else ""
         super().__init__(
             f"URDF file not found: {self.path!r}. Check the path (relative paths are resolved from the "
-            f"current directory), or pass the URDF text itself with PlanarArm.from_xml(...)."
+            f"current directory){names}, or pass the URDF text itself with PlanarArm.from_xml(...)."
         )
 
 
@@ -233,3 +236,16 @@ class DivergenceError(ComanipError):
         self.cause = cause
         st = ", ".join(f"{s:.4g}" for s in self.state)
         super().__init__(f"simulation diverged at t = {self.time:.4f} s, state = ({st}): {cause}")
+
+
+class OutputPathError(ComanipError):
+    """An output file (or directory) a command was asked to write cannot be written; refused before the run.
+
+    ``option`` is how the user named it (``--out``, ``output.json (in my.toml)``), ``reason`` what is wrong.
+    """
+
+    def __init__(self, option: str, path: object, reason: str) -> None:
+        self.option = option
+        self.path = str(path)
+        self.reason = reason
+        super().__init__(f"cannot write {option} {self.path!r}: {reason}")

@@ -36,6 +36,7 @@ __all__ = [
     "Scenario",
     "ScenarioError",
     "SensorSection",
+    "check_fits_arm",
     "load_scenario",
     "paper_scenario_path",
     "parse_angle",
@@ -462,6 +463,66 @@ def parse_scenario(data: dict[str, Any], *, base_dir: Path | None = None, source
         source=source,
         **sections,
     )
+
+
+def _limits(arm: Any, i: int) -> tuple[float, float] | None:
+    """The URDF position limits [rad] of joint ``i``, or None where there are none (missing, zero, or a
+    continuous joint loaded as ±1e10)."""
+    lo, hi = float(arm.lower_limit[i]), float(arm.upper_limit[i])
+    if math.isfinite(lo) and math.isfinite(hi) and hi > lo and hi - lo < 1e9:
+        return lo, hi
+    return None
+
+
+def _check_in_limits(key: str, value: float, arm: Any, i: int, source: str) -> None:
+    lim = _limits(arm, i)
+    if lim is None:
+        return
+    lo, hi = lim
+    tol = 1e-12 * max(1.0, abs(lo), abs(hi))
+    if not lo - tol <= value <= hi + tol:
+        raise ScenarioError(
+            key, value, f"{math.degrees(value):.6g}° is outside the URDF limits of joint {arm.joint_names[i]!r}, "
+            f"[{math.degrees(lo):.6g}°, {math.degrees(hi):.6g}°] = [{lo:.6g}, {hi:.6g}] rad", source,
+        )
+
+
+def _check_length(key: str, values: tuple[Any, ...] | None, n: int, what: str, source: str) -> None:
+    if values is not None and len(values) != n:
+        raise ScenarioError(key, list(values), f"needs {n} value{'s' if n != 1 else ''}, {what}", source)
+
+
+def check_fits_arm(scenario: Scenario, arm: Any) -> None:
+    """Check the scenario's per-joint values against the robot it runs on (a :class:`~comanip.robot.PlanarArm`),
+    before anything runs: the lengths of ``robot.q_active``, ``controller.Q`` / ``R``, ``plant.initial_error``
+    and ``operator.goal_active``; the start (``robot.q_active``, ``robot.q_passive``) and ``goal_active`` within
+    the URDF's position limits (where the URDF has some); ``Q ≥ 0`` and ``R > 0``.
+
+    Raises:
+        ScenarioError: naming the key, what it needs and the scenario file.
+    """
+    src = scenario.source
+    act = list(arm.active_indices)
+    na, n = len(act), int(arm.n)
+    active = f"one per active joint {list(arm.active_names)}"
+    r, c, op = scenario.robot, scenario.controller, scenario.operator
+    _check_length("robot.q_active", r.q_active, na, active, src)
+    _check_length("controller.Q", c.Q, 2 * n, "one per state (q_active…, q_passive, q̇_active…, q̇_passive) = "
+                  f"{[*arm.active_names, arm.passive_name]} and their velocities", src)
+    _check_length("controller.R", c.R, na, active, src)
+    _check_length("plant.initial_error", scenario.plant.initial_error, n, f"one per joint {list(arm.joint_names)}",
+                  src)
+    _check_length("operator.goal_active", op.goal_active, na, active, src)
+    for key, values, ok, rule in (("controller.Q", c.Q, lambda x: math.isfinite(x) and x >= 0, "≥ 0"),
+                                  ("controller.R", c.R, lambda x: math.isfinite(x) and x > 0, "> 0")):
+        for k, x in enumerate(values or ()):
+            if not ok(x):
+                raise ScenarioError(f"{key}[{k}]", x, f"a finite weight {rule}", src)
+    for key, values in (("robot.q_active", r.q_active), ("operator.goal_active", op.goal_active)):
+        for k, x in enumerate(values or ()):
+            _check_in_limits(f"{key}[{k}]", float(x), arm, act[k], src)
+    if not isinstance(r.q_passive, str):
+        _check_in_limits("robot.q_passive", float(r.q_passive), arm, int(arm.passive_index), src)
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -87,7 +87,7 @@ CASES = {
                         r"'shoulder' is prismatic"),
     "floating joint": (_arm(j1=_joint("shoulder", "base", "arm", kind="floating")), [], r"'shoulder' is floating"),
     "non-parallel axes": (_arm(j2=_joint("swing", "arm", "load", xyz="1 0 0", axis="1 0 0", effort=0.0)), [],
-                          r"'swing' turns about .* not parallel"),
+                          r"axes are not parallel: joint 'swing' turns about .* 'shoulder' about"),
     "gravity out of the plane": (_arm(j1=_joint("shoulder", "base", "arm", axis="0 0 1"),
                                       j2=_joint("swing", "arm", "load", xyz="1 0 0", axis="0 0 1", effort=0.0)),
                                  [], r"out of the motion plane"),

@@ -18,13 +18,6 @@ PEND = str(penducobot_urdf())
 Q1, R1 = "1,1e-11,1e-8,1e-1", "1e-9"
 
 
-@pytest.fixture(autouse=True)
-def with_gains(monkeypatch):
-    """The lead wires comanip.control.commands into comanip.cli; until then, add it for these tests."""
-    if "comanip.control.commands" not in cli._COMMAND_MODULES:
-        monkeypatch.setattr(cli, "_COMMAND_MODULES", (*cli._COMMAND_MODULES, "comanip.control.commands"))
-
-
 def gains_json(capsys, *argv):
     rc = cli.main(["gains", *argv, "--json"])
     out = capsys.readouterr().out

@@ -255,8 +255,6 @@ def test_interrupted_error_says_how_to_resume(tmp_path):
 def test_registered_in_the_comanip_command_line(capsys):
     from comanip import cli
 
-    if "comanip.sweep.commands" not in cli._COMMAND_MODULES:
-        pytest.skip("comanip.sweep.commands is not in comanip.cli._COMMAND_MODULES yet")
     with pytest.raises(SystemExit) as e:
         cli.main(["sweep", "--help"])
     assert e.value.code == 0 and "--scheduler ADDRESS" in capsys.readouterr().out

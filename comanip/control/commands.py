@@ -1,5 +1,8 @@
 """``comanip gains``: the linearisation, LQR gain and closed-loop poles at one equilibrium, for inspection.
 
+Importing this module imports no numpy (the parser is built for ``comanip --help``); the work happens in
+:func:`run_gains`.
+
     comanip gains URDF [--passive NAME] [--handle FRAME] --at ANGLES --Q DIAG --R DIAG [--discrete DT] [--json]
 
 ``ANGLES`` are the active joints' angles, comma-separated, in radians or with a ``deg`` suffix
@@ -16,8 +19,6 @@ import re
 import sys
 import warnings
 from typing import Any
-
-import numpy as np
 
 from comanip.exceptions import ComanipWarning, InvalidParameter
 
@@ -36,7 +37,11 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "gains",
         help="linearise at an equilibrium and print A, B, the LQR gain K and the closed-loop poles",
-        description=__doc__.split("\n\n")[0],
+        description="Linearise the robot at one equilibrium (the load hanging still at the given active "
+        "angles) and print the linear model A, B, the LQR gain K and the open- and closed-loop poles, for "
+        "inspection. ANGLES are the active joints' angles, comma-separated, in radians or with a deg suffix "
+        "(--at -45deg); --Q and --R take the diagonal weights, comma-separated, on the state (q_active..., "
+        "q_passive, qdot_active..., qdot_passive) and on the active torques.",
         epilog=(
             "Sign convention: " + SIGN_CONVENTION + ". The equilibrium is the load hanging still below the arm "
             "at the given active angles; the holding torque is the active rows of g(q)."
@@ -67,17 +72,23 @@ def _diag(text: str, what: str) -> list[float]:
     return values
 
 
-def _matrix(a: np.ndarray) -> list[list[float]]:
+def _matrix(a: Any) -> list[list[float]]:
+    import numpy as np
+
     return [[float(x) for x in row] for row in np.atleast_2d(a)]
 
 
-def _poles(p: np.ndarray) -> list[list[float]]:
+def _poles(p: Any) -> list[list[float]]:
+    import numpy as np
+
     return [[float(z.real), float(z.imag)] for z in np.asarray(p, dtype=complex)]
 
 
 def gains_report(arm: Any, q_active: list[float], Q: list[float], R: list[float],
                  dt: float | None = None) -> tuple[dict[str, Any], list[str]]:
     """The ``gains`` report as a JSON-ready dict, and the warnings raised on the way."""
+    import numpy as np
+
     from comanip.control.linearize import linearize
     from comanip.control.lqr import lqr
 

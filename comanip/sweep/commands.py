@@ -10,7 +10,6 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 from comanip.exceptions import ComanipError
@@ -81,10 +80,11 @@ def _sweep(args: argparse.Namespace) -> int:
     except ImportError:
         raise ComanipError("comanip sweep needs the sweep extra (Dask and pyarrow): pip install 'comanip[sweep]'") \
             from None
+    from comanip.commands import check_output_dir
     from comanip.sweep.results import plot_results, summary_table
     from comanip.sweep.runner import SweepInterrupted, run_sweep
 
-    out = Path(args.out) if args.out else Path(f"{spec.name}-results")
+    out = check_output_dir(args.out or f"{spec.name}-results", "--out" if args.out else "the results directory")
 
     def started(mode: str, todo: int, reused: int) -> None:
         already = f"; {reused} already in {out}" if reused else ""
