@@ -225,3 +225,99 @@ def test_results_do_not_alias_internal_buffers(penducobot):
     M1_copy = M1.copy()
     penducobot.mass_matrix(-q)
     np.testing.assert_array_equal(M1, M1_copy)
+
+
+# --------------------------------------------------------------------------- #
+# vectors: numpy arrays, lists and tuples alike; a wrong length is refused by name                         #
+# --------------------------------------------------------------------------- #
+Q0, V0, A0, U0, F0 = [0.1, -0.3], [0.2, 0.5], [-1.0, 0.7], [12.0], [3.0, -4.0]
+
+
+def _bare(arm):
+    """The same quantities from Pinocchio directly, on numpy arrays (the reference for the wrappers)."""
+    model, data = arm.model, arm.model.createData()
+    q, v, a = np.array(Q0), np.array(V0), np.array(A0)
+    basis, origin = arm.plane.basis, arm.plane.origin
+    fid = arm.handle_frame_id
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    j = basis.T @ pin.computeFrameJacobian(model, data, q, fid, lwa)[:3]
+    tau = np.array([U0[0], 0.0]) - arm.damping * v + j.T @ np.array(F0)
+    kin = model.createData()  # kinematics to q̈ = a, apart from the dynamics calls below (aba writes data.a)
+    pin.forwardKinematics(model, kin, q, v, a)
+    return {
+        "mass_matrix": pin.crba(model, data, q),
+        "nonlinear_effects": pin.nonLinearEffects(model, data, q, v),
+        "gravity": pin.computeGeneralizedGravity(model, data, q),
+        "forward_dynamics": pin.aba(model, data, q, v, tau),
+        "handle_position": basis.T @ (pin.updateFramePlacement(model, kin, fid).translation - origin),
+        "handle_jacobian": j,
+        "handle_velocity": j @ v,
+        "handle_acceleration": basis.T @ pin.getFrameClassicalAcceleration(model, kin, fid, lwa).linear,
+    }
+
+
+CALLS = {  # method: arguments (a function of the container type)
+    "mass_matrix": lambda c: (c(Q0),),
+    "nonlinear_effects": lambda c: (c(Q0), c(V0)),
+    "gravity": lambda c: (c(Q0),),
+    "forward_dynamics": lambda c: (c(Q0), c(V0), c(U0), c(F0)),
+    "handle_position": lambda c: (c(Q0),),
+    "handle_jacobian": lambda c: (c(Q0),),
+    "handle_velocity": lambda c: (c(Q0), c(V0)),
+    "handle_acceleration": lambda c: (c(Q0), c(V0), c(A0)),
+}
+
+
+@pytest.mark.parametrize("container", [np.array, list, tuple], ids=["array", "list", "tuple"])
+@pytest.mark.parametrize("method", list(CALLS))
+def test_vectors_may_be_lists_or_tuples(penducobot, method, container):
+    got = getattr(penducobot, method)(*CALLS[method](container))
+    np.testing.assert_allclose(got, _bare(penducobot)[method], rtol=1e-12, atol=1e-12)
+
+
+def test_other_vector_methods_take_lists(penducobot):
+    arm = penducobot
+    np.testing.assert_allclose(arm.damping_torque(V0), [0.8 * V0[0], 0.8 * V0[1]], rtol=1e-15)
+    np.testing.assert_array_equal(arm.joint_torque(U0), [U0[0], 0.0])
+    np.testing.assert_array_equal(arm.joint_torque(U0[0]), [U0[0], 0.0])  # one active joint: a number will do
+    M = pin.crba(arm.model, arm.model.createData(), np.array(Q0))
+    assert arm.kinetic_energy(Q0, tuple(V0)) == pytest.approx(0.5 * np.array(V0) @ M @ np.array(V0), rel=1e-12)
+    tau = [5.0, -1.0]
+    np.testing.assert_allclose(arm.forward_dynamics_tau(Q0, V0, tau),
+                               np.linalg.solve(M, np.array(tau) - arm.damping * V0
+                                               - pin.nonLinearEffects(arm.model, arm.model.createData(),
+                                                                      np.array(Q0), np.array(V0))), rtol=1e-10)
+    np.testing.assert_allclose(arm.force_to_world(F0), 3.0 * arm.plane.e1 - 4.0 * arm.plane.e2, rtol=1e-15)
+    p = arm.plane.origin + 2.0 * arm.plane.e1 + 0.5 * arm.plane.e2
+    np.testing.assert_allclose(arm.plane.to_plane(list(p)), [2.0, 0.5], atol=1e-12)
+    np.testing.assert_allclose(arm.plane.vector_to_world((1.0, 0.0)), arm.plane.e1, atol=0)
+    arm.potential_energy(tuple(Q0))
+
+
+WRONG = [  # (method, arguments, the argument the message names, its expected length)
+    ("mass_matrix", ([0.1, 0.2, 0.3],), "q", 2),
+    ("gravity", ([0.1],), "q", 2),
+    ("nonlinear_effects", (Q0, [1.0]), "v", 2),
+    ("forward_dynamics", (Q0, V0, [1.0, 2.0]), "u", 1),
+    ("forward_dynamics", (Q0, [0.0, 0.0, 0.0], U0), "v", 2),
+    ("forward_dynamics", ([0.0], V0, U0), "q", 2),
+    ("forward_dynamics", (Q0, V0, U0, [1.0, 2.0, 3.0]), "force", 2),
+    ("forward_dynamics", (np.zeros(3), np.zeros(2), np.zeros(1)), "q", 2),  # arrays are checked as well
+    ("forward_dynamics_tau", (Q0, V0, [1.0]), "tau", 2),
+    ("handle_kinematics", (Q0, [[0.0, 0.0]]), "v", 2),
+    ("handle_acceleration", (Q0, V0, [0.0]), "a", 2),
+    ("joint_torque", ([1.0, 2.0],), "u", 1),
+    ("force_to_world", ([1.0],), "force", 2),
+    ("hanging_equilibrium", ([0.1, 0.2],), "q_active", 1),
+    ("handle_position", ("theta",), "q", 2),
+]
+
+
+@pytest.mark.parametrize(("method", "args", "name", "n"), WRONG, ids=[f"{w[0]}-{w[2]}" for w in WRONG])
+def test_wrong_vectors_are_refused_by_name(penducobot, method, args, name, n):
+    from comanip.exceptions import InvalidParameter
+
+    with pytest.raises(InvalidParameter, match=rf"^invalid {name} = .*: needs {n} values?: ") as info:
+        getattr(penducobot, method)(*args)
+    assert info.value.name == name
+    assert "C++" not in str(info.value) and "Boost" not in str(info.value)

@@ -75,6 +75,13 @@ CASES = {
         arm_xml(j2=joint("swing", "arm", "load", xyz="1 0 0", effort=0.0, axis="1 0 0")),
         {}, ex.NonParallelAxes, r"'swing'.*not planar.*lock",
     ),
+    "passive axis along z, load on that axis": (  # M(q) is singular too: the axes are the problem, named
+        arm_xml(j2=joint("swing", "arm", "load", xyz="1 0 0", effort=0.0, axis="0 0 1"),
+                load=link("load", mass=2.0, com="0 0 -0.5", inertia=(0, 0, 0))),
+        {}, ex.NonParallelAxes,
+        r"axes are not parallel: joint 'swing' turns about \(\+0, \+0, \+1\).*first joint 'shoulder' about "
+        r"\(\+0, -1, \+0\)",
+    ),
     "prismatic joint": (
         arm_xml(j1=joint("shoulder", "base", "arm", kind="prismatic", axis="1 0 0")),
         {"passive": "swing"}, ex.UnsupportedJoint, r"'shoulder' is prismatic",

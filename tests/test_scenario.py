@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import pytest
 
@@ -85,3 +86,47 @@ def test_with_values_overrides_and_validates():
 def test_round_trip_through_dict():
     s = load_scenario(paper_scenario_path())
     assert parse_scenario(s.to_dict(), base_dir=s.base_dir) == s
+
+
+# --------------------------------------------------------------------------- #
+# the scenario against its robot: per-joint lengths, the start within the URDF limits                      #
+# --------------------------------------------------------------------------- #
+# the penducobot's URDF: theta (active) in [-90°, 90°], phi (passive) in [-180°, 180°]
+FITS_BAD = [
+    ({"controller": {"R": [1e-9, 1.0]}}, "controller.R", r"needs 1 value, one per active joint \['theta'\]"),
+    ({"controller": {"Q": [1.0, 1.0, 1.0]}}, "controller.Q", r"needs 4 values, one per state"),
+    ({"controller": {"R": [0.0]}}, r"controller.R\[0\]", "> 0"),
+    ({"controller": {"Q": [1.0, -1.0, 0.0, 0.0]}}, r"controller.Q\[1\]", "≥ 0"),
+    ({"robot": {"q_active": [0.1, 0.2]}}, "robot.q_active", "needs 1 value"),
+    ({"robot": {"q_active": ["100deg"]}}, r"robot.q_active\[0\]",
+     r"100° is outside the URDF limits of joint 'theta', \[-90°, 90°\] = \[-1.5708, 1.5708\] rad"),
+    ({"robot": {"q_active": [-1.6]}}, r"robot.q_active\[0\]", r"outside the URDF limits of joint 'theta'"),
+    ({"robot": {"q_passive": "190deg"}}, "robot.q_passive", r"outside the URDF limits of joint 'phi', \[-180°, 180°\]"),
+    ({"plant": {"initial_error": [0.1]}}, "plant.initial_error", r"needs 2 values, one per joint \['theta', 'phi'\]"),
+    ({"operator": {"kind": "goal", "goal_active": ["91deg"]}}, r"operator.goal_active\[0\]", "URDF limits"),
+]
+
+
+@pytest.mark.parametrize(("data", "key", "hint"), FITS_BAD, ids=[f"{b[1]}-{i}" for i, b in enumerate(FITS_BAD)])
+def test_scenario_that_does_not_fit_its_robot_is_refused_with_key_and_file(tmp_path, data, key, hint):
+    from comanip.commands import load_arm
+
+    scenario = parse_scenario(data, base_dir=tmp_path, source="my.toml")
+    with pytest.raises(ScenarioError, match=rf"^invalid {key} = .*: .*{hint}.* \(in my\.toml\)\.$"):
+        load_arm(scenario)  # what simulate() loads first
+
+
+def test_a_start_on_the_limits_or_on_an_unbounded_joint_is_accepted():
+    from comanip.commands import load_arm
+    from comanip.data import example_robot_data_urdf
+    from comanip.scenario import check_fits_arm
+
+    load_arm(parse_scenario({"robot": {"q_active": ["-90deg"], "q_passive": "180deg"}}))
+    load_arm(parse_scenario({"robot": {"q_active": ["90deg"]}, "controller": {"R": [1.0], "Q": [1, 0, 0, 0]}}))
+    # the pendubot's URDF writes its limits as 0: no limits, any start
+    path = str(example_robot_data_urdf("double_pendulum_description", "double_pendulum_simple.urdf"))
+    s = parse_scenario({"robot": {"urdf": path, "passive": "joint2", "handle": "link1",
+                                  "q_active": ["200deg"], "q_passive": "-300deg"}})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        check_fits_arm(s, load_arm(s))
