@@ -405,3 +405,26 @@ def test_2d_nan_burst_stops_and_never_outputs_nan():
     assert gen.output.state is MotionState.IMMOBILITY
     assert "OTGOutput2D(" in repr(gen.output) and gen.output.copy().t == gen.output.t
     assert gen.output.force == pytest.approx(math.hypot(6.0, 2.0))
+
+
+# programs of benchmarks/otg_fuzz.py (numpy seed [7, i]) on which the landing of a turn once set ψ̇ to 0 from
+# just over Ω̇·dt (up to 1e-11 relative over the bound; up to 5e-9 seen in a full property-test run)
+LANDING_PROGRAMS = (775, 1186, 1495, 2115)
+
+
+@pytest.mark.parametrize("index", LANDING_PROGRAMS)
+def test_2d_turning_acceleration_keeps_its_bound_when_a_turn_lands(index):
+    from otg_programs import NumpyDraw, draw_program_2d
+
+    p, fx, fy, fresh, _ = draw_program_2d(NumpyDraw(np.random.default_rng([7, index])))
+    gen = OTG2D(p)
+    om, stop = [], []
+    for k in range(len(fx)):
+        o = gen.update(k * p.dt, fx[k], fy[k], fresh[k])
+        om.append(o.turn_rate)
+        stop.append(o.phase is Phase.STOP or any(e.phase is Phase.STOP for e in o.events))
+    moving = ~np.array(stop[1:]) & ~np.array(stop[:-1])  # at a standstill ψ̇ resets to 0 (allowed)
+    d = p.turn_accel_max * p.dt
+    # one rounding of ψ̇ + dt·ψ̈ and one of the difference, both on numbers of at most Ω + Ω̇·dt
+    tol = d + 4 * np.finfo(float).eps * (p.turn_rate_max + d)
+    assert np.max(np.abs(np.diff(om))[moving]) <= tol

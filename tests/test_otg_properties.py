@@ -2,330 +2,58 @@
 
 2000 force sequences (1200 1-D, 800 2-D) built from segments: constant levels, noise around
 the thresholds, ramps, sines, sign/direction flips, rotations, NaN/inf/out-of-range bursts and
-missing samples, with random rise/fall times, speeds, hysteresis, filter and switch durations.
+missing samples, with random rise/fall times, speeds, hysteresis, filter and switch durations
+(``tests/otg_programs.py``, shared with ``benchmarks/otg_fuzz.py``, which runs 10⁵ of them).
 
 Every cycle is checked against the stated bounds (``OTGParams.bounds``), and the events against
-an independent reference written here: the documented filter, Schmitt trigger and fault rules.
+an independent reference: the documented filter, Schmitt trigger and fault rules.
+
+The suite runs these derandomised (the ``ci`` profile of ``tests/conftest.py``); ``--hypothesis-seed=N``
+runs them on the draws of seed N instead.
 """
 
 from __future__ import annotations
 
-import math
-
-import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from comanip.otg import ALLOWED_TRANSITIONS, OTG1D, OTG2D, EventKind, OTGParams, Phase, Thresholds
+from otg_programs import draw_program_1d, draw_program_2d, violations_1d, violations_2d
 
 SETTINGS = {"deadline": None, "suppress_health_check": [HealthCheck.too_slow, HealthCheck.data_too_large]}
-MAX_CYCLES = 1500
 
 
-# --------------------------------------------------------------------------- generation
-@st.composite
-def otg_params(draw):
-    on_pos = draw(st.sampled_from([4.475, 2.0, 6.0]))
-    on_neg = draw(st.sampled_from([-4.45, -2.5, -6.0]))
-    hyst = draw(st.sampled_from([0.0, 0.3, 1.0, 1.0]))
-    return OTGParams(
-        v0=draw(st.floats(0.02, 0.25)),
-        eps_r=draw(st.floats(0.05, 0.8)),
-        eps_f=draw(st.floats(0.05, 0.8)),
-        dt=draw(st.sampled_from([1e-3, 1e-3, 2e-3])),
-        thresholds=Thresholds(on_pos=on_pos, on_neg=on_neg, hysteresis=hyst),
-        filter_tau=draw(st.sampled_from([0.0, 0.0, 0.01, 0.04])),
-        stale_timeout=draw(st.sampled_from([None, 0.0105])),
-        eps_switch=draw(st.one_of(st.none(), st.floats(0.005, 0.4))),
-        turn_rate_max=draw(st.sampled_from([math.pi, 1.0, 6.0])),
-        turn_accel_max=draw(st.sampled_from([None, 3.0, 60.0])),
-        reverse_angle=draw(st.sampled_from([math.pi / 2, 2.5, math.pi])),
-    )
+class HypothesisDraw:
+    """The draw interface of ``otg_programs`` on hypothesis' ``draw`` (so that failures shrink)."""
+
+    def __init__(self, draw) -> None:
+        self.draw = draw
+
+    def choice(self, options):
+        return self.draw(st.sampled_from(options))
+
+    def floats(self, lo, hi):
+        return self.draw(st.floats(lo, hi))
+
+    def integers(self, lo, hi):
+        return self.draw(st.integers(lo, hi))
 
 
-SEGMENT_KINDS = ["level", "level", "noise", "noise", "ramp", "flip", "sine", "stale"]
-
-
-@st.composite
-def segments(draw, dt):
-    n = draw(st.integers(1, 8))
-    kinds = SEGMENT_KINDS + (["bad"] if draw(st.integers(0, 9)) < 3 else [])  # faults in ~30 %
-    segs = []
-    for _ in range(n):
-        kind = draw(st.sampled_from(kinds))
-        cycles = draw(
-            st.integers(1, 5)
-            if kind == "bad"
-            else st.integers(1, 15)
-            if kind == "stale"
-            else st.integers(1, int(0.6 / dt))
-        )
-        segs.append((kind, cycles, draw(st.integers(0, 2**32 - 1))))
-    return segs
-
-
-def expand_magnitude(segs, th, dt):
-    """Signed force values and fresh flags of a program (values only; no OTG logic)."""
-    levels = [0.0, th.on_pos, th.off_pos, th.on_neg, th.off_neg, 10.0, -10.0]
-    f, fresh = [], []
-    for kind, n, seed in segs:
-        rng = np.random.default_rng(seed)
-        if kind == "level":
-            v = rng.choice(levels) + rng.choice([0.0, 0.0, 1e-3, -1e-3, rng.uniform(-3, 3)])
-            vals = np.full(n, v)
-        elif kind == "noise":  # noise around a threshold (±0.3 N: the default band never chatters)
-            amp = rng.choice([0.3, 0.3, 1.5])
-            vals = rng.choice(levels[:5]) + rng.uniform(-amp, amp, n)
-        elif kind == "ramp":
-            vals = np.linspace(rng.uniform(-12, 12), rng.uniform(-12, 12), n)
-        elif kind == "flip":  # sign flips every m cycles
-            m = int(rng.integers(1, 30))
-            vals = rng.uniform(5, 12) * np.where((np.arange(n) // m) % 2 == 0, 1.0, -1.0)
-        elif kind == "sine":
-            vals = rng.uniform(3, 12) * np.sin(2 * np.pi * np.arange(n) * dt / rng.uniform(0.2, 3) + rng.uniform(0, 6))
-        elif kind == "bad":  # NaN/inf burst or an implausible magnitude
-            vals = np.full(n, rng.choice([np.nan, np.inf, -np.inf, 1e4]))
-        else:  # "stale": no new sample (the value passed is ignored)
-            vals = np.full(n, 99.0)
-        f.extend(vals.tolist())
-        fresh.extend([kind != "stale"] * n)
-    return f[:MAX_CYCLES], fresh[:MAX_CYCLES]
-
-
-def expand_direction(segs, n_total, dt):
-    ang = []
-    for _, n, seed in segs:
-        rng = np.random.default_rng(seed + 1)
-        mode = rng.integers(0, 4)
-        a0 = rng.uniform(-math.pi, math.pi)
-        if mode == 0:  # constant direction
-            vals = np.full(n, a0)
-        elif mode == 1:  # rotation at up to 6 rad/s
-            vals = a0 + rng.uniform(-6, 6) * np.arange(n) * dt
-        elif mode == 2:  # direction flips by π every m cycles
-            m = int(rng.integers(1, 200))
-            vals = a0 + math.pi * ((np.arange(n) // m) % 2)
-        else:  # jittery direction
-            vals = a0 + rng.normal(0, 0.3, n)
-        ang.extend(vals.tolist())
-    return ang[:n_total]
-
-
-# --------------------------------------------------------------------------- references
-def reference_trigger(p: OTGParams, values, fresh, magnitude=None):
-    """Documented semantics, independently: filter, hysteresis, faults. Returns per-cycle request
-    (+1/−1/0) and the index of the first fault (or None).
-
-    ``values`` are scalar samples (1-D) or (fx, fy) pairs (2-D, then ``magnitude`` is True).
-    """
-    th = p.thresholds
-    alpha = -math.expm1(-p.dt / p.filter_tau) if p.filter_tau > 0 else 1.0
-    y = np.zeros(2) if magnitude else 0.0
-    held = y
-    req, t_last, fault = 0, None, None
-    out = []
-    for k, (v, fr) in enumerate(zip(values, fresh, strict=True)):
-        t = k * p.dt
-        if fault is None:
-            if t_last is None:
-                t_last = t
-            if fr:
-                ok = (v[0] * v[0] + v[1] * v[1] <= p.force_max**2) if magnitude else (abs(v) <= p.force_max)
-                if not ok:  # NaN fails too
-                    fault = k
-                else:
-                    t_last = t
-                    held = np.array(v) if magnitude else v
-            elif t - t_last > p.stale_timeout:
-                fault = k
-        if fault is not None:
-            req = 0
-        else:
-            if alpha == 1.0:
-                y = held
-            else:
-                y = y + alpha * (held - y)
-            if magnitude:  # |F| against the levels, compared squared (documented, no rounding tie)
-                m2 = float(y[0] * y[0] + y[1] * y[1])
-                req = (0 if m2 < th.off_pos**2 else 1) if req else (1 if m2 >= th.on_pos**2 else 0)
-            elif req == 1:
-                req = (-1 if y <= th.on_neg else 0) if y < th.off_pos else 1
-            elif req == -1:
-                req = (1 if y >= th.on_pos else 0) if y > th.off_neg else -1
-            else:
-                req = 1 if y >= th.on_pos else (-1 if y <= th.on_neg else 0)
-        out.append(req)
-    return np.array(out), fault
-
-
-def check_phase_events(events, phases):
-    """Allowed order, consistent chain, and the per-cycle phase equal to the last event's."""
-    last = Phase.STOP
-    for e in events:
-        if e.kind is EventKind.PHASE:
-            assert e.previous is last, (e, last)
-            assert (e.previous, e.phase) in ALLOWED_TRANSITIONS, e
-            last = e.phase
-        else:
-            assert e.previous is e.phase
-    assert phases[-1] is last
-
-
-def check_requests(events, req, fault, dt, sense_of=lambda e: e.sense):
-    """RISING/FALLING/FAULT events happen exactly at the reference's transitions."""
-    exp = []
-    prev = 0
-    for k, r in enumerate(req):
-        if fault is not None and k == fault:
-            exp.append((k, "FAULT", 0))
-        if r != prev:
-            if prev and not (fault is not None and k == fault):
-                exp.append((k, "FALLING", prev))
-            if r:
-                exp.append((k, "RISING", r))
-        prev = r
-    got = [
-        (round(e.t / dt), e.kind.name, 0 if e.kind is EventKind.FAULT else sense_of(e))
-        for e in events
-        if e.kind in (EventKind.RISING, EventKind.FALLING, EventKind.FAULT)
-    ]
-    assert got == exp
-
-
-def check_starts_and_stops(events, cycles, req, speed, t, p, sense_of=lambda e: e.sense):
-    """No motion before an on-crossing; an uninterrupted fall stands still within eps_f.
-
-    ``cycles[i]`` is the index of the cycle that reported ``events[i]``.
-    """
-    dt = p.dt
-    first_on = int(np.argmax(req != 0)) if np.any(req != 0) else len(req)
-    assert np.all(speed[:first_on] == 0.0)
-    phase_ev = [(e, k) for e, k in zip(events, cycles, strict=True) if e.kind is EventKind.PHASE]
-    for i, (e, k) in enumerate(phase_ev):
-        if e.previous is Phase.STOP:  # a motion starts: the request is on (and was, if between samples)
-            assert req[k] == sense_of(e) != 0
-            if e.t < k * dt - 1e-12:
-                assert req[k - 1] == sense_of(e)
-        if e.phase is Phase.FALL:
-            nxt = phase_ev[i + 1][0] if i + 1 < len(phase_ev) else None
-            if nxt is not None and nxt.phase is Phase.STOP:
-                assert nxt.t <= e.t + p.eps_f * (1 + 1e-12) + 1e-12
-            if nxt is None or nxt.phase is Phase.STOP:
-                end = nxt.t if nxt is not None else e.t + p.eps_f
-                restart = phase_ev[i + 2][0].t if i + 2 < len(phase_ev) else np.inf
-                after = (t > end + 1e-12) & (t >= e.t + p.eps_f * (1 + 1e-12) + 1e-12) & (t < restart)
-                assert np.all(speed[after] == 0.0)
-
-
-# --------------------------------------------------------------------------- 1-D
 @st.composite
 def program_1d(draw):
-    p = draw(otg_params())
-    f, fresh = expand_magnitude(draw(segments(p.dt)), p.thresholds, p.dt)
-    return p, f, fresh
+    return draw_program_1d(HypothesisDraw(draw))
+
+
+@st.composite
+def program_2d(draw):
+    return draw_program_2d(HypothesisDraw(draw))
 
 
 @settings(max_examples=1200, **SETTINGS)
 @given(program_1d())
 def test_1d_generator_properties(prog):
-    p, f, fresh = prog
-    dt = p.dt
-    gen = OTG1D(p)
-    n = len(f)
-    rows = np.empty((n, 6))
-    phases, events, cycles = [], [], []
-    for k in range(n):
-        o = gen.update(k * dt, f[k], fresh[k])
-        rows[k] = (o.t, o.s, o.v, o.a, o.speed, o.sense)
-        phases.append(o.phase)
-        events.extend(o.events)
-        cycles.extend([k] * len(o.events))
-        assert bool(o.fault) == any(e.kind is EventKind.FAULT for e in events)
-    t, s, v, a, speed, sense = rows.T
-    b = p.bounds
-    assert np.all(np.isfinite(rows))  # never NaN, whatever the input
-    assert np.all(speed <= p.v0 + 1e-12) and np.all(speed == np.abs(v))
-    assert np.all(np.abs(a) <= b.accel * (1 + 1e-12))
-    assert np.all(v * sense >= 0.0)  # the sense of a motion never changes without a stop
-    if n > 1:
-        assert np.all(np.abs(np.diff(v)) <= b.accel * dt * (1 + 1e-9))
-        assert np.all(np.abs(np.diff(a)) <= b.jerk * dt * (1 + 1e-9) + 1e-12)  # bounded jerk
-        trap = 0.5 * (v[1:] + v[:-1]) * dt  # exact position: trapezoid error ≤ jerk dt³/12
-        assert np.all(np.abs(np.diff(s) - trap) <= b.jerk * dt**3 / 12 + 1e-15)
-    req, fault = reference_trigger(p, f, fresh)
-    check_phase_events(events, phases)
-    check_requests(events, req, fault, dt)
-    check_starts_and_stops(events, cycles, req, speed, t, p)
-    if fault is not None:  # a fault: smooth stop within eps_f, then at rest
-        assert np.all(speed[t >= fault * dt + p.eps_f * (1 + 1e-12) + 1e-12] == 0.0)
-
-
-# --------------------------------------------------------------------------- 2-D
-@st.composite
-def program_2d(draw):
-    p = draw(otg_params())
-    segs = draw(segments(p.dt))
-    mag, fresh = expand_magnitude(segs, p.thresholds, p.dt)
-    ang = expand_direction(segs, len(mag), p.dt)
-    fx = [m * math.cos(q) if math.isfinite(m) else m for m, q in zip(mag, ang, strict=True)]
-    fy = [m * math.sin(q) if math.isfinite(m) else 0.0 for m, q in zip(mag, ang, strict=True)]
-    return p, fx, fy, fresh, ang
+    assert violations_1d(*prog) == []
 
 
 @settings(max_examples=800, **SETTINGS)
 @given(program_2d())
 def test_2d_generator_properties(prog):
-    p, fx, fy, fresh, ang = prog
-    dt = p.dt
-    gen = OTG2D(p)
-    n = len(fx)
-    rows = np.empty((n, 11))
-    phases, events, cycles = [], [], []
-    for k in range(n):
-        o = gen.update(k * dt, fx[k], fy[k], fresh[k])
-        rows[k] = (o.t, o.x, o.y, o.vx, o.vy, o.ax, o.ay, o.speed, o.heading, o.turn_rate, o.s)
-        phases.append(o.phase)
-        events.extend(o.events)
-        cycles.extend([k] * len(o.events))
-    t, x, y, vx, vy, ax, ay, speed, psi, om, s = rows.T
-    b = p.bounds
-    omega, omega_dot = p.turn_rate_max, p.turn_accel_max
-    assert np.all(np.isfinite(rows))
-    assert np.all(speed <= p.v0 + 1e-12) and np.allclose(np.hypot(vx, vy), speed, rtol=0, atol=1e-15)
-    acc = np.hypot(ax, ay)
-    assert np.all(acc <= b.accel_2d * (1 + 1e-12))
-    assert np.all(acc <= b.accel + p.v0 * omega + 1e-12)  # tangential bound plus the turning term
-    assert np.all(np.abs(om) <= omega * (1 + 1e-12))
-    if n > 1:
-        # ψ̇ is continuous while moving (at a standstill the direction is free and ψ̇ resets to 0)
-        stopped = np.array([ph is Phase.STOP for ph in phases])
-        stop_k = {k for e, k in zip(events, cycles, strict=True) if e.phase is Phase.STOP}
-        moving_pair = ~stopped[1:] & ~stopped[:-1] & ~np.isin(np.arange(1, n), list(stop_k))
-        assert np.all(np.abs(np.diff(om))[moving_pair] <= omega_dot * dt * (1 + 1e-9))
-        assert np.all(np.hypot(np.diff(vx), np.diff(vy)) <= (b.accel + p.v0 * omega) * dt * (1 + 1e-9))
-        assert np.all(np.hypot(np.diff(ax), np.diff(ay)) <= b.jerk_2d * dt * (1 + 1e-9) + 1e-12)
-        # position integrates the velocity: within the Hermite/trapezoid difference and its error
-        tol = b.jerk_2d * dt**3 / 6 + 1e-14
-        assert np.all(np.abs(np.diff(x) - 0.5 * (vx[1:] + vx[:-1]) * dt) <= tol)
-        assert np.all(np.abs(np.diff(y) - 0.5 * (vy[1:] + vy[:-1]) * dt) <= tol)
-        assert np.all(np.abs(np.diff(s) - 0.5 * (speed[1:] + speed[:-1]) * dt) <= b.jerk * dt**3 / 12 + 1e-15)
-    req, fault = reference_trigger(p, list(zip(fx, fy, strict=True)), fresh, magnitude=True)
-    check_phase_events(events, phases)
-    check_requests(events, req, fault, dt, sense_of=lambda e: 1)
-    check_starts_and_stops(events, cycles, req, speed, t, p, sense_of=lambda e: 1)
-    if fault is not None:
-        assert np.all(speed[t >= fault * dt + p.eps_f * (1 + 1e-12) + 1e-12] == 0.0)
-    if p.filter_tau == 0.0:
-        # collinear with the force once the turning has caught up: the direction of a valid push
-        # unchanged for longer than the worst-case time to turn (stop ψ̇, turn ≤ π, land)
-        catch = math.ceil((4 * omega / omega_dot + 2 * math.pi / omega) / dt) + 20
-        a = np.array(ang)
-        mag = np.hypot(np.nan_to_num(fx), np.nan_to_num(fy))
-        valid = (mag >= p.thresholds.off_pos) & np.array(fresh) & (mag > 0)
-        moving = np.array([ph in (Phase.RISE, Phase.CRUISE) for ph in phases])
-        for k in range(catch, n):
-            if moving[k] and (fault is None or k < fault):
-                w = slice(k - catch, k + 1)
-                if np.all(valid[w]) and np.all(a[w] == a[k]):
-                    err = math.remainder(psi[k] - math.atan2(fy[k], fx[k]), 2 * math.pi)
-                    assert abs(err) <= 1e-9, (k, err)
+    assert violations_2d(*prog) == []

@@ -960,7 +960,9 @@ class OTG2D(_Generator):
         elif psi <= -_PI:
             psi += _TWO_PI
         e = self._tgt - psi
-        if -1e-12 < e < 1e-12 and -1e-9 < om < 1e-9:  # landed: drop the rounding residue
+        if -1e-12 < e < 1e-12 and -1e-9 < om < 1e-9 and -d <= self._om <= d:
+            # landed: drop the rounding residue, unless ψ̇ → 0 would change ψ̇ by more than Ω̇·dt this
+            # cycle (then the residue goes on the next one)
             psi = self._tgt
             om = 0.0
         self._turned = True
