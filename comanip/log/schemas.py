@@ -1,8 +1,10 @@
 """Topics and JSON Schemas of a comanip MCAP log, and the rules Foxglove-style viewers impose on schemas.
 
 Every channel uses the ``json`` message encoding with a ``jsonschema`` schema. The Foxglove schemas below
-(``foxglove.FrameTransforms``, ``foxglove.SceneUpdate``, ``foxglove.Log``) are the published ones, reduced to
-the fields comanip writes; the viewers accept partial messages of these types.
+(``foxglove.FrameTransforms``, ``foxglove.SceneUpdate``, ``foxglove.Log``) are the published ones
+(``@foxglove/schemas`` 2.1.0) with the same properties, types and required fields, their enumerations
+(``oneOf`` constants) written as bounded integers; every message comanip writes on them validates against the
+published schemas themselves (``tests/test_log_schemas.py``, with the vendored files of ``tests/schemas/``).
 
 Viewer rules (:func:`viewer_rule_violations`): the viewers' JSON-schema parser rejects a whole channel whose
 schema has a type list (``["number", "null"]``), a ``$ref``, or an array whose items are arrays. comanip's
@@ -21,6 +23,7 @@ __all__ = [
     "EVENTS_TOPIC",
     "METRICS_TOPIC",
     "ROBOT_DESCRIPTION_TOPIC",
+    "RUNNING_METRICS_FIELDS",
     "SCENARIO_TOPIC",
     "SCHEMAS",
     "STATE_TOPIC",
@@ -115,57 +118,115 @@ FRAME_TRANSFORMS_SCHEMA = {
     "required": ["transforms"],
 }
 
-_COLOR = _obj("foxglove.Color", {"r": _num("red 0-1"), "g": _num("green 0-1"), "b": _num("blue 0-1"),
-                                  "a": _num("alpha 0-1")})
-_ARROW = _obj(
-    "foxglove.ArrowPrimitive",
-    {
-        "pose": _obj("foxglove.Pose", {"position": _vec3("tail of the arrow"),
-                                        "orientation": _quat("identity: the arrow points along +x")}),
+def _color(description: str) -> dict[str, Any]:
+    return _obj("foxglove.Color", {"r": _num("Red value between 0 and 1"), "g": _num("Green value between 0 and 1"),
+                                   "b": _num("Blue value between 0 and 1"),
+                                   "a": _num("Alpha value between 0 and 1")}, description)
+
+
+def _pose(description: str) -> dict[str, Any]:
+    return _obj("foxglove.Pose", {"position": _vec3("Point denoting position in 3D space"),
+                                  "orientation": _quat("Quaternion denoting orientation in 3D space")}, description)
+
+
+def _point3() -> dict[str, Any]:
+    return _obj("foxglove.Point3", {"x": _num("x coordinate position"), "y": _num("y coordinate position"),
+                                    "z": _num("z coordinate position")}, "A point representing a position in 3D space")
+
+
+def _array(items: dict[str, Any], description: str) -> dict[str, Any]:
+    return {"type": "array", "items": items, "description": description}
+
+
+def _enum(description: str, *names: str) -> dict[str, Any]:
+    """An enumeration as the published schemas' ``oneOf`` of constants 0..k-1, written as a bounded integer
+    (the viewer rules forbid ``oneOf``; the accepted values are the same)."""
+    codes = ", ".join(f"{i} {n}" for i, n in enumerate(names))
+    return {"type": "integer", "minimum": 0, "maximum": len(names) - 1, "description": f"{description}: {codes}"}
+
+
+# The primitives of a foxglove.SceneEntity, as published (@foxglove/schemas 2.1.0); comanip writes arrows (and
+# models on its mesh topic), the others as the empty arrays the published schema requires.
+_PRIMITIVES: dict[str, dict[str, Any]] = {
+    "arrows": _obj("foxglove.ArrowPrimitive", {
+        "pose": _pose("Position of the arrow's tail and orientation of the arrow (identity: along +x)"),
         "shaft_length": _num("Length of the arrow shaft [m]"),
         "shaft_diameter": _num("Diameter of the arrow shaft [m]"),
         "head_length": _num("Length of the arrow head [m]"),
         "head_diameter": _num("Diameter of the arrow head [m]"),
-        "color": _COLOR,
-    },
-    "A primitive representing an arrow",
-)
+        "color": _color("Color of the arrow"),
+    }, "A primitive representing an arrow"),
+    "cubes": _obj("foxglove.CubePrimitive", {
+        "pose": _pose("Position of the center of the cube and orientation of the cube"),
+        "size": _vec3("Size of the cube along each axis [m]"), "color": _color("Color of the cube"),
+    }, "A primitive representing a cube or rectangular prism"),
+    "spheres": _obj("foxglove.SpherePrimitive", {
+        "pose": _pose("Position of the center of the sphere and orientation of the sphere"),
+        "size": _vec3("Size (diameter) of the sphere along each axis [m]"), "color": _color("Color of the sphere"),
+    }, "A primitive representing a sphere or ellipsoid"),
+    "cylinders": _obj("foxglove.CylinderPrimitive", {
+        "pose": _pose("Position of the center of the cylinder and orientation of the cylinder"),
+        "size": _vec3("Size of the cylinder's bounding box [m]"),
+        "bottom_scale": _num("0-1, ratio of the diameter of the cylinder's bottom face to the bounding box"),
+        "top_scale": _num("0-1, ratio of the diameter of the cylinder's top face to the bounding box"),
+        "color": _color("Color of the cylinder"),
+    }, "A primitive representing a cylinder, elliptic cylinder, or truncated cone"),
+    "lines": _obj("foxglove.LinePrimitive", {
+        "type": _enum("Drawing primitive to use for lines", "LINE_STRIP", "LINE_LOOP", "LINE_LIST"),
+        "pose": _pose("Origin of lines relative to reference frame"),
+        "thickness": _num("Width of the line [m or pixels]"),
+        "scale_invariant": _bool("thickness in pixels (true) or meters (false)"),
+        "points": _array(_point3(), "Points along the line"),
+        "color": _color("Solid color to use for the whole line"),
+        "colors": _array(_color("Color"), "Per-point colors"),
+        "indices": _array({"type": "integer", "minimum": 0}, "Indices into points and colors"),
+    }, "A primitive representing a series of points connected by lines"),
+    "triangles": _obj("foxglove.TriangleListPrimitive", {
+        "pose": _pose("Origin of triangles relative to reference frame"),
+        "points": _array(_point3(), "Vertices to use for triangles, interpreted as a list of triples"),
+        "color": _color("Solid color to use for the whole shape"),
+        "colors": _array(_color("Color"), "Per-vertex colors"),
+        "indices": _array({"type": "integer", "minimum": 0}, "Indices into points and colors"),
+    }, "A primitive representing a set of triangles or a surface tiled by triangles"),
+    "texts": _obj("foxglove.TextPrimitive", {
+        "pose": _pose("Position of the center of the text box and orientation of the text"),
+        "billboard": _bool("Whether the text should respect pose.orientation (false) or face the camera (true)"),
+        "font_size": _num("Font size (height of one line of text)"),
+        "scale_invariant": _bool("font_size in pixels (true) or meters (false)"),
+        "color": _color("Color of the text"), "text": _str("Text"),
+    }, "A primitive representing a text label"),
+    "models": _obj("foxglove.ModelPrimitive", {
+        "pose": _pose("Origin of model relative to reference frame"),
+        "scale": _vec3("Scale factor to apply to the model along each axis"),
+        "color": _color("Solid color to use for the whole model if override_color is true"),
+        "override_color": _bool("Use color instead of the materials embedded in the model"),
+        "url": _str("URL pointing to model file (or empty when data is given)"),
+        "media_type": _str("Media type of the embedded model, e.g. model/gltf-binary or model/stl"),
+        "data": {"type": "string", "contentEncoding": "base64", "description": "Embedded model (base64)"},
+    }, "A primitive representing a 3D model file loaded from an external URL or embedded data"),
+}
+
 SCENE_UPDATE_SCHEMA = {
     "title": "foxglove.SceneUpdate",
-    "description": "An update to the entities displayed in a 3D scene (the arrows at the handle)",
+    "description": "An update to the entities displayed in a 3D scene",
     "type": "object",
     "properties": {
-        "deletions": {
-            "type": "array",
-            "items": _obj(
-                "foxglove.SceneEntityDeletion",
-                {"timestamp": _TIME, "type": {"type": "integer", "minimum": 0, "maximum": 1,
-                                              "description": "0 MATCHING_ID, 1 ALL"},
-                 "id": _str("Identifier which must match if type is MATCHING_ID")},
-            ),
-            "description": "Scene entities to delete",
-        },
-        "entities": {
-            "type": "array",
-            "items": _obj(
-                "foxglove.SceneEntity",
-                {
-                    "timestamp": _TIME,
-                    "frame_id": _str("Frame of reference"),
-                    "id": _str("Identifier: an entity replaces the previous one with the same id"),
-                    "lifetime": {**_DURATION, "description": "0: until replaced"},
-                    "frame_locked": _bool("Follow frame_id as it moves"),
-                    "metadata": {
-                        "type": "array",
-                        "items": _obj("foxglove.KeyValuePair", {"key": _str("Key"), "value": _str("Value")}),
-                        "description": "Additional metadata",
-                    },
-                    "arrows": {"type": "array", "items": _ARROW, "description": "Arrow primitives"},
-                },
-                "A visual element in a 3D scene",
-            ),
-            "description": "Scene entities to add or replace",
-        },
+        "deletions": _array(_obj("foxglove.SceneEntityDeletion", {
+            "timestamp": {**_TIME, "description": "Timestamp of the deletion"},
+            "type": _enum("Type of deletion action to perform", "MATCHING_ID", "ALL"),
+            "id": _str("Identifier which must match if type is MATCHING_ID"),
+        }, "Command to remove previously published entities"), "Scene entities to delete"),
+        "entities": _array(_obj("foxglove.SceneEntity", {
+            "timestamp": {**_TIME, "description": "Timestamp of the entity"},
+            "frame_id": _str("Frame of reference"),
+            "id": _str("Identifier: an entity replaces the previous one with the same id"),
+            "lifetime": {**_DURATION, "description": "Length of time before the entity is deleted (0: never)"},
+            "frame_locked": _bool("Follow frame_id as it moves"),
+            "metadata": _array(_obj("foxglove.KeyValuePair", {"key": _str("Key"), "value": _str("Value")},
+                                    "A key with its associated value"), "Additional user-provided metadata"),
+            **{name: _array(prim, f"{prim['title'].split('.')[1]}s") for name, prim in _PRIMITIVES.items()},
+        }, "A visual element in a 3D scene (every primitive array is required, empty when unused)"),
+            "Scene entities to add or replace"),
     },
     "required": ["deletions", "entities"],
 }
@@ -174,8 +235,7 @@ LOG_SCHEMA = _obj(
     "foxglove.Log",
     {
         "timestamp": {**_TIME, "description": "Timestamp of log message"},
-        "level": {"type": "integer", "minimum": 0, "maximum": 5,
-                  "description": "0 unknown, 1 debug, 2 info, 3 warning, 4 error, 5 fatal"},
+        "level": _enum("Log level", "UNKNOWN", "DEBUG", "INFO", "WARNING", "ERROR", "FATAL"),
         "message": _str("Log message"),
         "name": _str("What happened (the event's name: an OTG event, a fault, a saturation, ...)"),
         "file": _str("Filename (empty)"),
@@ -270,6 +330,24 @@ TOPICS: dict[str, str] = {
 }
 
 
+#: The running metrics: while a run is logged, about ``metrics_rate`` times per simulated second, a
+#: ``/comanip/metrics`` message with these figures over the rows written so far (``running: true``); the
+#: last message is the run's full metrics (:class:`comanip.sim.metrics.Metrics`, without ``running``).
+#: The names shared with ``Metrics`` mean the same (so a plot of one of them runs on into the final value).
+RUNNING_METRICS_FIELDS: tuple[tuple[str, str, str], ...] = (
+    ("running", "bool", "true: figures so far, while the run is logged (absent from the final metrics)"),
+    ("t", "number", "time of the last row counted [s], from the run's start"),
+    ("duration_s", "number", "simulated time counted so far [s]"),
+    ("tracking_rms_rad", "joints", "RMS of q - q_ref so far, per joint (model order) [rad]"),
+    ("tracking_max_rad", "joints", "largest |q - q_ref| so far, per joint [rad]"),
+    ("peak_speed", "number", "largest handle speed so far [m/s]"),
+    ("peak_torque", "active", "largest |torque applied| so far, per active joint [N m]"),
+    ("saturation_time_s", "number", "time with a torque clipped so far [s]"),
+    ("operator_work", "number", "work of the operator's force on the handle so far, sum of F.v dt [J]"),
+    ("events", "int", "events logged so far on /comanip/events"),
+)
+
+
 def _value_schema(value: Any) -> dict[str, Any] | None:
     if isinstance(value, bool):
         return {"type": "boolean"}
@@ -293,18 +371,36 @@ def _value_schema(value: Any) -> dict[str, Any] | None:
     return None
 
 
-def metrics_schema(metrics: dict[str, Any]) -> dict[str, Any]:
-    """The ``comanip.Metrics`` schema of a metrics dict (``Metrics.to_dict()``): every metric an optional
-    property (numbers, arrays of numbers, strings, booleans); a metric that is undefined for the run (NaN,
-    None) is left out of the message. Values of other shapes are written as JSON text in ``extra``."""
+def _final_metrics_properties() -> dict[str, Any]:
+    """The fields of :class:`comanip.sim.metrics.Metrics`: numbers, and arrays of numbers for the per-joint
+    tuples."""
+    import dataclasses
+
+    from comanip.sim.metrics import Metrics
+
+    doc = "a figure of the run's final metrics (comanip.sim.metrics.Metrics)"
+    return {f.name: (_nums(doc) if "tuple" in str(f.type) else _num(doc)) for f in dataclasses.fields(Metrics)}
+
+
+def metrics_schema(metrics: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The ``comanip.Metrics`` schema: the running metrics (:data:`RUNNING_METRICS_FIELDS`), the fields of
+    :class:`comanip.sim.metrics.Metrics` and those of ``metrics`` (a ``Metrics.to_dict()`` or any dict of
+    numbers, arrays of numbers, strings, booleans), every one an optional property: a metric that is undefined
+    for the run (NaN, None) is left out of the message. Values of other shapes are written as JSON text in
+    ``extra``."""
     props: dict[str, Any] = {}
-    for k, v in metrics.items():
+    for name, kind, desc in RUNNING_METRICS_FIELDS:
+        props[name] = _KIND_SCHEMA[kind](desc)
+    for k, v in _final_metrics_properties().items():
+        props.setdefault(k, v)
+    for k, v in (metrics or {}).items():
         s = _value_schema(v)
         if s is not None:
             props[str(k)] = s
     props["extra"] = _str("metrics of other shapes, as JSON text")
     return {"title": "comanip.Metrics", "type": "object", "properties": props,
-            "description": "The run's metrics (SI units, angles in degrees where the name says so)"}
+            "description": "The run's metrics (SI units, angles in degrees where the name says so): running "
+                           "figures during the run (running: true), the full metrics last"}
 
 
 # --------------------------------------------------------------------------- #
