@@ -22,13 +22,6 @@ METRICS = {"peak_speed": 0.21, "collinearity_cruise_mean_deg": 0.4, "sway_max_de
            "tracking_rms_rad": [1e-3, 2e-2], "sway_settling_time_s": None}
 
 
-@pytest.fixture(autouse=True)
-def log_commands(monkeypatch):
-    """The log commands on the command line (the lead registers comanip.log.commands in comanip.cli)."""
-    if "comanip.log.commands" not in cli._COMMAND_MODULES:
-        monkeypatch.setattr(cli, "_COMMAND_MODULES", (*cli._COMMAND_MODULES, "comanip.log.commands"))
-
-
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     arm = PlanarArm.from_urdf(penducobot_urdf())
@@ -48,7 +41,7 @@ def test_inspect_lists_topics_counts_duration_and_metrics(run, capsys):
     assert cli.main(["inspect", "--json", str(run)]) == 0
     data = json.loads(capsys.readouterr().out)
     counts = {t["topic"]: t["count"] for t in data["topics"]}
-    assert counts["/comanip/state"] == 4000 and counts[TF_TOPIC] == 400
+    assert counts["/comanip/state"] == 4000 and counts[TF_TOPIC] == 200  # 4 s at 50 Hz
     assert data["metrics"]["peak_speed"] == 0.21 and data["duration_s"] == pytest.approx(3.999)
 
 

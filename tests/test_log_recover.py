@@ -189,7 +189,7 @@ def test_sigkill_half_way_loses_at_most_the_second_in_progress(tmp_path):
     log = read_log(path)
     assert len(log.state["t"]) == n_state and np.all(np.diff(log.state["t"]) > 0)
     assert log.state["t"][-1] == pytest.approx(n_state * 1e-3 - 1e-3)
-    assert len(log.messages[TF_TOPIC]) == n_state // 10
+    assert len(log.messages[TF_TOPIC]) == n_state // 20  # /tf at 50 Hz
     assert log.scenario["name"] == "synthetic" and log.robot_description
 
 

@@ -151,7 +151,7 @@ def test_every_topic_reads_back_as_written(logged):
         assert tap.message_counts[topic] == len(got[topic])
     assert sum(counts.values()) == sum(len(v) for v in got.values())
     assert len(got[STATE_TOPIC]) == rec.count
-    assert len(got[TF_TOPIC]) == len(got[ARROWS_TOPIC]) == 300  # 3 s at 100 Hz
+    assert len(got[TF_TOPIC]) == len(got[ARROWS_TOPIC]) == 150  # 3 s at 50 Hz
 
 
 def test_every_message_validates_and_has_no_nan(logged):
@@ -231,8 +231,9 @@ def test_events_scenario_metrics_and_metadata(logged, arm):
     evs = log.messages[EVENTS_TOPIC]
     assert [m["message"] for _, m in evs] == [e.message for e in rec.events]
     assert [m["level"] for _, m in evs] == [e.level for e in rec.events]
-    for (ns, m), e in zip(evs, rec.events):
-        assert ns == round(e.t * 1e9) == m["timestamp"]["sec"] * 10**9 + m["timestamp"]["nsec"]
+    for (ns, m), e in zip(evs, rec.events):  # times from the run's start; the message's own stamp is the log time
+        assert ns == round(e.t * 1e9)
+        assert log.start_ns + ns == m["timestamp"]["sec"] * 10**9 + m["timestamp"]["nsec"]
     sc = log.scenario
     assert sc["name"] == "synthetic" and sc["operator"]["t_off"] == "inf" and sc["sensor"]["faults"][0]["t_end"] == 1.3
     assert log.metrics == {"peak_speed": 0.25, "tracking_rms_rad": [1e-3, 2e-3], "collinearity_cruise_mean_deg": 0.5,
@@ -279,8 +280,8 @@ def test_tf_reproduces_pinocchio_forward_kinematics(tmp_path, which, arm, arm3):
     links = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
     t_rows = rec.t[: rec.count]
     for ns, m in msgs:
-        for tr in m["transforms"]:
-            assert tr["timestamp"]["sec"] * 10**9 + tr["timestamp"]["nsec"] == ns
+        for tr in m["transforms"]:  # equal to the message's log time
+            assert tr["timestamp"]["sec"] * 10**9 + tr["timestamp"]["nsec"] == log.start_ns + ns
         k = int(np.flatnonzero(np.rint(t_rows * 1e9).astype(np.int64) == ns)[0])
         poses = _chains(m["transforms"])
         assert set(poses) == set(links)
@@ -297,24 +298,33 @@ def test_arrows_point_along_force_and_velocity(logged, arm):
     for ns, m in log.messages[ARROWS_TOPIC][::37]:
         k = int(np.searchsorted(t_rows, ns))
         ents = {e["id"]: e for e in m["entities"]}
+        handle = arm.plane.origin + arm.plane.basis @ rec.handle_pos[k]
+        arrows = {}
         for name, vec, scale in (("force", rec.force[k], 0.1), ("velocity", rec.handle_vel[k], 5.0)):
             e = ents[name]
             assert e["frame_id"] == "world"
             (arrow,) = e["arrows"]
+            arrows[name] = arrow
             pose = arrow["pose"]
             rot = pin.Quaternion(*(pose["orientation"][c] for c in "wxyz")).toRotationMatrix()
             world = arm.plane.vector_to_world(vec)
-            np.testing.assert_allclose(rot[:, 0] * (arrow["shaft_length"] + arrow["head_length"]), world * scale,
-                                       atol=1e-6)
-            tail = [pose["position"][c] for c in "xyz"]
-            np.testing.assert_allclose(tail, arm.plane.origin + arm.plane.basis @ rec.handle_pos[k], atol=1e-6)
+            along = rot[:, 0] * (arrow["shaft_length"] + arrow["head_length"])
+            np.testing.assert_allclose(along, world * scale, atol=1e-6)
+            tail = np.array([pose["position"][c] for c in "xyz"])
+            # the force pushes the handle (its head there), the velocity leaves it (its tail there)
+            np.testing.assert_allclose(tail + along if name == "force" else tail, handle, atol=1e-6)
+        # collinear arrows of equal length stay apart: the velocity's is at least twice as wide and see-through
+        f, v = arrows["force"], arrows["velocity"]
+        assert v["shaft_diameter"] >= 2 * f["shaft_diameter"] and v["head_diameter"] >= 2 * f["head_diameter"]
+        assert v["color"]["a"] <= 0.6 and f["color"]["a"] == 1
 
 
 def test_batched_and_plain_writes_are_byte_identical(tmp_path, arm):
     rec = synthetic_recording(arm, duration=1.5)
     a, b = tmp_path / "batch.mcap", tmp_path / "plain.mcap"
-    la = write_log(a, arm, rec, step=0.6, scenario=SCENARIO, metrics=METRICS)
-    lb = write_log(b, arm, rec, step=0.6, scenario=SCENARIO, metrics=METRICS, batch=False)
+    t0 = 1_750_000_000_123_456_789
+    la = write_log(a, arm, rec, step=0.6, scenario=SCENARIO, metrics=METRICS, start_time_ns=t0)
+    lb = write_log(b, arm, rec, step=0.6, scenario=SCENARIO, metrics=METRICS, batch=False, start_time_ns=t0)
     assert la._batch is not None and lb._batch is None
     assert a.read_bytes() == b.read_bytes()
 
@@ -332,9 +342,9 @@ def test_compiled_and_python_state_formatting_are_byte_identical(tmp_path, arm, 
     rec.v[::7, 1] = 0.0
     rec.tau[3, 0] = np.inf
     a, b = tmp_path / "compiled.mcap", tmp_path / "python.mcap"
-    write_log(a, arm, rec, step=0.6, scenario=SCENARIO, metrics=METRICS)
+    write_log(a, arm, rec, step=0.6, scenario=SCENARIO, metrics=METRICS, start_time_ns=0)
     monkeypatch.setattr(writer_module, "_native", None)
-    write_log(b, arm, rec, step=0.6, scenario=SCENARIO, metrics=METRICS)
+    write_log(b, arm, rec, step=0.6, scenario=SCENARIO, metrics=METRICS, start_time_ns=0)
     assert a.read_bytes() == b.read_bytes()
 
 
@@ -405,7 +415,7 @@ def test_arm_without_urdf_says_so(tmp_path, arm, caplog):
     assert ROBOT_DESCRIPTION_TOPIC not in log.messages
     assert log.events[0]["name"] == "no_urdf" and "URDF" in log.events[0]["message"]
     assert "no URDF text" in caplog.text
-    assert len(log.messages[TF_TOPIC]) == 20
+    assert len(log.messages[TF_TOPIC]) == 10  # 0.2 s at 50 Hz
 
 
 def test_errors_name_the_problem(tmp_path, arm):

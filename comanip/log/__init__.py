@@ -4,7 +4,8 @@
 - :func:`finish_on_signals` turns SIGINT/SIGTERM into a stop request so that the file is finished properly;
 - :func:`read_log` reads a finished log back (every topic decoded, the state as numpy arrays);
 - :func:`recover` rewrites every complete message of a truncated or unfinished file into a valid indexed file;
-- :func:`layout_path` is the shipped Foxglove layout (classic ``configById``/``layout`` JSON).
+- :func:`log_layout` / :func:`write_layout` make the Foxglove layout of a log's robot (``comanip layout``);
+  :func:`layout_path` is the shipped one, the penducobot's (classic ``configById``/``layout`` JSON).
 
 Topics and schemas: :mod:`comanip.log.schemas`.
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from comanip.log.layout import log_layout, robot_layout, write_layout
 from comanip.log.reader import LogData, LogSummary, read_log, summarize_log
 from comanip.log.recover import RecoveryReport, recover
 from comanip.log.schemas import (
@@ -25,7 +27,15 @@ from comanip.log.schemas import (
     TF_TOPIC,
     viewer_rule_violations,
 )
-from comanip.log.writer import LogError, McapLogger, RunInterrupted, StopRequest, finish_on_signals, part_path
+from comanip.log.writer import (
+    LogError,
+    LogInUse,
+    McapLogger,
+    RunInterrupted,
+    StopRequest,
+    finish_on_signals,
+    part_path,
+)
 
 __all__ = [
     "ARROWS_TOPIC",
@@ -37,6 +47,7 @@ __all__ = [
     "TF_TOPIC",
     "LogData",
     "LogError",
+    "LogInUse",
     "LogSummary",
     "McapLogger",
     "RecoveryReport",
@@ -44,11 +55,14 @@ __all__ = [
     "StopRequest",
     "finish_on_signals",
     "layout_path",
+    "log_layout",
     "part_path",
     "read_log",
     "recover",
+    "robot_layout",
     "summarize_log",
     "viewer_rule_violations",
+    "write_layout",
 ]
 
 

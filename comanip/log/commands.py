@@ -1,10 +1,11 @@
-"""Subcommands about logs: ``comanip inspect``, ``comanip plot``, ``comanip recover``."""
+"""Subcommands about logs: ``comanip inspect``, ``comanip plot``, ``comanip recover``, ``comanip layout``."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import math
+from pathlib import Path
 from typing import Any
 
 from comanip.log.reader import read_log, summarize_log
@@ -43,7 +44,9 @@ def _inspect(args: argparse.Namespace) -> int:
         active = ", ".join(json.loads(info.get("active_names", "[]")))
         print(f"robot     {info.get('robot', '?')}: joints {joints} (active {active}; passive "
               f"{info.get('passive_name', '?')}), handle {info.get('handle_frame', '?')!r}")
-    print(f"time      {s.start_ns * 1e-9:.3f} – {s.end_ns * 1e-9:.3f} s (duration {s.duration:.3f} s), "
+    start = info.get("start_time", "")
+    since = f" from the run's start, {start.replace('T', ' ').replace('Z', ' UTC')}" if start else ""
+    print(f"time      {s.start_ns * 1e-9:.3f} – {s.end_ns * 1e-9:.3f} s (duration {s.duration:.3f} s){since}; "
           f"{s.message_count} messages in {s.chunk_count} chunks")
     print("topics")
     width = max((len(t.topic) for t in s.topics), default=5)
@@ -59,8 +62,33 @@ def _inspect(args: argparse.Namespace) -> int:
     else:
         print("metrics   (none: the run did not finish normally)")
     from comanip.log import layout_path
+    from comanip.log.layout import PENDUCOBOT_LAYOUT
 
-    print(f"layout    {layout_path()}  (Foxglove / Lichtblick: Layouts > Import from file)")
+    out = _default_layout_path(s.path)
+    print(f"layout    comanip layout {s.path} -o {out}  (this robot's layout: every joint; then in Foxglove / "
+          "Lichtblick: Layouts > Import from file)")
+    if info and (json.loads(info.get("joint_names", "[]")), json.loads(info.get("active_names", "[]"))) == (
+            list(PENDUCOBOT_LAYOUT[0]), list(PENDUCOBOT_LAYOUT[1])):
+        print(f"          or the shipped penducobot layout {layout_path()}")
+    return 0
+
+
+def _default_layout_path(log: Path) -> Path:
+    """``run.mcap`` -> ``run.layout.json``, next to the log."""
+    return log.with_name((log.stem if log.suffix == ".mcap" else log.name) + ".layout.json")
+
+
+def _layout(args: argparse.Namespace) -> int:
+    from comanip.log.layout import layout_text, log_layout
+
+    if args.output == "-":
+        print(layout_text(log_layout(args.file)), end="")
+        return 0
+    from comanip.log.layout import write_layout
+
+    out = Path(args.output) if args.output else _default_layout_path(Path(args.file))
+    write_layout(args.file, out)
+    print(f"wrote {out}  (Foxglove / Lichtblick: Layouts > Import from file)")
     return 0
 
 
@@ -80,7 +108,7 @@ def _recover(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``inspect``, ``plot`` and ``recover`` to the ``comanip`` command line."""
+    """Add ``inspect``, ``plot``, ``recover`` and ``layout`` to the ``comanip`` command line."""
     p = subparsers.add_parser("inspect", help="topics, schemas, message counts, duration and metrics of a log",
                               description="Show what an MCAP log holds: topics with their schemas and message "
                                           "counts, the time span, the run's status and metrics.")
@@ -104,3 +132,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("broken", metavar="BROKEN", help="the unfinished file (e.g. run.mcap.part)")
     p.add_argument("out", metavar="OUT", help="the file to write")
     p.set_defaults(func=_recover)
+
+    p = subparsers.add_parser("layout", help="a Foxglove / Lichtblick layout for the robot of a log",
+                              description="Write the layout (classic configById/layout JSON) for the robot that "
+                                          "FILE logged: the 3D view, force, speed, OTG phase and state, every "
+                                          "joint's angle, every active joint's tracking error and torque, the "
+                                          "load's error, the events and the metrics.")
+    p.add_argument("file", metavar="FILE", help="an MCAP log written by comanip")
+    p.add_argument("-o", "--output", metavar="JSON",
+                   help="the layout file to write (default: FILE with .layout.json instead of .mcap; - for stdout)")
+    p.set_defaults(func=_layout)

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from comanip import __version__
+from comanip.log.reader import run_start_ns
 from comanip.log.writer import LogError
 
 __all__ = ["RecoveryReport", "recover"]
@@ -28,7 +29,8 @@ class RecoveryReport:
         complete: the input was a finished file (it had its footer): nothing was lost.
         bytes_read: bytes of the input up to the end of the last complete record; bytes_total: its size.
         reason: why reading stopped early (None when the input was complete).
-        first_ns, last_ns: log times of the first and last message kept.
+        first_ns, last_ns: times of the first and last message kept [ns], from the run's start
+            ``run_start_ns`` (the ``comanip`` metadata record's ``start_time_ns``; 0 when it has none).
         skipped: messages dropped because their channel record was lost.
     """
 
@@ -47,6 +49,7 @@ class RecoveryReport:
     metadata: int = 0
     attachments: int = 0
     skipped: int = 0
+    run_start_ns: int = 0
 
     @property
     def bytes_lost(self) -> int:
@@ -54,11 +57,14 @@ class RecoveryReport:
 
     def summary(self) -> str:
         span = f"{self.first_ns * 1e-9:.3f}–{self.last_ns * 1e-9:.3f} s" if self.kept else "no messages"
-        lines = [f"kept {self.kept} messages ({span}) from {self.source} into {self.out}"]
+        lines = [f"kept {self.kept} messages ({span} from the run's start) from {self.source} into {self.out}"]
         for topic, n in sorted(self.per_topic.items()):
             lines.append(f"  {topic:<24} {n}")
         if self.complete:
             lines.append("the input was a finished file: nothing was lost")
+        elif self.bytes_lost == 0:
+            lines.append(f"the input ends after a complete record, at byte {self.bytes_total}, without the summary "
+                         "and footer of a finished file (its writer never finished it): nothing was dropped")
         else:
             lines.append(f"the input ends in an incomplete record after byte {self.bytes_read} of {self.bytes_total} "
                          f"({self.bytes_lost} bytes dropped: {self.reason})")
@@ -101,6 +107,7 @@ def recover(broken: str | os.PathLike[str], out: str | os.PathLike[str]) -> Reco
     reason: str | None = None
     header_seen = False
     good_offset = 0
+    start_ns = 0
 
     try:
         with open(src, "rb") as fin:
@@ -158,6 +165,8 @@ def recover(broken: str | os.PathLike[str], out: str | os.PathLike[str]) -> Reco
                         ensure_started()
                         writer.add_metadata(rec.name, dict(rec.metadata))
                         n_meta += 1
+                        if rec.name == "comanip":
+                            start_ns = run_start_ns(dict(rec.metadata))
                     elif isinstance(rec, Attachment):
                         ensure_started()
                         writer.add_attachment(rec.create_time, rec.log_time, rec.name, rec.media_type, rec.data)
@@ -175,11 +184,15 @@ def recover(broken: str | os.PathLike[str], out: str | os.PathLike[str]) -> Reco
         tmp.unlink(missing_ok=True)
         raise
     os.replace(tmp, dst)
+    bytes_read = min(good_offset, total)
+    if not complete and bytes_read == total:  # stopped at the end of the file, between two records
+        reason = "the file ends after its last complete record, without a summary and footer"
     return RecoveryReport(
-        source=src, out=dst, kept=kept, per_topic=per_topic, complete=complete, bytes_read=min(good_offset, total),
+        source=src, out=dst, kept=kept, per_topic=per_topic, complete=complete, bytes_read=bytes_read,
         bytes_total=total, reason=None if complete else (reason or "the file ends without a footer"),
-        first_ns=first_ns, last_ns=last_ns, schemas=len(schemas), channels=len(channels), metadata=n_meta,
-        attachments=n_att, skipped=skipped,
+        first_ns=first_ns - start_ns if kept else 0, last_ns=last_ns - start_ns if kept else 0,
+        schemas=len(schemas), channels=len(channels), metadata=n_meta, attachments=n_att, skipped=skipped,
+        run_start_ns=start_ns,
     )
 
 

@@ -2,33 +2,47 @@
 
 Use::
 
-    with McapLogger("run.mcap", arm, tf_rate=100.0, scenario=scenario.to_dict()) as log:
+    with McapLogger("run.mcap", arm, tf_rate=50.0, scenario=scenario.to_dict()) as log:
         ...                                   # the simulator fills Recording rows
         log.write_rows(rec, flushed, rec.count)   # about every simulated second, and at the end
         ...
         log.finish(metrics.to_dict(), status="completed")
 
+Times: a message about simulated time ``t`` [s] has the log time ``start_ns + round(t·1e9)`` [ns], ``start_ns``
+the run's start on the wall clock (``time.time_ns()`` when the log starts, or ``start_time_ns``), so that viewers
+show the date of the run; the start is in the ``comanip`` metadata record (``start_time_ns``) and comanip's
+readers report times from it.
+
 What is written (topics and schemas in :mod:`comanip.log.schemas`):
 
-- ``/robot_description`` (``std_msgs/String``): the URDF, once, at log time 0 (with a warning event instead when
+- ``/robot_description`` (``std_msgs/String``): the URDF, once, at the start (with a warning event instead when
   the arm was not loaded from URDF text).
-- ``/comanip/scenario`` (``comanip.Scenario``): the scenario, at log time 0, so that even a recovered file has it.
+- ``/comanip/scenario`` (``comanip.Scenario``): the scenario, at the start, so that even a recovered file has it.
 - ``/comanip/state`` (``comanip.State``): one message per Recording row, at the row's time.
-- ``/tf`` (``foxglove.FrameTransforms``): at ``tf_rate`` [Hz] of simulated time, the transform of every URDF link
-  relative to its parent link from Pinocchio's forward kinematics, under one root ``world`` (the URDF's root
-  link hangs from ``world`` by the identity); every transform's timestamp equals the message's log time.
-- ``/comanip/arrows`` (``foxglove.SceneUpdate``): at the same instants, the operator's force (red, ``force_scale``
-  [m/N]) and the handle's velocity (blue, ``velocity_scale`` [m per m/s]) as arrows from the handle, in ``world``.
+- ``/tf`` (``foxglove.FrameTransforms``): at ``tf_rate`` [Hz] of simulated time (default 50, under the viewers'
+  60 Hz advice), the transform of every URDF link relative to its parent link from Pinocchio's forward
+  kinematics, under one root ``world`` (the URDF's root link hangs from ``world`` by the identity); every
+  transform's timestamp equals the message's log time.
+- ``/comanip/arrows`` (``foxglove.SceneUpdate``): at the same instants, in ``world``, the operator's force as a
+  thin opaque red arrow whose head is at the handle (it pushes the handle; ``force_scale`` [m/N]) and the handle's
+  velocity as a wide translucent blue arrow from the handle (``velocity_scale`` [m per m/s]): collinear and of
+  equal length, both stay visible. Every entity carries the empty primitive arrays the published schema requires.
 - ``/comanip/events`` (``foxglove.Log``): the Recording's events (OTG events, faults, saturations, end of run).
-- ``/comanip/metrics`` (``comanip.Metrics``): the metrics, once, at the last row's time, when :meth:`finish` gets them.
-- MCAP metadata records: ``comanip`` (versions, robot, joint names, plane, options, the caller's ``metadata``)
-  at the start, and ``comanip.status`` (``status``, rows, end time) at the end.
+- ``/comanip/metrics`` (``comanip.Metrics``): at ``metrics_rate`` [Hz] of simulated time, the running metrics
+  computed here from the rows written so far (:data:`~comanip.log.schemas.RUNNING_METRICS_FIELDS`,
+  ``running: true``), and last, at the last row's time, the run's metrics when :meth:`finish` gets them.
+- MCAP metadata records: ``comanip`` (versions, robot, joint names, plane, start time, options, the caller's
+  ``metadata``) at the start, and ``comanip.status`` (``status``, rows, end log time) at the end.
 
 Numbers: state numbers are written with 10 significant digits (5e-11 relative), transforms with 17 (exact),
 arrows with 9.
 JSON never contains NaN or Infinity: a non-finite measured force (a sensor NaN fault) is written as 0 with
 ``force_valid: false``; any other non-finite number of a row is written as 0 (NaN) or ±1e308
 (±∞) with ``finite: false``.
+
+One writer per file: :meth:`McapLogger.start` takes an exclusive ``flock`` on ``<path>.part`` (Linux, macOS) and
+refuses at once, naming the holder's PID, when another process is writing the same log; an existing ``path`` is
+replaced only when the new log is finished.
 
 Nothing is lost: the file is written under ``<path>.part`` and renamed to ``path`` when finished; every
 :meth:`write_rows` call ends with a flush (the chunk is finalised, compressed and handed to the OS), and a call that
@@ -48,6 +62,7 @@ import math
 import os
 import signal
 import threading
+import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -58,6 +73,11 @@ import numpy as np
 import pinocchio as pin
 from mcap.opcode import Opcode
 from mcap.records import MessageIndex
+
+try:
+    import fcntl
+except ImportError:  # not a POSIX system: no lock on the .part file
+    fcntl = None  # type: ignore[assignment]
 
 from comanip import __version__
 from comanip.compiled import native_module
@@ -80,6 +100,7 @@ from comanip.sim.recording import PHASES, STATES, Recording
 
 __all__ = [
     "LogError",
+    "LogInUse",
     "McapLogger",
     "RunInterrupted",
     "StopRequest",
@@ -131,27 +152,80 @@ def _fast_chunk_compression() -> Iterator[None]:
 
 _ROOT = "world"
 _FORCE_COLOR = b'{"r":0.9,"g":0.15,"b":0.15,"a":1}'
-_VELOCITY_COLOR = b'{"r":0.15,"g":0.45,"b":1,"a":1}'
+_VELOCITY_COLOR = b'{"r":0.15,"g":0.45,"b":1,"a":0.45}'
+# arrow (shaft, head) diameters [m]: the force thin inside the wider, translucent velocity
+_FORCE_WIDTH = (0.03, 0.09)
+_VELOCITY_WIDTH = (0.09, 0.2)
 _TF_HEAD = b'{"timestamp":{"sec":%d,"nsec":%d},'
 # one transform after its _TF_HEAD: parent, child (JSON strings), translation, quaternion x y z w
 _TF_BODY = (
     b'"parent_frame_id":%s,"child_frame_id":%s,'
     b'"translation":{"x":%.17g,"y":%.17g,"z":%.17g},"rotation":{"x":%.17g,"y":%.17g,"z":%.17g,"w":%.17g}}'
 )
-# one arrow: position, orientation x y z w, shaft length, head length, color
+# one arrow: tail position, orientation x y z w, shaft length and diameter, head length and diameter, color
 _ARROW = (
     b'{"pose":{"position":{"x":%.9g,"y":%.9g,"z":%.9g},"orientation":{"x":%.9g,"y":%.9g,"z":%.9g,"w":%.9g}},'
-    b'"shaft_length":%.9g,"shaft_diameter":0.03,"head_length":%.9g,"head_diameter":0.09,"color":%s}'
+    b'"shaft_length":%.9g,"shaft_diameter":%.9g,"head_length":%.9g,"head_diameter":%.9g,"color":%s}'
 )
-# one scene entity after its _TF_HEAD: id, magnitude, arrow (or nothing)
+# one scene entity after its _TF_HEAD: id, what it shows, magnitude, arrow (or nothing); the published
+# foxglove.SceneEntity requires every primitive array
 _ENTITY = (
     b'"frame_id":"world","id":"%s","lifetime":{"sec":0,"nsec":0},"frame_locked":false,'
-    b'"metadata":[{"key":"magnitude","value":"%.4g"}],"arrows":[%s]}'
+    b'"metadata":[{"key":"shows","value":"%s"},{"key":"magnitude","value":"%.4g"}],"arrows":[%s],'
+    b'"cubes":[],"spheres":[],"cylinders":[],"lines":[],"triangles":[],"texts":[],"models":[]}'
 )
+_FORCE_SHOWS = b"operator force [N] (red, thin; its head at the handle)"
+_VELOCITY_SHOWS = b"handle velocity [m/s] (blue, wide, translucent; from the handle)"
 
 
 class LogError(ComanipError):
     """A log cannot be written, read or recovered; the message says why and what to do."""
+
+
+class LogInUse(LogError):
+    """Another process is writing the same log (it holds the lock on ``<path>.part``).
+
+    Attributes:
+        path: the log both runs would write; part: its unfinished file; pid: the holder's process id (None when
+            the system does not say).
+    """
+
+    def __init__(self, path: Path, part: Path, pid: int | None) -> None:
+        self.path, self.part, self.pid = Path(path), Path(part), pid
+        who = f"process {pid}" if pid is not None else "another process"
+        stop = f"stop it (kill {pid})" if pid is not None else "stop it"
+        super().__init__(
+            f"another run is writing the log {str(path)!r}: {who} holds the lock on {str(part)!r}. Wait for it "
+            f"to finish, {stop}, or choose another --out"
+        )
+
+
+def _lock_holder(fd: int) -> int | None:
+    """The PID that holds a ``flock`` on the open file ``fd``, from ``/proc/locks`` (Linux); None elsewhere."""
+    st = os.fstat(fd)
+    try:
+        with open("/proc/locks", encoding="ascii", errors="replace") as f:
+            lines = f.read().splitlines()
+    except OSError:
+        return None
+    candidates: list[tuple[bool, int]] = []
+    for line in lines:
+        # "1: FLOCK  ADVISORY  WRITE 4242 08:01:131 0 EOF" (device major:minor in hex, inode in decimal)
+        parts = line.split()
+        if len(parts) < 6 or parts[1] != "FLOCK" or parts[0].endswith("->"):
+            continue
+        try:
+            pid = int(parts[4])
+            major, minor, inode = parts[5].split(":")
+            if int(inode) != st.st_ino:
+                continue
+            same_dev = (int(major, 16), int(minor, 16)) == (os.major(st.st_dev), os.minor(st.st_dev))
+        except ValueError:
+            continue
+        candidates.append((same_dev, pid))
+    if not candidates:
+        return None
+    return max(candidates)[1]  # one on the same device first
 
 
 class RunInterrupted(KeyboardInterrupt):
@@ -191,9 +265,30 @@ def _clean(value: Any) -> Any:
     return str(value)
 
 
+def _iso(ns: int) -> str:
+    """``ns`` [ns since the Unix epoch] as an ISO 8601 UTC time, to the microsecond."""
+    import datetime
+
+    t = datetime.datetime.fromtimestamp(ns // 1000 / 1e6, tz=datetime.timezone.utc)
+    return t.isoformat(timespec="microseconds").replace("+00:00", "Z")
+
+
 def json_text(value: Any) -> str:
     """Compact JSON that a viewer accepts (raises ValueError on NaN/Infinity rather than writing them)."""
     return json.dumps(value, allow_nan=False, separators=(",", ":"), ensure_ascii=False)
+
+
+def _clean_numbers(msg: dict[str, Any]) -> dict[str, Any]:
+    """Non-finite numbers of a running-metrics message as numbers a viewer accepts (NaN 0, ±inf ±1e308)."""
+
+    def fix(x: Any) -> Any:
+        if isinstance(x, float) and not math.isfinite(x):
+            return 0.0 if math.isnan(x) else math.copysign(_HUGE, x)
+        if isinstance(x, list):
+            return [fix(v) for v in x]
+        return x
+
+    return {k: fix(v) for k, v in msg.items()}
 
 
 def _metrics_message(metrics: Mapping[str, Any]) -> dict[str, Any]:
@@ -423,8 +518,8 @@ class McapLogger:
     Args:
         path: the log file to produce; written as ``<path>.part`` until :meth:`finish`/:meth:`abort`.
         arm: the controller's arm (its URDF text, kinematics, joint names and plane).
-        tf_rate: rate [Hz] of simulated time of ``/tf`` and the arrows (default 100; viewers keep ~10k
-            transforms per frame, so 50–100 Hz, not the control rate).
+        tf_rate: rate [Hz] of simulated time of ``/tf`` and the arrows (default 50: viewers advise topics of at
+            most 60 Hz and keep ~10k transforms per frame; not the control rate).
         scenario: the scenario as data (``Scenario.to_dict()``), written on ``/comanip/scenario``.
         metadata: extra key/value pairs for the ``comanip`` metadata record (values turned into strings).
         flush_every: at most this much simulated time [s] between two flushes.
@@ -433,6 +528,9 @@ class McapLogger:
         chunk_size: bytes after which the writer closes a chunk by itself (between flushes).
         batch: add each flush's messages to the chunk in one go (:class:`_BatchMessages`; the same bytes as
             ``Writer.add_message``, 5–10× cheaper per message); False: one ``add_message`` call per message.
+        start_time_ns: the log time [ns since the Unix epoch] of simulated time 0 (default: the wall clock when
+            :meth:`start` is called).
+        metrics_rate: rate [Hz] of simulated time of the running metrics on ``/comanip/metrics`` (default 2).
     """
 
     def __init__(
@@ -440,7 +538,7 @@ class McapLogger:
         path: str | os.PathLike[str],
         arm: PlanarArm,
         *,
-        tf_rate: float = 100.0,
+        tf_rate: float = 50.0,
         scenario: Mapping[str, Any] | None = None,
         metadata: Mapping[str, Any] | None = None,
         flush_every: float = 1.0,
@@ -449,17 +547,27 @@ class McapLogger:
         compression: str = "zstd",
         chunk_size: int = 16 * 1024 * 1024,
         batch: bool = True,
+        start_time_ns: int | None = None,
+        metrics_rate: float = 2.0,
     ) -> None:
         for name, value in (("tf_rate", tf_rate), ("flush_every", flush_every), ("force_scale", force_scale),
-                            ("velocity_scale", velocity_scale)):
+                            ("velocity_scale", velocity_scale), ("metrics_rate", metrics_rate)):
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise InvalidParameter(name, value, "a finite number > 0")
+        if start_time_ns is not None and not (
+            isinstance(start_time_ns, int | np.integer) and not isinstance(start_time_ns, bool)
+            and 0 <= int(start_time_ns) < 2**62
+        ):
+            raise InvalidParameter("start_time_ns", start_time_ns, "an integer number of nanoseconds since the "
+                                   "Unix epoch, >= 0 (e.g. time.time_ns())")
         if compression not in ("zstd", "lz4", "none"):
             raise InvalidParameter("compression", compression, "'zstd', 'lz4' or 'none'")
         self.path = Path(path)
         self.part = part_path(self.path)
         self.arm = arm
         self.tf_rate = float(tf_rate)
+        self.metrics_rate = float(metrics_rate)
+        self.start_time_ns = int(start_time_ns) if start_time_ns is not None else None
         self.flush_every = float(flush_every)
         self.force_scale = float(force_scale)
         self.velocity_scale = float(velocity_scale)
@@ -482,8 +590,15 @@ class McapLogger:
         self._next_row = 0
         self._next_event = 0
         self._last_tf_k: int | None = None
+        self._last_metrics_k: int | None = None
+        self._start_ns = 0  # the log time of simulated time 0, set by start()
         self._last_ns = 0
         self._rows = 0
+        self._events_written = 0
+        n, na = arm.n, len(arm.active_indices)
+        # the running metrics' sums over the finite rows written so far
+        self._acc = {"rows": 0, "sumsq": np.zeros(n), "err_max": np.zeros(n), "speed_max": 0.0,
+                     "tau_max": np.zeros(na), "saturated": 0, "work": 0.0, "t0": None}
         self._suffix: dict[int, bytes] = {}
         # the same texts by code (phase << 8 | flags), for the compiled formatter
         self._suffix_table: list[bytes] = [b""] * 1024
@@ -586,17 +701,21 @@ class McapLogger:
         return [list(r) for r in zip(*cols)]
 
     def _arrows(self, hp: np.ndarray, f: np.ndarray, hv: np.ndarray) -> list[tuple[bytes, bytes]]:
-        """For each row, the force and velocity scene entities (after their timestamp head)."""
+        """For each row, the force and velocity scene entities (after their timestamp head): the force's arrow
+        ends at the handle (tail at ``handle − force_scale·F``), the velocity's starts there."""
         pos = self._origin + hp @ self._basis.T
         out = []
         ents = []
-        for vec, scale, name, color in ((f, self.force_scale, b"force", _FORCE_COLOR),
-                                        (hv, self.velocity_scale, b"velocity", _VELOCITY_COLOR)):
+        for vec, scale, name, shows, color, width, into in (
+            (f, self.force_scale, b"force", _FORCE_SHOWS, _FORCE_COLOR, _FORCE_WIDTH, True),
+            (hv, self.velocity_scale, b"velocity", _VELOCITY_SHOWS, _VELOCITY_COLOR, _VELOCITY_WIDTH, False),
+        ):
             w = vec @ self._basis.T
             mag = np.sqrt(np.einsum("ij,ij->i", w, w))
             length = mag * scale
             show = np.isfinite(length) & (length > 1e-6) & np.isfinite(pos).all(axis=1)
             d = w / np.where(show, mag, 1.0)[:, None]
+            tails = pos - d * length[:, None] if into else pos
             qw = 1.0 + d[:, 0]
             qv = np.column_stack([np.zeros_like(qw), -d[:, 2], d[:, 1], qw])
             flip = qw < 1e-12
@@ -607,11 +726,13 @@ class McapLogger:
                 qv[flip] = [ax[0], ax[1], ax[2], 0.0]
             qv /= np.linalg.norm(qv, axis=1)[:, None]
             head_len = np.minimum(0.2, 0.4 * length)
-            vals = np.nan_to_num(np.column_stack([pos, qv, length - head_len, head_len]))
+            k = len(length)
+            vals = np.nan_to_num(np.column_stack([tails, qv, length - head_len, np.full(k, width[0]), head_len,
+                                                  np.full(k, width[1])]))
             mags = np.nan_to_num(mag, nan=0.0, posinf=0.0, neginf=0.0).tolist()
-            shows = show.tolist()
+            visible = show.tolist()
             arrows = self._fill(_ARROW, vals, 9, tail=(color,))
-            ents.append([_ENTITY % (name, mags[i], arrows[i] if shows[i] else b"") for i in range(len(vals))])
+            ents.append([_ENTITY % (name, shows, mags[i], arrows[i] if visible[i] else b"") for i in range(k)])
         out = list(zip(ents[0], ents[1]))
         return out
 
@@ -698,9 +819,37 @@ class McapLogger:
     def closed(self) -> bool:
         return self._state == "closed"
 
+    def _open_locked(self) -> Any:
+        """``<path>.part``, created or emptied, open for writing and exclusively locked by this process; a lock
+        held by another process raises :class:`LogInUse` at once (nothing of that file is touched)."""
+        flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0)
+        for _ in range(100):
+            fd = os.open(self.part, flags, 0o644)
+            try:
+                if fcntl is not None:
+                    try:
+                        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                    except BlockingIOError:
+                        raise LogInUse(self.path, self.part, _lock_holder(fd)) from None
+                # the name may have moved on while we waited (the holder renamed it when it finished):
+                # lock the file that is at that name now
+                try:
+                    here = os.stat(self.part)
+                except FileNotFoundError:
+                    here = None
+                mine = os.fstat(fd)
+                if here is not None and (here.st_dev, here.st_ino) == (mine.st_dev, mine.st_ino):
+                    os.ftruncate(fd, 0)
+                    return os.fdopen(fd, "wb")
+            except BaseException:
+                os.close(fd)
+                raise
+            os.close(fd)
+        raise LogError(f"cannot lock {str(self.part)!r}: the file keeps being replaced by another process")
+
     def start(self) -> None:
-        """Create ``<path>.part``, register the schemas and channels, write the URDF, the scenario and the
-        ``comanip`` metadata record, and flush."""
+        """Lock and create ``<path>.part`` (:class:`LogInUse` if another process is writing it), register the
+        schemas and channels, write the URDF, the scenario and the ``comanip`` metadata record, and flush."""
         from mcap.writer import CompressionType, IndexType, Writer
 
         if self._state != "new":
@@ -710,21 +859,23 @@ class McapLogger:
             raise LogError(f"cannot write the log {str(self.path)!r}: directory {str(parent)!r} does not exist; "
                            "create it or choose another --out")
         try:
-            self._file = open(self.part, "wb")
+            self._file = self._open_locked()
         except OSError as e:
             raise LogError(f"cannot write the log {str(self.path)!r}: {e.strerror or e}") from e
+        self._start_ns = self.start_time_ns if self.start_time_ns is not None else time.time_ns()
+        self._last_ns = self._start_ns
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
         self._writer = Writer(self._file, chunk_size=self.chunk_size, compression=comp[self.compression],
                               index_types=IndexType.ALL)
         w = self._writer
         w.start(profile="", library=f"comanip {__version__}")
-        schema_ids = {name: w.register_schema(name, "jsonschema", json_text(s).encode()) for name, s in SCHEMAS.items()}
+        all_schemas = {**SCHEMAS, "comanip.Metrics": metrics_schema()}
+        schema_ids = {name: w.register_schema(name, "jsonschema", json_text(s).encode())
+                      for name, s in all_schemas.items()}
         arm = self.arm
         names_meta = {"joint_names": json_text(list(arm.joint_names)),
                       "active_names": json_text(list(arm.active_names))}
         for topic, schema in TOPICS.items():
-            if schema not in schema_ids:
-                continue  # metrics: registered at the end, from the metric names
             if topic == ROBOT_DESCRIPTION_TOPIC and arm.urdf is None:
                 continue
             meta = names_meta if topic == STATE_TOPIC else {}
@@ -744,7 +895,10 @@ class McapLogger:
             "links": json_text(self._link_names),
             "plane": json_text({"origin": pl.origin.tolist(), "e1": pl.e1.tolist(), "e2": pl.e2.tolist(),
                                 "normal": pl.normal.tolist()}),
+            "start_time_ns": str(self._start_ns),
+            "start_time": _iso(self._start_ns),
             "tf_rate": repr(self.tf_rate),
+            "metrics_rate": repr(self.metrics_rate),
             "flush_every": repr(self.flush_every),
             "force_scale": repr(self.force_scale),
             "velocity_scale": repr(self.velocity_scale),
@@ -753,16 +907,18 @@ class McapLogger:
         info.update(self.metadata)
         w.add_metadata("comanip", info)
         self._state = "open"
+        t0 = self._start_ns
         if arm.urdf is not None:
-            self._add(ROBOT_DESCRIPTION_TOPIC, 0, json_text({"data": arm.urdf}))
+            self._add(ROBOT_DESCRIPTION_TOPIC, t0, json_text({"data": arm.urdf}))
         else:
             msg = (f"no URDF text for {arm.model.name!r} (the arm was built from a pinocchio.Model): "
                    "/robot_description is not written, the 3D panel shows the /tf frames only")
             _log.warning("%s", msg)
-            self._log_event(0, "no_urdf", msg, 3)
+            self._log_event(t0, "no_urdf", msg, 3)
+            self._events_written += 1
         if self.scenario is not None:
             sc = _clean(self.scenario)
-            self._add(SCENARIO_TOPIC, 0, json_text({
+            self._add(SCENARIO_TOPIC, t0, json_text({
                 "name": str(sc.get("name", "")), "description": str(sc.get("description", "")),
                 "json": json_text(sc)}))
         self._flush()
@@ -862,7 +1018,7 @@ class McapLogger:
         finite = np.isfinite(block).all(axis=1)
         if not finite.all():
             block = np.nan_to_num(block, nan=0.0, posinf=_HUGE, neginf=-_HUGE)
-        ns = np.rint(np.maximum(t, 0.0) * 1e9).astype(np.int64)
+        ns = self._start_ns + np.rint(np.maximum(t, 0.0) * 1e9).astype(np.int64)
         codes = ((rec.phase[a:b].astype(np.int64) << 8) | (rec.state[a:b].astype(np.int64) & 0x3)
                  | (rec.saturated[a:b].astype(np.int64) << 2) | (rec.fault[a:b].astype(np.int64) << 3)
                  | (rec.fresh[a:b].astype(np.int64) << 4) | (finite.astype(np.int64) << 5)
@@ -887,37 +1043,83 @@ class McapLogger:
             ev = evs[self._next_event]
             events.setdefault(int(np.searchsorted(t, ev.t, side="right")), []).append(ev)
             self._next_event += 1
+        metrics_at = self._running_metrics(rec, a, b, q - qr, hv, f, finite, events)
 
         times = ns.tolist()
         datas = self._state_texts(block, codes)
         cid = self._ch[STATE_TOPIC]
-        tf_cid, ar_cid = self._ch[TF_TOPIC], self._ch[ARROWS_TOPIC]
+        tf_cid, ar_cid, m_cid = self._ch[TF_TOPIC], self._ch[ARROWS_TOPIC], self._ch[METRICS_TOPIC]
         out: list[tuple[int, int, bytes]] = []
         cids = itertools.repeat(cid)
         done = 0  # state rows [0, done) are in `out`
-        for i in sorted(events.keys() | tf_at.keys()):
+        for i in sorted(events.keys() | tf_at.keys() | metrics_at.keys()):
             if i in events:  # events before row i
                 out.extend(zip(cids, times[done:i], datas[done:i]))
                 done = i
                 self._write_events(events[i], out)
-            if i in tf_at:  # /tf and arrows right after row i
+            if i in tf_at or i in metrics_at:  # /tf, arrows and running metrics right after row i
                 out.extend(zip(cids, times[done:i + 1], datas[done:i + 1]))
                 done = i + 1
                 n = times[i]
+            if i in tf_at:
                 body, (fe, ve) = tf_at[i]
                 head = _TF_HEAD % (n // 1_000_000_000, n % 1_000_000_000)
                 out.append((tf_cid, n, b'{"transforms":[' + b",".join([head + x for x in body]) + b"]}"))
                 out.append((ar_cid, n, b'{"deletions":[],"entities":[' + head + fe + b"," + head + ve + b"]}"))
+            if i in metrics_at:
+                out.append((m_cid, n, metrics_at[i]))
         out.extend(zip(cids, times[done:], datas[done:]))
         self._emit(out)
         k = b - a
         self._rows += k
         self._last_ns = max(self._last_ns, times[-1])
 
+    def _running_metrics(self, rec: Recording, a: int, b: int, err: np.ndarray, hv: np.ndarray, f: np.ndarray,
+                         finite: np.ndarray, events: dict[int, list[Any]]) -> dict[int, bytes]:
+        """Add rows ``[a, b)`` to the running metrics' sums; return the ``/comanip/metrics`` messages of this
+        segment by row (the first row of each ``1/metrics_rate`` slot of simulated time), each over the rows
+        up to and including its own. Rows with a non-finite number are left out of the sums."""
+        acc, dt = self._acc, rec.dt
+        t = rec.t[a:b]
+        if acc["t0"] is None:
+            acc["t0"] = float(t[0])
+        fin = finite[:, None]
+        sq = np.cumsum(np.where(fin, err * err, 0.0), axis=0) + acc["sumsq"]
+        emax = np.maximum(np.maximum.accumulate(np.where(fin, np.abs(err), 0.0), axis=0), acc["err_max"])
+        speed = np.maximum(np.maximum.accumulate(np.where(finite, np.hypot(hv[:, 0], hv[:, 1]), 0.0)),
+                           acc["speed_max"])
+        tmax = np.maximum(np.maximum.accumulate(np.where(fin, np.abs(rec.tau[a:b]), 0.0), axis=0), acc["tau_max"])
+        rows = np.cumsum(finite) + acc["rows"]
+        sat = np.cumsum(rec.saturated[a:b]) + acc["saturated"]
+        work = np.cumsum(np.where(finite, np.einsum("ij,ij->i", f, hv), 0.0)) * dt + acc["work"]
+        slot = np.floor(t * self.metrics_rate + 1e-6).astype(np.int64)
+        prev = np.empty_like(slot)
+        prev[0] = self._last_metrics_k if self._last_metrics_k is not None else slot[0] - 1
+        prev[1:] = slot[:-1]
+        self._last_metrics_k = int(slot[-1])
+        keys = sorted(events)
+        counts = np.cumsum([len(events[k]) for k in keys]) if keys else np.zeros(0, dtype=np.int64)
+        out: dict[int, bytes] = {}
+        for i in np.flatnonzero(slot != prev).tolist():
+            j = int(np.searchsorted(keys, i, side="right"))  # this segment's events before row i + 1
+            nrow = max(int(rows[i]), 1)
+            msg = {
+                "running": True, "t": float(t[i]), "duration_s": float(t[i]) - acc["t0"] + dt,
+                "tracking_rms_rad": np.sqrt(sq[i] / nrow).tolist(), "tracking_max_rad": emax[i].tolist(),
+                "peak_speed": float(speed[i]), "peak_torque": tmax[i].tolist(),
+                "saturation_time_s": int(sat[i]) * dt, "operator_work": float(work[i]),
+                "events": self._events_written + (int(counts[j - 1]) if j else 0),
+            }
+            out[i] = json_text(_clean_numbers(msg)).encode()
+        acc.update(rows=int(rows[-1]), sumsq=sq[-1], err_max=emax[-1], speed_max=float(speed[-1]),
+                   tau_max=tmax[-1], saturated=int(sat[-1]), work=float(work[-1]))
+        self._events_written += int(counts[-1]) if keys else 0
+        return out
+
     def _write_events(self, evs: list[Any], out: list[tuple[int, int, bytes]] | None = None) -> None:
         for ev in evs:
             t = float(ev.t)
-            ns = round(max(t, 0.0) * 1e9) if math.isfinite(t) else self._last_ns
+            ns = self._start_ns + round(max(t, 0.0) * 1e9) if math.isfinite(t) else self._last_ns
             self._log_event(ns, ev.name, ev.message, ev.level, out)
 
     # ------------------------------------------------------------------ #
@@ -939,8 +1141,10 @@ class McapLogger:
         w.add_metadata("comanip.status", info)
         with _fast_chunk_compression():
             w.finish()
-        self._file.close()
+        self._file.flush()
+        # renamed while still locked: a run waiting for the lock then finds the name gone and makes a new file
         os.replace(self.part, self.path)
+        self._file.close()
         self._state = "closed"
 
     def finish(self, metrics: Mapping[str, Any] | None = None, *, status: str = "completed") -> Path:
@@ -954,12 +1158,8 @@ class McapLogger:
         self._busy += 1
         try:
             self._write_remaining_events()
-            if metrics is not None:
-                msg = _metrics_message(metrics)
-                sid = self._writer.register_schema("comanip.Metrics", "jsonschema",
-                                                   json_text(metrics_schema(metrics)).encode())
-                self._ch[METRICS_TOPIC] = self._writer.register_channel(METRICS_TOPIC, "json", sid, {})
-                self._add(METRICS_TOPIC, self._last_ns, json_text(msg))
+            if metrics is not None:  # after the running metrics, at the last row's time
+                self._add(METRICS_TOPIC, self._last_ns, json_text(_metrics_message(metrics)))
             self._close(status)
         except OSError as e:
             raise LogError(f"cannot finish the log {str(self.part)!r}: {e.strerror or e}") from e
@@ -968,6 +1168,17 @@ class McapLogger:
         _log.info("log written: %s", self.path)
         self._check_pending_signal()
         return self.path
+
+    def discard(self) -> None:
+        """Drop a log whose run never began (its set-up failed after :meth:`start`): delete ``<path>.part`` and
+        release it; an existing ``path`` is left as it was. Does nothing once the log is finished."""
+        if self._state != "open":
+            return
+        self._state = "closed"
+        with contextlib.suppress(OSError):
+            self.part.unlink()
+        with contextlib.suppress(Exception):
+            self._file.close()
 
     def abort(self, reason: str = "aborted") -> Path | None:
         """Finish the file with what it has so far (plus the Recording's complete rows not yet written), with a

@@ -219,15 +219,20 @@ def simulate(
     duration: float | None = None,
     progress: bool | None = None,
     on_row: Callable[[int], None] | None = None,
+    start_time_ns: int | None = None,
 ) -> SimulationResult:
     """Run a scenario.
 
     Args:
         scenario: the validated scenario.
-        out: an MCAP log to write (default: ``scenario.output.mcap``, or none).
+        out: an MCAP log to write (default: ``scenario.output.mcap``, or none). Its lock is taken before the
+            run is built: while another run writes the same file, this one is refused at once
+            (:class:`comanip.log.LogInUse`).
         duration: overrides ``run.duration`` [s].
         progress: show a progress bar (default: when stderr is a terminal).
         on_row: called with the row index after every period (tests and tools; not for per-cycle work).
+        start_time_ns: the log time [ns since the Unix epoch] of simulated time 0 (default: the wall clock
+            when ``simulate`` is called), so that viewers show the run at its date.
 
     Returns:
         The result; a divergence ends the run early with status ``"diverged"`` (the recording and the log
@@ -240,38 +245,43 @@ def simulate(
     if not (total > 0 and math.isfinite(total)):
         raise InvalidParameter("duration", total, "a finite number of seconds > 0")
     rows = round(total / dt)
+    start_ns = time.time_ns() if start_time_ns is None else start_time_ns
     arm = load_arm(scenario)
-    q0 = initial_configuration(scenario, arm)
-    controller = build_controller(scenario, arm, q0)
-    parm = plant_arm(scenario, arm)
-    limits = DivergenceLimits(max_velocity=scenario.plant.max_velocity)
-    plant: NonlinearPlant | LinearPlant
-    if scenario.plant.model == "linear":
-        plant = _linear_plant(arm, q0, dt, limits, parm)
-    else:
-        plant = NonlinearPlant(parm, dt, substeps=scenario.plant.substeps, limits=limits)
-    x0 = q0.copy()
-    if scenario.plant.initial_error is not None:
-        err = np.asarray(scenario.plant.initial_error, dtype=float)
-        if err.shape != (arm.n,):
-            raise InvalidParameter(
-                "plant.initial_error", list(err), f"{arm.n} angles, one per joint {list(arm.joint_names)}"
-            )
-        x0 += err
-    plant.reset(x0)
-    operator = build_operator(scenario, parm)
-    operator.reset()
-    sensor = build_sensor(scenario)
-    rec = Recording(dt, rows, arm.joint_names, arm.active_names)
-
     out_path = Path(out) if out is not None else (Path(scenario.output.mcap) if scenario.output.mcap else None)
     logger = None
     if out_path is not None:
         from comanip.log import McapLogger
 
         logger = McapLogger(out_path, arm, tf_rate=scenario.run.tf_rate, scenario=scenario.to_dict(),
-                            flush_every=scenario.run.flush_every)
-        logger.start()
+                            flush_every=scenario.run.flush_every, start_time_ns=start_ns)
+        logger.start()  # takes the file's lock: refused here, before the set-up, if another run writes it
+    try:
+        q0 = initial_configuration(scenario, arm)
+        controller = build_controller(scenario, arm, q0)
+        parm = plant_arm(scenario, arm)
+        limits = DivergenceLimits(max_velocity=scenario.plant.max_velocity)
+        plant: NonlinearPlant | LinearPlant
+        if scenario.plant.model == "linear":
+            plant = _linear_plant(arm, q0, dt, limits, parm)
+        else:
+            plant = NonlinearPlant(parm, dt, substeps=scenario.plant.substeps, limits=limits)
+        x0 = q0.copy()
+        if scenario.plant.initial_error is not None:
+            err = np.asarray(scenario.plant.initial_error, dtype=float)
+            if err.shape != (arm.n,):
+                raise InvalidParameter(
+                    "plant.initial_error", list(err), f"{arm.n} angles, one per joint {list(arm.joint_names)}"
+                )
+            x0 += err
+        plant.reset(x0)
+        operator = build_operator(scenario, parm)
+        operator.reset()
+        sensor = build_sensor(scenario)
+        rec = Recording(dt, rows, arm.joint_names, arm.active_names)
+    except BaseException:
+        if logger is not None:
+            logger.discard()  # the run never began: no log written, an existing one at out_path is kept
+        raise
     flush_rows = max(1, round(scenario.run.flush_every / dt))
     bar = _Progress(total, sys.stderr.isatty() if progress is None else progress)
 
