@@ -25,7 +25,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from comanip.data import example_robot_data_urdf, penducobot_urdf
-from comanip.exceptions import MalformedURDF, URDFFileNotFound
+from comanip.exceptions import InvalidParameter, MalformedURDF, URDFFileNotFound
 from comanip.log.meshes import GLB_MEDIA_TYPE, MESHES_TOPIC, mesh_scene, resolve_mesh_filename
 from comanip.log.schemas import SCHEMAS, viewer_rule_violations
 
@@ -324,3 +324,7 @@ def test_urdf_errors():
         mesh_scene("no/such/robot.urdf")
     with pytest.raises(MalformedURDF, match="XML syntax error"):
         mesh_scene("<robot name='r'><link name='a'></robot>")
+    with pytest.raises(InvalidParameter, match="stamp_ns"):
+        mesh_scene(_pendulum(), stamp_ns=-1)
+    with pytest.raises(InvalidParameter, match="max_bytes"):
+        mesh_scene(_pendulum(), max_bytes=1.5e6)

@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from comanip.exceptions import MalformedURDF, URDFFileNotFound
+from comanip.exceptions import InvalidParameter, MalformedURDF, URDFFileNotFound
 
 __all__ = [
     "DEFAULT_MAX_BYTES",
@@ -326,16 +326,20 @@ def mesh_scene(
         could be loaded (``warnings`` say why).
 
     Raises:
+        InvalidParameter: ``stamp_ns`` or ``max_bytes`` is not an integer >= 0.
         URDFFileNotFound: ``urdf`` is neither URDF text nor an existing file.
         MalformedURDF: the URDF cannot be parsed.
     """
+    for name, value in (("stamp_ns", stamp_ns), ("max_bytes", max_bytes)):
+        if not (isinstance(value, int | np.integer) and not isinstance(value, bool) and value >= 0):
+            raise InvalidParameter(name, value, "an integer >= 0")
     xml, source, folder = _read_urdf(urdf)
     try:
         root = ET.fromstring(xml)
     except ET.ParseError as e:
         raise MalformedURDF(source, f"XML syntax error: {e}") from e
     if root.find("link/visual/geometry/mesh") is None:
-        return None  # before importing yourdfpy and trimesh (≈ 2 s): most planar test arms have no mesh
+        return None  # before importing yourdfpy and trimesh, which take seconds
     import yourdfpy
 
     try:
@@ -346,7 +350,7 @@ def mesh_scene(
     base = Path(base_dir) if base_dir is not None else (folder if folder is not None else Path.cwd())
     dirs = [Path(d) for d in package_dirs]
     materials = {m.name: m for m in robot.materials if m is not None and m.name}
-    stamp = {"sec": int(stamp_ns) // 1_000_000_000, "nsec": int(stamp_ns) % 1_000_000_000}
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
 
     entities: list[dict[str, Any]] = []
     models: list[MeshModel] = []
@@ -400,7 +404,7 @@ def mesh_scene(
                 "data": text,
             }
             entity: dict[str, Any] = {
-                "timestamp": stamp,
+                "timestamp": {"sec": sec, "nsec": nsec},
                 "frame_id": link.name,
                 "id": entity_id,
                 "lifetime": {"sec": 0, "nsec": 0},
