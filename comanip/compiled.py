@@ -9,7 +9,9 @@ Work whose cost in Python is mostly per-call overhead runs there:
   :class:`comanip.log.McapLogger`.
 
 The first two rebuild the arm's Pinocchio model in C++ from the Python model's joints, placements and
-inertias (comanip loads revolute joints only), with the headers of the same PyPI Pinocchio. Without a
+inertias (comanip loads revolute joints only), against the headers of the same PyPI Pinocchio, and call the
+algorithms precompiled in its ``libpinocchio_default.so``. A module built against another Pinocchio version
+than the one installed is not used (a warning says how to rebuild it). Without a
 compiler at install (``SKBUILD_WHEEL_CMAKE=false pip install .``) the module is absent,
 :data:`NATIVE_AVAILABLE` is False and all three fall back to Python: the same results (to round-off for the
 dynamics, byte for byte for the log), slower.
@@ -17,13 +19,28 @@ dynamics, byte for byte for the log), slower.
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
+import pinocchio as pin  # first: it loads libpinocchio_default.so, whose algorithms _native calls
+
+from comanip.exceptions import ComanipWarning
+
+_REINSTALL = "reinstall comanip from its source folder to rebuild it (pip install --force-reinstall --no-deps .)"
 
 try:
     from comanip import _native
-except ImportError:  # pragma: no cover - depends on how comanip was installed
+except ModuleNotFoundError:  # pragma: no cover - installed without a compiler (SKBUILD_WHEEL_CMAKE=false)
+    _native = None
+except ImportError as exc:  # pragma: no cover - built, but does not load here
+    warnings.warn(f"comanip's compiled module does not load ({exc}): the Python fallback runs (same results, "
+                  f"slower); {_REINSTALL}", ComanipWarning, stacklevel=2)
+    _native = None
+if _native is not None and _native.pinocchio_version != pin.__version__:  # pragma: no cover
+    warnings.warn(f"comanip's compiled module was built against Pinocchio {_native.pinocchio_version} but "
+                  f"Pinocchio {pin.__version__} is installed: the Python fallback runs (same results, slower); "
+                  f"{_REINSTALL}", ComanipWarning, stacklevel=2)
     _native = None
 
 __all__ = ["NATIVE_AVAILABLE", "arm_model", "native_module"]

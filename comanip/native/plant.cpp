@@ -42,6 +42,10 @@ namespace {
 using Model = pinocchio::Model;
 using Data = pinocchio::Data;
 using VecX = Eigen::VectorXd;
+// Pinocchio's algorithms are called with the argument types of the instantiations compiled into
+// libpinocchio_default.so (PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION declares them extern): vectors as
+// Eigen::Ref<const VectorXd>, so this file instantiates none of them itself.
+using CRef = Eigen::Ref<const VecX>;
 using Mat6X = Eigen::Matrix<double, 6, Eigen::Dynamic>;
 // a float64 vector owned by Python, shared with the plant (no copy per call)
 using Vec = nb::ndarray<double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
@@ -127,7 +131,9 @@ public:
     const std::size_t n = static_cast<std::size_t>(n_);
     if (mid.shape(0) != 3 * n || out.shape(0) != 2 * n)
       throw std::invalid_argument("InverseDynamics.passive_row: mid needs 3n values, out 2n");
-    Eigen::Map<const VecX> q(mid.data(), n_), v(mid.data() + n_, n_), a(mid.data() + 2 * n_, n_);
+    const double * m = mid.data();
+    const CRef q(Eigen::Map<const VecX>(m, n_)), v(Eigen::Map<const VecX>(m + n_, n_)),
+      a(Eigen::Map<const VecX>(m + 2 * n_, n_));
     const VecX & tau = pinocchio::rnea(model_, data_, q, v, a);
     pinocchio::crba(model_, data_, q);  // fills the upper triangle of data_.M
     double * o = out.data();
@@ -306,7 +312,7 @@ private:
   void accel(const VecX & q, const VecX & v, VecX & a)
   {
     tau_.noalias() = su_ + neg_damping_.cwiseProduct(v);
-    a = pinocchio::aba(model_, data_, q, v, tau_, fext_);
+    a = pinocchio::aba(model_, data_, CRef(q), CRef(v), CRef(tau_), fext_);
   }
 
   int check() const
