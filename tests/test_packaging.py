@@ -22,9 +22,14 @@ def readme_command(marker: str) -> str:
     return lines[0]
 
 
-def test_ci_runs_the_readme_test_command_verbatim():
-    ci = (ROOT / ".ci" / "run").read_text().splitlines()
-    assert readme_command("quickstart-test") in ci
+def test_ci_runs_both_readme_commands_verbatim_in_order():
+    """.ci/run is a newcomer's first hour: command 1, then command 2, in one clone, one shell, nothing between."""
+    ci = [ln for ln in (ROOT / ".ci" / "run").read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+    run, test = readme_command("quickstart-run"), readme_command("quickstart-test")
+    assert run in ci and test in ci, ".ci/run must hold both quick-start commands verbatim"
+    i, j = ci.index(run), ci.index(test)
+    assert j == i + 1, "the test command must follow the run command directly"
+    assert not any("rm " in ln or ".venv" in ln for ln in ci[:i]), ".ci/run must not prepare the venv itself"
 
 
 def test_quickstart_run_installs_and_runs_comanip():
