@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from comanip.commands import SIMULATE_OPTIONS, add_simulate_arguments, parse_floats, urdf_options_given
 from comanip.control.ik import make_ik
 from comanip.control.linearize import WARN_BELOW, check_controllability, linear_matrices
 from comanip.control.schedule import default_points
@@ -36,7 +37,6 @@ from comanip.defaults import (
     schedule_range,
     swing_frequency,
 )
-from comanip.commands import _SIMULATE_OPTIONS, _floats, add_simulate_arguments, urdf_options_given
 from comanip.exceptions import ComanipError, ComanipWarning, InvalidParameter
 from comanip.robot import PlanarArm
 from comanip.scenario import Scenario
@@ -233,14 +233,14 @@ def simulate_urdf_scenario(args: argparse.Namespace) -> Scenario:
             the robot's model refuses.
     """
     urdf = getattr(args, "urdf", None)
-    robot_opts = [o for o, a in _SIMULATE_OPTIONS[1:] if getattr(args, a, None)]
+    robot_opts = [o for o, a in SIMULATE_OPTIONS[1:] if getattr(args, a, None)]
     if urdf is None:
         raise ComanipError(f"{', '.join(robot_opts) or 'these options'} need --urdf URDF (or put them in a "
                            "scenario file's [robot] section)")
     if getattr(args, "scenario", None):
         raise ComanipError(f"give either a scenario file ({args.scenario}) or --urdf {urdf}, not both; to run a "
                            "scenario on another robot, set [robot] urdf in the scenario file")
-    offset = _floats(args.handle_offset, "--handle-offset") if getattr(args, "handle_offset", None) else None
+    offset = parse_floats(args.handle_offset, "--handle-offset") if getattr(args, "handle_offset", None) else None
     if offset is not None and len(offset) != 3:
         raise InvalidParameter("--handle-offset", args.handle_offset, "three numbers X,Y,Z [m]")
     lock = [n.strip() for n in (getattr(args, "lock", None) or "").split(",") if n.strip()]

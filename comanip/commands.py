@@ -24,13 +24,15 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from comanip.data import penducobot_urdf, resolve_urdf, shipped_urdfs
-from comanip.exceptions import ComanipError, ComanipWarning, InvalidParameter, OutputPathError
+from comanip.exceptions import ComanipWarning, InvalidParameter, OutputPathError
 from comanip.scenario import Scenario, check_fits_arm, parse_angle
 
 if TYPE_CHECKING:
     from comanip.robot import PlanarArm
 
 __all__ = [
+    "OPERATORS",
+    "SIMULATE_OPTIONS",
     "add_robot_arguments",
     "add_simulate_arguments",
     "arm_from_args",
@@ -39,6 +41,7 @@ __all__ = [
     "exit_code",
     "load_arm",
     "parse_angles",
+    "parse_floats",
     "parse_start_time",
     "register",
     "urdf_options_given",
@@ -47,7 +50,7 @@ __all__ = [
 # the operators of a default scenario (comanip.defaults.OPERATORS; kept here so that --help imports no numpy)
 OPERATORS = ("sine", "goal")
 
-_SIMULATE_OPTIONS = (("--urdf", "urdf"), ("--passive", "passive"), ("--handle", "handle"),
+SIMULATE_OPTIONS = (("--urdf", "urdf"), ("--passive", "passive"), ("--handle", "handle"),
                      ("--handle-offset", "handle_offset"), ("--lock", "lock"), ("--operator", "operator"))
 
 
@@ -56,7 +59,7 @@ def parse_angles(text: str) -> list[float]:
     return [parse_angle("angle", item) for item in text.split(",")]
 
 
-def _floats(text: str, what: str) -> list[float]:
+def parse_floats(text: str, what: str) -> list[float]:
     try:
         return [float(x) for x in text.split(",")]
     except ValueError:
@@ -149,7 +152,7 @@ def arm_from_args(args: argparse.Namespace) -> PlanarArm:
     from comanip.robot import PlanarArm
 
     path = resolve_urdf(args.urdf) if args.urdf else penducobot_urdf()
-    offset = _floats(args.handle_offset, "--handle-offset") if args.handle_offset else None
+    offset = parse_floats(args.handle_offset, "--handle-offset") if args.handle_offset else None
     lock = [n for n in (args.lock or "").split(",") if n]
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ComanipWarning)
@@ -322,7 +325,7 @@ def add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
 def urdf_options_given(args: argparse.Namespace) -> bool:
     """Some option of :func:`add_simulate_arguments` was given (then
     :func:`comanip.anyarm_commands.simulate_urdf_scenario` applies)."""
-    return any(getattr(args, attr, None) for _, attr in _SIMULATE_OPTIONS)
+    return any(getattr(args, attr, None) for _, attr in SIMULATE_OPTIONS)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -246,3 +246,10 @@ def test_the_command_line_starts_without_pinocchio_or_numpy(argv):
 
 def test_the_import_probe_sees_a_heavy_module_when_one_is_loaded():
     assert _imports_of("--version", first="import numpy") == ["numpy"]
+
+
+def test_the_parsers_operator_choices_are_the_defaults():
+    from comanip.commands import OPERATORS
+    from comanip.defaults import OPERATORS as DEFAULT_OPERATORS
+
+    assert OPERATORS == DEFAULT_OPERATORS

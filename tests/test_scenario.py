@@ -101,7 +101,8 @@ FITS_BAD = [
     ({"robot": {"q_active": ["100deg"]}}, r"robot.q_active\[0\]",
      r"100° is outside the URDF limits of joint 'theta', \[-90°, 90°\] = \[-1.5708, 1.5708\] rad"),
     ({"robot": {"q_active": [-1.6]}}, r"robot.q_active\[0\]", r"outside the URDF limits of joint 'theta'"),
-    ({"robot": {"q_passive": "190deg"}}, "robot.q_passive", r"outside the URDF limits of joint 'phi', \[-180°, 180°\]"),
+    ({"robot": {"q_passive": "190deg"}}, "robot.q_passive",
+     r"outside the URDF limits of joint 'phi', \[-180°, 180°\]"),
     ({"plant": {"initial_error": [0.1]}}, "plant.initial_error", r"needs 2 values, one per joint \['theta', 'phi'\]"),
     ({"operator": {"kind": "goal", "goal_active": ["91deg"]}}, r"operator.goal_active\[0\]", "URDF limits"),
 ]
