@@ -51,7 +51,8 @@ def test_paper_scenario_moves_only_between_force_events(paper, paper_run):
     # the operator's signed force along the arm's tangent
     th = rec.q[:, 0]
     f = rec.force[:, 0] * -np.sin(th) + rec.force[:, 1] * np.cos(th)
-    wins = motion_windows(rec.t, f, c.threshold_pos, c.threshold_pos - 1.0, c.threshold_neg, c.threshold_neg + 1.0)
+    h = c.hysteresis  # set by the paper example (0 N: the paper's plain comparator)
+    wins = motion_windows(rec.t, f, c.threshold_pos, c.threshold_pos - h, c.threshold_neg, c.threshold_neg + h)
     assert [w[2] for w in wins] == [1, -1, 1, -1]  # two periods of the sine: push, pull, push, pull
     dtheta = np.abs(rec.v[:, 0])
     allowed = np.zeros(len(rec.t), dtype=bool)
