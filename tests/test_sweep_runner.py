@@ -85,7 +85,7 @@ def test_serial_sweep_has_a_row_per_run_with_failures_as_rows(serial_20):
         assert "diverged" in r["error"] and "'phi'" in r["error"]
         assert r["sway_max_deg"] is not None  # the metrics up to the divergence
     for r in by_case["invalid"]:
-        assert r["status"] == "failed" and "invalid Q" in r["error"] and r["sway_max_deg"] is None
+        assert r["status"] == "failed" and "invalid controller.Q[0]" in r["error"] and r["sway_max_deg"] is None
     # parameters, metrics and timings are columns of the Parquet table, in run order
     table = read_results(res.directory)
     assert without_timing(table) == without_timing(rows)
@@ -200,7 +200,7 @@ def test_command_line_prints_a_summary_and_draws_the_plot(tmp_path, capsys):
     assert main([str(path), "--out", str(out), "--workers", "0", "-q"]) == 0
     text = capsys.readouterr()
     assert "cli: 4 of 4 runs (2 completed, 2 failed)" in text.out
-    assert "runs that did not complete:" in text.out and "invalid R" in text.out
+    assert "runs that did not complete:" in text.out and "invalid controller.R[0]" in text.out
     assert (out / "plot.png").stat().st_size > 10_000 and (out / "summary.txt").is_file()
     assert "running 4 of 4 runs, serial" in text.err
     assert main([str(path), "--out", str(out), "--workers", "0", "-q", "--no-plot"]) == 0
