@@ -7,7 +7,8 @@ both viewers import (*Layouts → Import from file*). :func:`robot_layout` build
   (``scene.transforms.enablePreloading``), the force and velocity arrows and every other ``foxglove.SceneUpdate``
   topic of the log;
 - ``Plot!force``, ``Plot!speed``: the operator's force, the handle's speed and the OTG's reference;
-- ``StateTransitions!phase``: OTG phase, motion state, force valid, saturated (one row each, tall enough);
+- ``StateTransitions!phase``: OTG phase, motion state, force valid, saturated (one row each: a quarter of the
+  window's height, so that none is cut);
 - ``Plot!joints``: every joint's angle and reference; ``Plot!errors``: every active joint's tracking error;
   ``Plot!load``: the passive joint's error; ``Plot!torque``: every active joint's applied and feedforward torque;
 - ``RawMessages!metrics`` (``/comanip/metrics``: running figures while replaying, the full metrics at the end)
@@ -173,7 +174,7 @@ def robot_layout(
         "showFullMessageForDiff": False, "expansion": "all",
     })
     left = _split("column", ["3D!comanip", "StateTransitions!phase",
-                             _split("row", ["RosOut!events", "RawMessages!metrics"], [55, 45])], [55, 20, 25])
+                             _split("row", ["RosOut!events", "RawMessages!metrics"], [55, 45])], [48, 27, 25])
     tree = _split("row", [left, _split("column", right)], [45, 55])
     return {"configById": panels, "globalVariables": {}, "userNodes": {}, "playbackConfig": {"speed": 1},
             "layout": tree}
