@@ -111,7 +111,7 @@ def test_simulate_stopped_by_a_signal_finishes_its_log(simulator, tmp_path, sig)
     _wait_for_rows(proc, part_path(out), 2000, tmp_path)
     proc.send_signal(sig)
     stdout, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 130, (stdout, stderr)
+    assert proc.returncode == 128 + sig, (stdout, stderr)  # 130 for SIGINT, 143 for SIGTERM
     assert out.exists() and not part_path(out).exists()
     assert out.read_bytes()[-8:] == b"\x89MCAP0\r\n"
     log = read_log(out)
