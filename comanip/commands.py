@@ -17,7 +17,6 @@ import os
 import re
 import signal
 import sys
-import tempfile
 import warnings
 from datetime import datetime
 from pathlib import Path
@@ -216,14 +215,11 @@ def parse_start_time(text: str) -> int:
         except ValueError:
             raise InvalidParameter("--start-time", text, expected) from None
         seconds = when.timestamp()
-        ns = round(seconds * 1e9)
-    else:
-        if not math.isfinite(seconds):
-            raise InvalidParameter("--start-time", text, expected)
-        ns = round(seconds * 1e9)
-    if not 0 <= ns < 2**62:
+    if not math.isfinite(seconds):
+        raise InvalidParameter("--start-time", text, expected)
+    if not 0.0 <= seconds < 2**62 / 1e9:
         raise InvalidParameter("--start-time", text, "a time after 1970-01-01T00:00:00Z (and before 2116)")
-    return ns
+    return round(seconds * 1e9)
 
 
 def exit_code(status: str, signum: int | None = None) -> int:
@@ -237,12 +233,12 @@ def exit_code(status: str, signum: int | None = None) -> int:
 
 
 def _write_json(path: Path, payload: dict, option: str) -> None:
-    """Write ``payload`` to ``path`` through a temporary file in the same directory (an existing file is
-    replaced only by a complete one)."""
+    """Write ``payload`` to ``path`` through ``.<name>.part`` in the same directory (an existing file is replaced
+    only by a complete one)."""
+    tmp = path.with_name(f".{path.name}.part")
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
         try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
+            with open(tmp, "w", encoding="utf-8") as f:
                 json.dump(payload, f, indent=2, allow_nan=False)
                 f.write("\n")
             os.replace(tmp, path)
@@ -306,7 +302,7 @@ def _simulate(args: argparse.Namespace) -> int:
             "metrics": result.metrics.to_dict() if result.metrics else None,
         }
         _write_json(json_path, payload, json_opt)
-    return exit_code(result.status, getattr(result, "stop_signal", None))  # the field the run result is to carry
+    return exit_code(result.status, result.stop_signal)
 
 
 def add_simulate_arguments(parser: argparse.ArgumentParser) -> None:

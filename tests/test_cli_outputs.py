@@ -159,7 +159,7 @@ def test_start_time_without_a_zone_is_local_time():
     assert parse_start_time("1.5") == 1_500_000_000
 
 
-@pytest.mark.parametrize("text", ["yesterday", "2024-13-01T00:00:00", "-5", "nan", "inf", ""])
+@pytest.mark.parametrize("text", ["yesterday", "2024-13-01T00:00:00", "-5", "nan", "inf", "", "1e300", "9999-01-01"])
 def test_bad_start_times_are_refused(text):
     with pytest.raises(InvalidParameter, match="--start-time"):
         parse_start_time(text)
@@ -181,30 +181,7 @@ def test_exit_codes_are_128_plus_the_signal():
     assert exit_code("completed") == 0 and exit_code("diverged") == 1
     assert exit_code("interrupted", signal.SIGINT) == 130 and exit_code("interrupted", signal.SIGTERM) == 143
     assert exit_code("interrupted") == 130  # Ctrl-C when the run does not say which signal
-
-
-def _result_knows_its_signal() -> bool:
-    import dataclasses
-
-    from comanip.sim.simulate import SimulationResult
-
-    return "stop_signal" in {f.name for f in dataclasses.fields(SimulationResult)}
-
-
-@pytest.mark.skipif(not _result_knows_its_signal(), reason="SimulationResult has no stop_signal field yet")
-def test_sigterm_exits_143(tmp_path):
-    out = tmp_path / "run.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "comanip.cli", "simulate", "--out", str(out), "--duration", "60",
-                             "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    part = tmp_path / "run.mcap.part"
-    deadline = time.monotonic() + 90
-    while time.monotonic() < deadline and (not part.exists() or part.stat().st_size < 200_000):
-        assert proc.poll() is None, proc.communicate()
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGTERM)
-    stdout, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 143, (stdout, stderr)
-    assert out.exists() and not part.exists()
+    # a real SIGINT / SIGTERM of `comanip simulate`: tests/test_log_simulate.py (exit code 128 + signal)
 
 
 # --------------------------------------------------------------------------- #
