@@ -233,9 +233,9 @@ def exit_code(status: str, signum: int | None = None) -> int:
 
 
 def _write_json(path: Path, payload: dict, option: str) -> None:
-    """Write ``payload`` to ``path`` through ``.<name>.part`` in the same directory (an existing file is replaced
+    """Write ``payload`` to ``path`` through ``<path>.part`` (an existing file is replaced
     only by a complete one)."""
-    tmp = path.with_name(f".{path.name}.part")
+    tmp = path.with_name(path.name + ".part")
     try:
         try:
             with open(tmp, "w", encoding="utf-8") as f:
