@@ -62,6 +62,7 @@ class SimulationResult:
         error: the divergence or interruption message, if any.
         wall_time: [s] spent in the loop; real_time_factor: simulated seconds per wall second.
         log_path: the MCAP file written, if any.
+        stop_signal: the signal number (SIGINT, SIGTERM) that stopped an ``"interrupted"`` run, else None.
     """
 
     recording: Recording
@@ -73,6 +74,7 @@ class SimulationResult:
     scenario: Scenario
     arm: PlanarArm = field(repr=False)
     log_path: Path | None = None
+    stop_signal: int | None = None
 
 
 # --------------------------------------------------------------------------- #
@@ -286,6 +288,7 @@ def simulate(
     bar = _Progress(total, sys.stderr.isatty() if progress is None else progress)
 
     status, error = "completed", None
+    stop_signal: int | None = None
     first_active = arm.active_indices[0]
     forces = np.zeros(4)  # the true force, then the measured one: one row of the recording
     force_true, force_meas = forces[:2], forces[2:]
@@ -314,6 +317,7 @@ def simulate(
             for k in range(rows):
                 if stop.requested:
                     status, error = "interrupted", f"stopped by {stop.signal_name} at t = {k * dt:.3f} s"
+                    stop_signal = stop.signum
                     break
                 t = k * dt
                 q, v = plant.q, plant.v
@@ -386,6 +390,7 @@ def simulate(
         scenario=scenario,
         arm=arm,
         log_path=out_path,
+        stop_signal=stop_signal,
     )
 
 
