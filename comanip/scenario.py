@@ -220,7 +220,7 @@ class RunSection:
 
     duration: float = 20.0
     dt: float = 1e-3
-    tf_rate: float = 100.0
+    tf_rate: float = 50.0  # under the viewers' 60 Hz advice for display topics (the state stays at the control rate)
     flush_every: float = 1.0
 
 
