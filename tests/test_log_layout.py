@@ -154,3 +154,20 @@ def test_a_layout_refuses_inconsistent_names():
 
     with pytest.raises(LogError, match="active joint"):
         robot_layout(["a", "b"], ["c"])
+
+
+def test_display_topics_stay_under_the_viewers_60_hz(crane_log):
+    """Only the state (for plots) runs at the control rate; what the 3D panel and the other panels show is at or
+    under the 60 Hz the viewers advise (the crane's scenario takes comanip's defaults)."""
+    from comanip.log import STATE_TOPIC, summarize_log
+
+    s = summarize_log(crane_log)
+    duration = s.duration + 1e-3  # one period more: the span between the first and the last message
+    for t in s.topics:
+        rate = t.count / duration
+        if t.topic == STATE_TOPIC:
+            assert rate == pytest.approx(1000, rel=1e-3)
+        else:
+            assert rate <= 60, (t.topic, rate)
+    counts = {t.topic: t.count for t in s.topics}
+    assert counts["/tf"] == counts[ARROWS_TOPIC] >= 30 * 1.5
