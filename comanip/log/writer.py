@@ -596,9 +596,9 @@ class McapLogger:
         self._rows = 0
         self._events_written = 0
         n, na = arm.n, len(arm.active_indices)
-        # the running metrics' sums over the finite rows written so far
-        self._acc = {"rows": 0, "sumsq": np.zeros(n), "err_max": np.zeros(n), "speed_max": 0.0,
-                     "tau_max": np.zeros(na), "saturated": 0, "work": 0.0, "t0": None}
+        # the running metrics over the rows written so far (those with every number finite): sums of the
+        # squared errors (n), saturated rows, rows, power F.v; maxima of |error| (n), speed, |torque| (na)
+        self._acc: dict[str, Any] = {"sums": np.zeros(n + 3), "maxima": np.zeros(n + 1 + na), "t0": None}
         self._suffix: dict[int, bytes] = {}
         # the same texts by code (phase << 8 | flags), for the compiled formatter
         self._suffix_table: list[bytes] = [b""] * 1024
@@ -1083,15 +1083,19 @@ class McapLogger:
         t = rec.t[a:b]
         if acc["t0"] is None:
             acc["t0"] = float(t[0])
+        # sums in one cumulative sum, maxima in one running maximum (columns: per joint, then the others)
+        n, na = err.shape[1], rec.tau.shape[1]
         fin = finite[:, None]
-        sq = np.cumsum(np.where(fin, err * err, 0.0), axis=0) + acc["sumsq"]
-        emax = np.maximum(np.maximum.accumulate(np.where(fin, np.abs(err), 0.0), axis=0), acc["err_max"])
-        speed = np.maximum(np.maximum.accumulate(np.where(finite, np.hypot(hv[:, 0], hv[:, 1]), 0.0)),
-                           acc["speed_max"])
-        tmax = np.maximum(np.maximum.accumulate(np.where(fin, np.abs(rec.tau[a:b]), 0.0), axis=0), acc["tau_max"])
-        rows = np.cumsum(finite) + acc["rows"]
-        sat = np.cumsum(rec.saturated[a:b]) + acc["saturated"]
-        work = np.cumsum(np.where(finite, np.einsum("ij,ij->i", f, hv), 0.0)) * dt + acc["work"]
+        e = np.where(fin, err, 0.0)
+        speed = np.where(finite, np.hypot(hv[:, 0], hv[:, 1]), 0.0)
+        power = np.where(finite, np.einsum("ij,ij->i", f, hv), 0.0)
+        sums = np.cumsum(np.column_stack([e * e, rec.saturated[a:b], finite, power]), axis=0)
+        sums += acc["sums"]
+        maxima = np.maximum.accumulate(np.abs(np.column_stack([e, speed, np.where(fin, rec.tau[a:b], 0.0)])),
+                                       axis=0)
+        np.maximum(maxima, acc["maxima"], out=maxima)
+        sq, sat, rows, work = sums[:, :n], sums[:, n], sums[:, n + 1], sums[:, n + 2] * dt
+        emax, speed, tmax = maxima[:, :n], maxima[:, n], maxima[:, n + 1:n + 1 + na]
         slot = np.floor(t * self.metrics_rate + 1e-6).astype(np.int64)
         prev = np.empty_like(slot)
         prev[0] = self._last_metrics_k if self._last_metrics_k is not None else slot[0] - 1
@@ -1111,8 +1115,7 @@ class McapLogger:
                 "events": self._events_written + (int(counts[j - 1]) if j else 0),
             }
             out[i] = json_text(_clean_numbers(msg)).encode()
-        acc.update(rows=int(rows[-1]), sumsq=sq[-1], err_max=emax[-1], speed_max=float(speed[-1]),
-                   tau_max=tmax[-1], saturated=int(sat[-1]), work=float(work[-1]))
+        acc["sums"], acc["maxima"] = sums[-1].copy(), maxima[-1].copy()
         self._events_written += int(counts[-1]) if keys else 0
         return out
 
