@@ -11,7 +11,10 @@ Everything here is computed once, before a run, from the :class:`~comanip.robot.
   (:func:`schedule_range`); :func:`~comanip.control.schedule.default_points` initial breakpoints per joint
   (33, 9, 5, 4 for 1–4 active joints, refined adaptively; a single design point beyond four), and the cycle
   interpolates **multilinearly** in the cell of the active reference: ``2^d`` corner gains for ``d`` active
-  joints, so the per-cycle cost does not depend on the grid's size, only the build does.
+  joints, so the per-cycle cost does not depend on the grid's size, only the build does. Grid points where the
+  linearised model is not stabilisable (an industrial arm stretched horizontal, paper Remark 4.2) are left
+  out with one warning that says where, and the workspace guard keeps the reference out of their cells:
+  the schedule covers the controllable part of the workspace instead of refusing the robot.
 * **LQR weights** (:func:`default_weights`) — scaled to the robot's inertia so that every robot gets the same
   closed-loop bandwidth, whatever its size: each active joint, seen as the double integrator ``J_k q̈_k = u_k``
   with ``J_k`` its inertia with the load free to swing (:func:`effective_inertia`), gets ``Q_q = 1``,
@@ -30,8 +33,10 @@ Everything here is computed once, before a run, from the :class:`~comanip.robot.
   (into the workspace); ``"goal"``: the virtual operator pushes the handle towards the handle position of a
   configuration a third of the way to the upper limits (:func:`default_goal`).
 
-These defaults know nothing of the workspace's boundary beyond the initial configuration: the controller does
-not stop at the joint limits, so a push that lasts long enough in one direction drives the arm out of them.
+The workspace's boundary is the controller's business: with two or more active joints its workspace guard
+(:mod:`comanip.control.guard`) stops the reference before a joint limit, the stretched-arm singularity or a
+left-out cell of the schedule; with one active joint, before a left-out cell only (a push that lasts long
+enough drives a single joint out of its URDF limits).
 """
 
 from __future__ import annotations

@@ -118,13 +118,74 @@ def test_default_range_where_urdf_limits_are_zero():
     assert tuple(sched.axes[0][[0, -1]]) == pytest.approx(DEFAULT_RANGE)
 
 
+def frictionless_penducobot():
+    """Paper Remark 4.2: with no friction the penducobot is not controllable with the arm horizontal."""
+    return PlanarArm.from_xml(penducobot_urdf().read_text().replace('damping="0.8"', 'damping="0"'))
+
+
 def test_uncontrollable_grid_point_is_named():
-    xml = penducobot_urdf().read_text().replace('damping="0.8"', 'damping="0"')
-    arm = PlanarArm.from_xml(xml)
+    arm = frictionless_penducobot()
+    spec = ScheduleSpec(points=3, lower=[-0.5], upper=[0.5], tol=None, exclude_uncontrollable=False)
     with pytest.raises(ControllabilityError, match="grid point theta = 0°"):
-        GainSchedule.build(arm, Q1, R1, spec=ScheduleSpec(points=3, lower=[-0.5], upper=[0.5], tol=None))
+        GainSchedule.build(arm, Q1, R1, spec=spec)
     with pytest.warns(ComanipWarning, match="close to losing controllability"):
         GainSchedule.build(arm, Q2, R2, spec=ScheduleSpec(points=2, lower=[-0.5], upper=[1e-3], tol=None))
+
+
+def test_uncontrollable_grid_point_is_left_out_with_one_warning_that_says_where():
+    arm = frictionless_penducobot()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sched = GainSchedule.build(arm, Q1, R1, spec=ScheduleSpec(points=3, lower=[-0.5], upper=[0.5], tol=None))
+    left = [str(w.message) for w in caught if "leaves out" in str(w.message)]
+    assert len(left) == 1 and "1 of its 3 grid points" in left[0] and "theta ∈ {0°}" in left[0]
+    assert sched.valid.tolist() == [True, False, True] and sched.excluded == ((0.0,),)
+    # the share of the gain from the left-out point: the linear interpolation weight of θ = 0
+    for th, w in ((-0.5, 0.0), (-0.4, 0.2), (-0.25, 0.5), (0.0, 1.0), (0.1, 0.8), (0.5, 0.0), (0.9, 0.0)):
+        assert sched.excluded_weight([th]) == pytest.approx(w, abs=1e-15)
+    # the designed points keep their exact gains
+    for th in (-0.5, 0.5):
+        np.testing.assert_allclose(sched.gain([th]), exact(arm, [th], Q1, R1, False), rtol=1e-10)
+    # a two-joint schedule with nothing left out has no excluded weight anywhere
+    assert GainSchedule.build(arm, Q1, R1, spec=ScheduleSpec(points=3, lower=[-0.5], upper=[-0.1])).excluded == ()
+
+
+def test_an_uncontrollable_midpoint_becomes_a_left_out_grid_point():
+    arm = frictionless_penducobot()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ComanipWarning)
+        sched = GainSchedule.build(arm, Q1, R1, spec=ScheduleSpec(points=2, lower=[-0.5], upper=[0.5]))
+    assert sched.excluded == ((0.0,),)  # found at the midpoint of [-0.5, 0.5] and made a grid point
+    assert sched.excluded_weight([-0.01]) > 0.0 and sched.excluded_weight([-0.5]) == 0.0
+
+
+def test_nothing_controllable_is_refused():
+    arm = frictionless_penducobot()
+    with pytest.raises(ControllabilityError, match="theta = 0°"):
+        GainSchedule.build(arm, Q1, R1, spec=ScheduleSpec.single([0.0]))  # the one design point: nothing to leave out
+    with pytest.raises(ControllabilityError, match="every grid point"):
+        GainSchedule.build(arm, Q1, R1, spec=ScheduleSpec(points=2, lower=[0.0], upper=[math.pi], tol=None))
+
+
+def test_max_points_warning_gives_a_tolerance_that_silences_it(penducobot):
+    """The advice names a scenario key that exists and a value that, set, lets the refinement finish."""
+    import dataclasses
+    import re
+
+    from comanip.scenario import ControllerSection
+
+    spec = ScheduleSpec(points=5, max_points=12)
+    with pytest.warns(ComanipWarning, match="refinement stopped") as caught:
+        GainSchedule.build(penducobot, Q1, R1, spec=spec)
+    text = next(str(w.message) for w in caught if "refinement stopped" in str(w.message))
+    m = re.search(r"scenario key controller\.(\w+) = ([0-9.e-]+)", text)
+    assert m is not None, text
+    assert m.group(1) in {f.name for f in dataclasses.fields(ControllerSection)}
+    with warnings.catch_warnings(record=True) as again:
+        warnings.simplefilter("always")
+        sched = GainSchedule.build(penducobot, Q1, R1, spec=dataclasses.replace(spec, tol=float(m.group(2))))
+    assert not [w for w in again if "refinement stopped" in str(w.message)]
+    assert sched.size <= 12 and sched.max_midpoint_error <= float(m.group(2))
 
 
 def test_spec_validation(penducobot):

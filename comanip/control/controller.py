@@ -331,7 +331,13 @@ class Controller:
             self._arc = self.ik.geometry()
         else:
             self._chain = PlanarChain(arm)
-        self._guard = None if self._one else WorkspaceGuard(arm, self._chain, params.otg.v0, params.otg.eps_f)
+        sched_out = self.schedule if self.schedule.excluded else None  # points the reference must avoid
+        self._guard = None if self._one else WorkspaceGuard(arm, self._chain, params.otg.v0, params.otg.eps_f,
+                                                             schedule=sched_out)
+        # one active joint: a guard only when the schedule left points out (the paper's loop has none)
+        self._guard1 = (WorkspaceGuard(arm, None, params.otg.v0, params.otg.eps_f, schedule=sched_out,
+                                       radius=self._arc[3]) if self._one and sched_out is not None else None)
+        self._ref1 = (float(self._q0[self._ia]), 0.0)  # the previous cycle's (θ_ref, θ̇_ref), for the guard
         self._qa_prev: list[float] = []
         self._va_prev: list[float] = []
         self.reset(self._q0)
@@ -372,6 +378,9 @@ class Controller:
         if self._one:
             self.ik.reset(float(qa[0]))  # type: ignore[union-attr]
             self.otg.reset(0.0)  # type: ignore[call-arg]
+            self._ref1 = (float(qa[0]), 0.0)
+            if self._guard1 is not None:
+                self._guard1.reset()
         else:
             self.ik.reset(qa)  # type: ignore[union-attr]
             x0 = self.arm.handle_position(q)
@@ -447,9 +456,17 @@ class Controller:
         else:  # a measured angle of ±inf or NaN: the force along the tangent is unknown (the OTG faults)
             c = s = math.nan
         f = sign * (fx * -(s * dx + c * dy) + fy * (c * dx - s * dy)) / r
-        o = self.otg.update(t, f, fresh)  # type: ignore[call-arg]
+        guard = self._guard1
+        if guard is not None:  # the schedule left points out: keep the reference away from them
+            ref = self._ref1
+            fg = guard.filter1(f, ref[0], ref[1], self._otg_out.phase is _STOP)  # f itself is compensated below
+            o = self.otg.update(t, fg, fresh)  # type: ignore[call-arg]
+        else:
+            o = self.otg.update(t, f, fresh)  # type: ignore[call-arg]
         thr = self.ik.theta0 + o.s / r  # type: ignore[union-attr]
         thdr, thddr = o.v / r, o.a / r
+        if guard is not None:
+            self._ref1 = (thr, thdr)
         ff = self.ff
         phr, phdr = ff._qp, ff._vp  # the passive reference at this sample (before the feedforward's advance)
         ud = ff.update1(thr, thdr, thddr)
@@ -498,6 +515,8 @@ class Controller:
         out.saturated = sat
         out.measurement_invalid = invalid
         out.schedule_clamped = self._clamped
+        if guard is not None:
+            out.workspace_limited = guard.blocked
         out.phase = o.phase
         out.state = o.state
         out.events = o.events

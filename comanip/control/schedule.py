@@ -12,6 +12,15 @@ norm). The paper's single design point is the special case of a one-point grid
 (:meth:`ScheduleSpec.single`). Outside the grid the scheduling variable is clamped to it (and
 :attr:`GainSchedule.clamped` says so).
 
+**The controllable part of the workspace.** Where the linearised model is not stabilisable (paper
+Remark 4.2: a frictionless passive joint with the arm horizontal; an industrial arm stretched out), no gain
+exists. Such grid points are left out, with one warning that says where: their gains are filled in from the
+nearest controllable point only so that the tables stay rectangular, and :meth:`GainSchedule.excluded_weight`
+is the share of the interpolated gain that comes from them (0 in every cell whose corners are all
+controllable). The controller's workspace guard (:mod:`comanip.control.guard`) keeps the reference from
+moving to where that share grows, so it stops before such a cell. An interval whose midpoint is not
+stabilisable is split there, so that the left-out point is a grid point.
+
 Why refine: with the paper's (Q1, R1) the penducobot's gains change by a factor of ten within ±20° of
 the horizontal (the arm becomes open-loop unstable above it, and φ is barely weighted), while with (Q2, R2)
 they hardly change at all; a uniform grid fine enough for the first is wasteful for the second.
@@ -84,6 +93,9 @@ class ScheduleSpec:
             midpoints); ``None`` disables refinement.
         max_points: cap on the total number of grid points (refinement stops there, with a warning); at
             ~1.5 ms per Riccati solve the default 2000 bounds a build to a few seconds.
+        exclude_uncontrollable: leave out the grid points where the model is not stabilisable (one warning
+            names them; see the module docstring) instead of raising
+            :class:`~comanip.exceptions.ControllabilityError`. A one-point schedule always raises.
     """
 
     points: int | Sequence[int] | None = None
@@ -92,6 +104,7 @@ class ScheduleSpec:
     at: Sequence[float] | None = None
     tol: float | None = 2e-3
     max_points: int = 2000
+    exclude_uncontrollable: bool = True
 
     @classmethod
     def single(cls, at: Sequence[float] | float | None = None) -> ScheduleSpec:
@@ -105,6 +118,8 @@ class ScheduleSpec:
             raise InvalidParameter("schedule.tol", self.tol, "a relative tolerance in (0, 1), or None")
         if not (isinstance(self.max_points, int) and self.max_points >= 1):
             raise InvalidParameter("schedule.max_points", self.max_points, "an integer >= 1")
+        if not isinstance(self.exclude_uncontrollable, bool):
+            raise InvalidParameter("schedule.exclude_uncontrollable", self.exclude_uncontrollable, "True or False")
 
 
 def _axis_ranges(arm: PlanarArm, spec: ScheduleSpec) -> tuple[list[float], list[float]]:
@@ -150,10 +165,14 @@ class GainSchedule:
         max_midpoint_error: largest relative error of the interpolated gain at the midpoints of the final
             grid's intervals (checked in the last refinement round; an estimate of the interpolation error;
             ``None`` without refinement).
+        valid: per grid point, a gain was designed there (``False``: left out, not stabilisable; its entry of
+            ``gains`` is the nearest valid point's); read-only, shape :attr:`shape`.
+        excluded: the active angles [rad] of the points left out.
     """
 
     def __init__(self, axes: Sequence[Sequence[float]], gains: np.ndarray, *, state_names: tuple[str, ...],
-                 discrete: bool, dt: float | None, max_midpoint_error: float | None = None) -> None:
+                 discrete: bool, dt: float | None, max_midpoint_error: float | None = None,
+                 valid: np.ndarray | None = None) -> None:
         self.axes = tuple(np.asarray(a, dtype=float) for a in axes)
         for a in self.axes:
             a.setflags(write=False)
@@ -161,6 +180,16 @@ class GainSchedule:
         shape = tuple(len(a) for a in self.axes)
         if g.shape[: len(shape)] != shape:
             raise InvalidParameter("gains", g.shape, f"a grid of shape {shape} followed by (n_active, 2n)")
+        ok = np.ones(shape, dtype=bool) if valid is None else np.array(valid, dtype=bool)
+        if ok.shape != shape or not ok.any():
+            raise InvalidParameter("valid", ok.shape, f"a grid of shape {shape} with at least one valid point")
+        if not ok.all():  # fill the left-out points from the nearest valid one (index distance)
+            good = np.argwhere(ok)
+            for index in np.argwhere(~ok):
+                g[tuple(index)] = g[tuple(good[int(np.argmin(((good - index) ** 2).sum(axis=1)))])]
+        ok.setflags(write=False)
+        self.valid = ok
+        self.excluded = tuple(tuple(float(self.axes[j][i]) for j, i in enumerate(index)) for index in np.argwhere(~ok))
         g.setflags(write=False)
         self.gains = g
         self.state_names = state_names
@@ -188,12 +217,21 @@ class GainSchedule:
                 cells[ci] = self._flat[[base + o for o in offs]]
             self._cells = cells
             self._ncorners = len(offs)
+            # per cell, 1.0 at each corner left out (same corner order as the gains)
+            bad = (~ok).reshape(-1).astype(float)
+            self._cell_bad = np.array([[bad[row] for row in rows] for rows in
+                                       (self._cell_rows(index, offs) for index in
+                                        itertools.product(*(range(c) for c in cshape)))])
         if self.na == 1:
             self._rows1 = [tuple(row) for row in self._flat.tolist()]
             # per interval: (start row, slope per unit of w) for a branch-free blend of the 4 gains
             rows = self._rows1
             self._blend1 = [(rows[i], tuple(b - a for a, b in zip(rows[i], rows[i + 1])))
                             for i in range(len(rows) - 1)]
+
+    def _cell_rows(self, index: tuple[int, ...], offs: list[int]) -> list[int]:
+        base = sum(index[b] * self._strides[ax] for b, ax in enumerate(self._live))
+        return [base + o for o in offs]
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -277,6 +315,39 @@ class GainSchedule:
         np.array(ws).dot(self._cells[cell], out=flat_out)
         return out
 
+    def excluded_weight(self, q_active: Sequence[float]) -> float:
+        """The share of the interpolated gain at ``q_active`` [rad] that comes from left-out grid points:
+        the sum of the multilinear weights of the cell's corners that are not :attr:`valid` (0 with every
+        corner valid, or on a face of the cell away from the left-out corners; 1 at a left-out point).
+        Clamped outside the grid as the gain is."""
+        if not self.excluded:
+            return 0.0
+        if not self._live:
+            return 0.0
+        cell = 0
+        ws = [1.0] * self._ncorners
+        nw = 1
+        axl, live, cst = self._axl, self._live, self._cell_strides
+        for b in range(len(live)):
+            br = axl[live[b]]
+            x = float(q_active[live[b]])
+            if x <= br[0]:
+                i, w = 0, 0.0
+            elif x >= br[-1]:
+                i, w = len(br) - 2, 1.0
+            else:
+                i = bisect.bisect_right(br, x) - 1
+                w = (x - br[i]) / (br[i + 1] - br[i])
+            cell += i * cst[b]
+            w1 = 1.0 - w
+            for k in range(nw):
+                c = ws[k]
+                ws[k] = c * w1
+                ws[nw + k] = c * w
+            nw += nw
+        bad = self._cell_bad[cell]
+        return float(sum(w * f for w, f in zip(ws, bad)))
+
     def hold_steps(self, fraction: float) -> list[float]:
         """Per active joint, ``fraction`` of the grid's smallest cell width on that axis [rad] (``inf`` on an
         axis with one point): a controller may keep its interpolated gain until the active reference has
@@ -320,7 +391,9 @@ class GainSchedule:
 
         Raises:
             InvalidParameter: bad weights, range or period.
-            ControllabilityError: some grid point is not stabilisable (the message names it).
+            ControllabilityError: the design point of a one-point schedule, or every grid point, is not
+                stabilisable; or some grid point is and ``spec.exclude_uncontrollable`` is False (the message
+                names it).
             LQRDesignError: the Riccati equation failed at some grid point.
         """
         spec = spec or ScheduleSpec()
@@ -353,30 +426,38 @@ class GainSchedule:
                                    f"at most max_points = {spec.max_points} grid points in all")
 
         names = state_names(arm)
-        weak: list[tuple[float, str]] = []
+        weak: dict[tuple[float, ...], tuple[float, str]] = {}  # point → (margin, where), under warn_below
+        grid = any(len(a) > 1 for a in axes)
+        exclude = spec.exclude_uncontrollable and grid
+        left_out: dict[tuple[float, ...], tuple[str, int, int]] = {}  # point → (where, rank, n)
 
-        def solve(qa: Sequence[float]) -> np.ndarray:
+        def solve(qa: tuple[float, ...]) -> np.ndarray | None:
             eq = arm.hanging_equilibrium(list(qa))
             A, B, _ = linear_matrices(arm, np.asarray(eq.q))
             ctrb = check_controllability(A, B)
             where = describe_configuration(arm, np.asarray(eq.q))
             if not ctrb.stabilizable:
+                if exclude:
+                    left_out[qa] = (where, ctrb.rank, ctrb.n)
+                    return None
+                fix = ("Move the design point (the initial configuration, robot.q_active in a scenario)"
+                       if not grid else "Leave such points out (ScheduleSpec(exclude_uncontrollable=True)), narrow "
+                       "the schedule's range (ScheduleSpec(lower=..., upper=...))")
                 raise ControllabilityError(
-                    f"grid point {where}", ctrb.rank, ctrb.n,
+                    f"{'grid' if grid else 'design'} point {where}", ctrb.rank, ctrb.n,
                     "No gain stabilises it (paper Remark 4.2: a frictionless passive joint with the arm "
-                    "horizontal). Narrow the schedule's range (ScheduleSpec(lower=..., upper=...)) or add "
-                    "damping at the passive joint.",
+                    f"horizontal). {fix} or add damping at the passive joint (<dynamics damping> in the URDF).",
                 )
             if ctrb.margin < warn_below:
-                weak.append((ctrb.margin, where))
+                weak[qa] = (ctrb.margin, where)
             if discrete:
                 A, B = zoh(A, B, float(dt))  # type: ignore[arg-type]
             K, _, _ = lqr_gain(A, B, Qm, Rm, discrete=discrete, where=where)
             return K
 
-        cache: dict[tuple[float, ...], np.ndarray] = {}
+        cache: dict[tuple[float, ...], np.ndarray | None] = {}
 
-        def gain_at(qa: tuple[float, ...]) -> np.ndarray:
+        def gain_at(qa: tuple[float, ...]) -> np.ndarray | None:
             if qa not in cache:
                 cache[qa] = solve(qa)
             return cache[qa]
@@ -400,47 +481,113 @@ class GainSchedule:
                                 continue
                             m = 0.5 * (a + b)
                             worst = 0.0
+                            split = False
                             for combo in itertools.product(*others):
                                 pa = tuple(a if j == k else combo[j] for j in range(na))
                                 pb = tuple(b if j == k else combo[j] for j in range(na))
                                 pm = tuple(m if j == k else combo[j] for j in range(na))
+                                Ka, Kb = gain_at(pa), gain_at(pb)
+                                if Ka is None or Kb is None:  # next to a left-out point: not refined
+                                    continue
                                 Km = gain_at(pm)
-                                err = float(np.linalg.norm(0.5 * (gain_at(pa) + gain_at(pb)) - Km))
+                                if Km is None:  # a left-out point between two designs: make it a grid point
+                                    split = True
+                                    continue
+                                err = float(np.linalg.norm(0.5 * (Ka + Kb) - Km))
                                 worst = max(worst, err / max(float(np.linalg.norm(Km)), 1e-300))
                             max_err = max(max_err, worst)
-                            if worst > spec.tol:
+                            if split or worst > spec.tol:
                                 new.append(m)
                         if not new:
                             continue
                         size = int(np.prod([len(a) for a in axes]))
                         if size // len(axes[k]) * (len(axes[k]) + len(new)) > spec.max_points:
-                            warnings.warn(
-                                f"gain schedule refinement stopped at {size} points (max_points = "
-                                f"{spec.max_points}); the interpolation error may reach {max_err:.2g} "
-                                f"(tol {spec.tol:g}): raise max_points or narrow the range",
-                                ComanipWarning, stacklevel=2,
-                            )
+                            warnings.warn(_max_points_message(size, spec, max_err), ComanipWarning, stacklevel=2)
                             stop = True
                             break
                         axes[k] = sorted(axes[k] + new)
                         changed = True
                     if stop or not changed:
                         break
-        shape = tuple(len(a) for a in axes)
-        gains = np.empty((*shape, na, 2 * n))
-        for index in itertools.product(*(range(s) for s in shape)):
-            gains[index] = gain_at(tuple(axes[j][index[j]] for j in range(na)))
-        if weak:
-            margin, where = min(weak)
+            shape = tuple(len(a) for a in axes)
+            gains = np.zeros((*shape, na, 2 * n))
+            valid = np.ones(shape, dtype=bool)
+            weak_grid = []  # of the final grid's points (the refinement also solved at midpoints it dropped)
+            for index in itertools.product(*(range(s) for s in shape)):
+                point = tuple(axes[j][index[j]] for j in range(na))
+                K = gain_at(point)
+                if K is None:
+                    valid[index] = False
+                else:
+                    gains[index] = K
+                    if point in weak:
+                        weak_grid.append(weak[point])
+        if not valid.any():
+            where, rank, size = next(iter(left_out.values()))
+            raise ControllabilityError(
+                f"every grid point of the gain schedule (e.g. {where})", rank, size,
+                "No gain stabilises the arm anywhere in the schedule's range (paper Remark 4.2). Add damping "
+                "at the passive joint (<dynamics damping> in the URDF) or move the range "
+                "(ScheduleSpec(lower=..., upper=...)).",
+            )
+        if weak_grid:
+            margin, where = min(weak_grid)
             warnings.warn(
-                f"{len(weak)} of the gain schedule's points are close to losing controllability (smallest margin "
+                f"{len(weak_grid)} of the gain schedule's {valid.size} points are close to losing controllability (smallest margin "
                 f"{margin:.2g} < {warn_below:g} at {where}). As in paper Remark 4.2, the arm's torque barely moves "
-                "the load there: expect large gains; narrow the schedule's range or add damping at the passive "
-                "joint.",
+                "the load there: expect large gains; add damping at the passive joint (<dynamics damping> in the "
+                "URDF) or narrow the schedule's range (ScheduleSpec(lower=..., upper=...)).",
                 ComanipWarning, stacklevel=2,
             )
-        return cls(axes, gains, state_names=names, discrete=discrete, dt=float(dt) if discrete else None,
-                   max_midpoint_error=max_err)
+        sched = cls(axes, gains, state_names=names, discrete=discrete, dt=float(dt) if discrete else None,
+                    max_midpoint_error=max_err, valid=valid)
+        if sched.excluded:
+            warnings.warn(_excluded_message(arm, sched, at), ComanipWarning, stacklevel=2)
+        return sched
+
+
+def _max_points_message(size: int, spec: ScheduleSpec, max_err: float) -> str:
+    """The warning of a refinement stopped by ``max_points``, with a tolerance that accepts the grid."""
+    err = max(max_err, float(spec.tol or 0.0), 1e-12)
+    scale = 10.0 ** math.floor(math.log10(err))
+    accept = min(math.ceil(err / scale * (1 + 1e-9)) * scale, 0.5)  # err rounded up to one digit
+    return (
+        f"gain schedule refinement stopped at {size} grid points (max_points = {spec.max_points}): between them "
+        f"the interpolated gain may be off by up to {max_err:.2g} relative, for a tolerance of {spec.tol:g}. To "
+        f"accept that, set the tolerance to {accept:.2g} (scenario key controller.schedule_tol = {accept:.2g}, or "
+        "ScheduleSpec(tol=...)); to refine further, raise ScheduleSpec(max_points=...) (one Riccati solve, about "
+        "1.5 ms, per grid point)"
+    )
+
+
+def _excluded_message(arm: PlanarArm, sched: GainSchedule, at: Sequence[float] | None) -> str:
+    """One warning for the points left out: how many, where (per joint), and what the controller does."""
+    names = list(arm.active_names)
+    bad = np.argwhere(~sched.valid)
+    parts = []
+    combos = 1
+    for j, axis in enumerate(sched.axes):
+        values = sorted({int(i) for i in bad[:, j]})
+        combos *= len(values)
+        if len(axis) > 1 and len(values) == len(axis):
+            parts.append(f"{names[j]} any")
+        else:
+            shown = ", ".join(f"{math.degrees(float(axis[i])):.4g}°" for i in values[:6])
+            parts.append(f"{names[j]} ∈ {{{shown}{', …' if len(values) > 6 else ''}}}")
+    # every combination of the values listed, or some of them
+    where = " × ".join(parts) if combos == len(bad) else "some combinations of " + " and ".join(parts)
+    first = ", ".join(f"{names[j]} = {math.degrees(x):.4g}°" for j, x in enumerate(sched.excluded[0]))
+    text = (
+        f"the gain schedule leaves out {len(bad)} of its {sched.size} grid points, where the linearised model is "
+        f"not stabilisable (paper Remark 4.2: the torques cannot move the load's swing there): at {where} "
+        f"(e.g. {first}). The controller's workspace guard stops the reference before it "
+        "reaches their cells (where their gains, copied from the nearest controllable point, would count). "
+        "To control the arm there, add damping at the passive joint (<dynamics damping> "
+        "in the URDF)."
+    )
+    if at is not None and sched.excluded_weight(list(np.atleast_1d(np.asarray(at, dtype=float)))) > 0.0:
+        text += " The initial configuration is in a cell next to one of them: only motions away from it are followed."
+    return text
 
 
 def exact_gain(arm: PlanarArm, q_active: Sequence[float] | float, Q: float | Sequence[float] | np.ndarray,
