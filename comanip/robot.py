@@ -227,6 +227,8 @@ class PlanarArm:
     ) -> None:
         self.source = source
         self.urdf = urdf
+        #: the URDF file the arm was loaded from (:meth:`from_urdf`), for the files its visuals name
+        self.urdf_path: Path | None = None
         model = self._reduce(model, lock, q_lock)
         self._check_joint_kinds(model)
         self._model = model
@@ -288,7 +290,9 @@ class PlanarArm:
             xml = p.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as e:
             raise MalformedURDF(repr(str(path)), f"cannot read the file: {e}") from e
-        return cls.from_xml(xml, source=repr(str(path)), **kwargs)  # type: ignore[arg-type]
+        arm = cls.from_xml(xml, source=repr(str(path)), **kwargs)  # type: ignore[arg-type]
+        arm.urdf_path = p.resolve()
+        return arm
 
     @classmethod
     def from_xml(cls, xml: str, *, source: str = "<xml>", **kwargs: object) -> PlanarArm:

@@ -328,3 +328,51 @@ def test_urdf_errors():
         mesh_scene(_pendulum(), stamp_ns=-1)
     with pytest.raises(InvalidParameter, match="max_bytes"):
         mesh_scene(_pendulum(), max_bytes=1.5e6)
+
+
+# --------------------------------------------------------------------------- #
+# end to end: the log of a mesh robot                                          #
+# --------------------------------------------------------------------------- #
+def test_a_mesh_robots_log_has_one_embedded_model_per_mesh_visual(tmp_path):
+    """`comanip simulate --urdf` on example-robot-data's double pendulum (three STL visuals behind package://):
+    /comanip/meshes holds one model per mesh visual of the URDF, each on a link frame that /tf publishes."""
+    from mcap.reader import make_reader
+
+    from comanip.cli import main
+
+    urdf = _pendulum()
+    out = tmp_path / "dp.mcap"
+    code = main(["simulate", "--urdf", str(urdf), "--passive", "joint2", "--handle", "link1",
+                 "--handle-offset", "0,0,0.1", "--duration", "0.3", "--out", str(out), "-q"])
+    assert code == 0
+    meshes, tf_children = [], set()
+    with open(out, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(topics=[MESHES_TOPIC, "/tf"]):
+            payload = json.loads(message.data)
+            if channel.topic == MESHES_TOPIC:
+                meshes.append(payload)
+            else:
+                tf_children.update(t["child_frame_id"] for t in payload["transforms"])
+    assert len(meshes) == 1, "the meshes are written once"
+    entities = meshes[0]["entities"]
+    visuals = _mesh_visuals(urdf)
+    assert len(visuals) == 3
+    assert sum(len(e["models"]) for e in entities) == len(visuals)
+    assert sorted(e["frame_id"] for e in entities) == sorted(link for link, _ in visuals)
+    assert {e["frame_id"] for e in entities} <= tf_children
+    for e in entities:
+        for model in e["models"]:
+            assert model["media_type"] == GLB_MEDIA_TYPE and len(_decoded(model).geometry) >= 1
+    jsonschema.validate(meshes[0], json.loads((SCHEMA_DIR / "SceneUpdate.json").read_text()))
+
+
+def test_a_robot_without_mesh_visuals_has_no_meshes_channel(tmp_path):
+    from mcap.reader import make_reader
+
+    from comanip.cli import main
+
+    out = tmp_path / "p.mcap"
+    assert main(["simulate", "--duration", "0.2", "--out", str(out), "-q"]) == 0
+    with open(out, "rb") as f:
+        topics = {c.topic for c in make_reader(f).get_summary().channels.values()}
+    assert MESHES_TOPIC not in topics and "/comanip/state" in topics

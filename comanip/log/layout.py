@@ -29,7 +29,15 @@ from typing import Any
 
 import numpy as np
 
-from comanip.log.schemas import ARROWS_TOPIC, EVENTS_TOPIC, METRICS_TOPIC, ROBOT_DESCRIPTION_TOPIC, STATE_TOPIC, TF_TOPIC
+from comanip.log.schemas import (
+    ARROWS_TOPIC,
+    EVENTS_TOPIC,
+    MESHES_TOPIC,
+    METRICS_TOPIC,
+    ROBOT_DESCRIPTION_TOPIC,
+    STATE_TOPIC,
+    TF_TOPIC,
+)
 from comanip.log.writer import LogError
 
 __all__ = ["PENDUCOBOT_LAYOUT", "layout_text", "log_layout", "robot_layout", "write_layout"]
@@ -67,7 +75,8 @@ def _split(direction: str, items: Sequence[Any], shares: Sequence[float] | None 
 
 
 def _three_d(scene_topics: Sequence[str], target: Sequence[float], distance: float) -> dict[str, Any]:
-    topics = {t: {"visible": True} for t in sorted({ARROWS_TOPIC, *scene_topics})}
+    # the meshes' topic is listed for every robot (a log without mesh visuals has none: nothing is drawn)
+    topics = {t: {"visible": True} for t in sorted({ARROWS_TOPIC, MESHES_TOPIC, *scene_topics})}
     topics[ROBOT_DESCRIPTION_TOPIC] = {"visible": False}  # drawn by the URDF layer
     topics[TF_TOPIC] = {"visible": True}
     return _titled("robot; red thin: operator force (its head at the handle); blue wide: handle velocity", {

@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from comanip.exceptions import InvalidParameter, MalformedURDF, URDFFileNotFound
+from comanip.log.schemas import MESHES_TOPIC
 
 __all__ = [
     "DEFAULT_MAX_BYTES",
@@ -58,7 +59,6 @@ __all__ = [
     "resolve_mesh_filename",
 ]
 
-MESHES_TOPIC = "/comanip/meshes"
 GLB_MEDIA_TYPE = "model/gltf-binary"
 DEFAULT_MAX_BYTES = 64 * 2**20  # embedded mesh bytes per log (before base64)
 

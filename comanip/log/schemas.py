@@ -28,6 +28,7 @@ __all__ = [
     "SCHEMAS",
     "STATE_TOPIC",
     "TF_TOPIC",
+    "MESHES_TOPIC",
     "TOPICS",
     "metrics_schema",
     "viewer_rule_violations",
@@ -40,6 +41,7 @@ EVENTS_TOPIC = "/comanip/events"
 ARROWS_TOPIC = "/comanip/arrows"
 SCENARIO_TOPIC = "/comanip/scenario"
 METRICS_TOPIC = "/comanip/metrics"
+MESHES_TOPIC = "/comanip/meshes"  # written only for a robot with mesh visuals (comanip.log.meshes)
 
 
 def _num(description: str) -> dict[str, Any]:
@@ -325,6 +327,7 @@ TOPICS: dict[str, str] = {
     STATE_TOPIC: "comanip.State",
     EVENTS_TOPIC: "foxglove.Log",
     ARROWS_TOPIC: "foxglove.SceneUpdate",
+    MESHES_TOPIC: "foxglove.SceneUpdate",
     SCENARIO_TOPIC: "comanip.Scenario",
     METRICS_TOPIC: "comanip.Metrics",
 }

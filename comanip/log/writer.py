@@ -27,6 +27,9 @@ What is written (topics and schemas in :mod:`comanip.log.schemas`):
   thin opaque red arrow whose head is at the handle (it pushes the handle; ``force_scale`` [m/N]) and the handle's
   velocity as a wide translucent blue arrow from the handle (``velocity_scale`` [m per m/s]): collinear and of
   equal length, both stay visible. Every entity carries the empty primitive arrays the published schema requires.
+- ``/comanip/meshes`` (``foxglove.SceneUpdate``): for a robot with mesh visuals, once at the start, each mesh
+  embedded as a glTF model frame-locked to its link (:mod:`comanip.log.meshes`: a web viewer cannot open the
+  URDF's ``package://`` or relative mesh paths); a mesh that cannot be loaded is a warning event naming it.
 - ``/comanip/events`` (``foxglove.Log``): the Recording's events (OTG events, faults, saturations, end of run).
 - ``/comanip/metrics`` (``comanip.Metrics``): at ``metrics_rate`` [Hz] of simulated time, the running metrics
   computed here from the rows written so far (:data:`~comanip.log.schemas.RUNNING_METRICS_FIELDS`,
@@ -85,6 +88,7 @@ from comanip.exceptions import ComanipError, InvalidParameter
 from comanip.log.schemas import (
     ARROWS_TOPIC,
     EVENTS_TOPIC,
+    MESHES_TOPIC,
     METRICS_TOPIC,
     ROBOT_DESCRIPTION_TOPIC,
     SCENARIO_TOPIC,
@@ -873,10 +877,11 @@ class McapLogger:
         schema_ids = {name: w.register_schema(name, "jsonschema", json_text(s).encode())
                       for name, s in all_schemas.items()}
         arm = self.arm
+        meshes, mesh_warnings = self._mesh_scene()
         names_meta = {"joint_names": json_text(list(arm.joint_names)),
                       "active_names": json_text(list(arm.active_names))}
         for topic, schema in TOPICS.items():
-            if topic == ROBOT_DESCRIPTION_TOPIC and arm.urdf is None:
+            if (topic == ROBOT_DESCRIPTION_TOPIC and arm.urdf is None) or (topic == MESHES_TOPIC and meshes is None):
                 continue
             meta = names_meta if topic == STATE_TOPIC else {}
             self._ch[topic] = w.register_channel(topic, "json", schema_ids[schema], meta)
@@ -916,12 +921,35 @@ class McapLogger:
             _log.warning("%s", msg)
             self._log_event(t0, "no_urdf", msg, 3)
             self._events_written += 1
+        if meshes is not None:
+            self._add(MESHES_TOPIC, t0, json_text(meshes))
+        for msg in mesh_warnings:
+            _log.warning("%s", msg)
+            self._log_event(t0, "mesh_missing", msg, 3)
+            self._events_written += 1
         if self.scenario is not None:
             sc = _clean(self.scenario)
             self._add(SCENARIO_TOPIC, t0, json_text({
                 "name": str(sc.get("name", "")), "description": str(sc.get("description", "")),
                 "json": json_text(sc)}))
         self._flush()
+
+    def _mesh_scene(self) -> tuple[dict[str, Any] | None, list[str]]:
+        """The URDF's mesh visuals as one ``foxglove.SceneUpdate`` (None without any that loads), and the
+        warnings about those left out. A visual never fails a run: an unreadable URDF is one more warning."""
+        from comanip.log.meshes import mesh_scene
+
+        arm = self.arm
+        if arm.urdf is None:
+            return None, []
+        base = arm.urdf_path.parent if arm.urdf_path is not None else None
+        try:
+            scene = mesh_scene(arm.urdf, base_dir=base, stamp_ns=self._start_ns)
+        except ComanipError as e:
+            return None, [f"the URDF's mesh visuals are not embedded: {e}"]
+        if scene is None:
+            return None, []
+        return (scene.update if scene.count else None), list(scene.warnings)
 
     def _add(self, topic: str, ns: int, text: str) -> None:
         self._writer.add_message(self._ch[topic], ns, text.encode(), ns)
