@@ -20,7 +20,7 @@ import sys
 import warnings
 from datetime import datetime
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from comanip.data import penducobot_urdf, resolve_urdf, shipped_urdfs
 from comanip.exceptions import ComanipWarning, InvalidParameter, OutputPathError
@@ -262,6 +262,21 @@ def _outputs(args: argparse.Namespace, scenario: Scenario) -> tuple[Path | None,
     return out_p, out_opt, js_p, js_opt
 
 
+def parse_setting(text: str) -> tuple[str, Any]:
+    """``--set section.key=VALUE``: the key and its value read as TOML (``0.3``, ``true``, ``[1, 2]``, ``"a"``),
+    or as plain text when it is not TOML (``--set robot.urdf=crane_3dof``)."""
+    from comanip.scenario import tomllib
+
+    key, sep, value = text.partition("=")
+    if not sep or "." not in key.strip():
+        raise InvalidParameter("--set", text, "section.key=VALUE, e.g. --set controller.schedule_tol=0.3")
+    try:
+        parsed = tomllib.loads(f"v = {value.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        parsed = value.strip()
+    return key.strip(), parsed
+
+
 def _simulate(args: argparse.Namespace) -> int:
     from comanip.scenario import load_scenario, paper_scenario_path
 
@@ -271,6 +286,8 @@ def _simulate(args: argparse.Namespace) -> int:
         scenario = simulate_urdf_scenario(args)
     else:
         scenario = load_scenario(args.scenario or paper_scenario_path())
+    if args.set:
+        scenario = scenario.with_values(dict(parse_setting(text) for text in args.set))
     out, _, json_path, json_opt = _outputs(args, scenario)
     start_ns = parse_start_time(args.start_time) if args.start_time is not None else None
 
@@ -354,6 +371,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", metavar="METRICS.json",
                    help="write the metrics as JSON when the run ends (an existing file is overwritten; "
                    "default: the scenario's output.json)")
+    p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
+                   help="set a scenario key (repeatable), over the scenario file or the --urdf defaults: "
+                   "--set controller.schedule_tol=0.3 --set run.dt=0.002")
     p.add_argument("--start-time", metavar="TIME",
                    help="the log's time of simulated t = 0: an ISO 8601 date and time (2024-05-01T14:30:00Z; "
                    "local time without a zone) or seconds since the Unix epoch (default: the wall clock when "

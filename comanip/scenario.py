@@ -114,7 +114,8 @@ class ControllerSection:
     (q_active…, q_passive, q̇_active…, q̇_passive) and the active torques; discrete: discrete-time LQR at the
     control period; schedule_points: grid points per active joint of the gain schedule (1: the paper's single
     design point at the initial configuration); schedule_tol: the grid is refined until the interpolated gain
-    is within this relative error of the exact one at every interval's midpoint; compensate_operator:
+    is within this relative error of the exact one at every interval's midpoint; schedule_max_points: the
+    refinement stops at this many grid points in all (with a warning); compensate_operator:
     subtract the measured operator torque
     Jᵀ F from the command (the paper's τ = C_m + C_h).
     """
@@ -135,6 +136,7 @@ class ControllerSection:
     discrete: bool = False
     schedule_points: int = 15
     schedule_tol: float = 2e-3
+    schedule_max_points: int = 2000
     compensate_operator: bool = True
 
 
@@ -372,6 +374,7 @@ _POSITIVE = {
     "run.tf_rate", "run.flush_every", "operator.period", "operator.rise", "operator.stiffness",
     "operator.f_max", "operator.release_distance", "operator.release_speed", "operator.regrab_distance",
     "plant.max_velocity", "controller.schedule_points", "plant.substeps", "controller.schedule_tol",
+    "controller.schedule_max_points",
 }
 _NONNEGATIVE = {
     "controller.filter_tau", "sensor.noise", "sensor.cutoff", "sensor.latency", "operator.delay",

@@ -257,3 +257,37 @@ def test_pendubot_default_scenario_end_to_end(tmp_path, capsys):
 def test_simulate_urdf_goal_on_the_three_joint_crane(capsys):
     assert main(["simulate", "--urdf", "crane_3dof", "--operator", "goal", "--duration", "4", "-q"]) == 0
     assert "completed" in capsys.readouterr().out
+
+
+def test_the_max_points_advice_can_be_followed_on_the_command_line(capsys):
+    """The crane's default schedule stops at max_points; the warning's own `--set` advice, run as written,
+    lets the refinement finish (no warning) and the run complete."""
+    import re
+
+    from comanip.cli import main
+
+    assert main(["simulate", "--urdf", "crane_3dof", "--duration", "0.2", "-q"]) == 0
+    err = capsys.readouterr().err
+    m = re.search(r"--set (controller\.schedule_tol=[0-9.e-]+)", err)
+    assert m is not None, err
+    assert main(["simulate", "--urdf", "crane_3dof", "--duration", "0.2", "-q", "--set", m.group(1)]) == 0
+    assert "refinement stopped" not in capsys.readouterr().err
+
+
+def test_set_overrides_a_scenario_key_and_refuses_unknown_ones(capsys, tmp_path):
+    from comanip.cli import main
+
+    out = tmp_path / "m.json"
+    assert main(["simulate", "--duration", "2", "-q", "--set", "run.duration=1.0", "--set",
+                 "controller.v0=0.1", "--set", "operator.amplitude=20", "--json", str(out)]) == 0
+    import json
+
+    metrics = json.loads(out.read_text())["metrics"]
+    # 20 N crosses the 4.475 N threshold at 0.36 s: rise (0.6 s), then cruise at the V0 that --set gave
+    assert metrics["peak_speed"] == pytest.approx(0.1, rel=1e-2)  # the paper file's V0 is 0.2 m/s
+    assert metrics["duration_s"] == pytest.approx(2.0)  # --duration wins over the scenario's run.duration
+    capsys.readouterr()
+    assert main(["simulate", "--duration", "0.2", "-q", "--set", "controller.nope=1"]) == 2
+    assert "controller.nope" in capsys.readouterr().err
+    assert main(["simulate", "--duration", "0.2", "-q", "--set", "nokey"]) == 2
+    assert "section.key=VALUE" in capsys.readouterr().err

@@ -554,9 +554,10 @@ def _max_points_message(size: int, spec: ScheduleSpec, max_err: float) -> str:
     return (
         f"gain schedule refinement stopped at {size} grid points (max_points = {spec.max_points}): between them "
         f"the interpolated gain may be off by up to {max_err:.2g} relative, for a tolerance of {spec.tol:g}. To "
-        f"accept that, set the tolerance to {accept:.2g} (scenario key controller.schedule_tol = {accept:.2g}, or "
-        "ScheduleSpec(tol=...)); to refine further, raise ScheduleSpec(max_points=...) (one Riccati solve, about "
-        "1.5 ms, per grid point)"
+        f"accept that, set the tolerance to {accept:.2g} (scenario key controller.schedule_tol = {accept:.2g}; on the "
+        f"command line: comanip simulate ... --set controller.schedule_tol={accept:.2g}; in Python: "
+        f"ScheduleSpec(tol=...)); to refine further, raise the cap (controller.schedule_max_points, above "
+        f"{spec.max_points}; ScheduleSpec(max_points=...)): one Riccati solve, about 1.5 ms, per grid point"
     )
 
 

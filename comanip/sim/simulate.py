@@ -135,7 +135,7 @@ def build_controller(scenario: Scenario, arm: PlanarArm, q0: np.ndarray):  # typ
     if c.schedule_points == 1:
         schedule = ScheduleSpec.single(q0[act].tolist())
     else:
-        schedule = ScheduleSpec(points=c.schedule_points, tol=c.schedule_tol)
+        schedule = ScheduleSpec(points=c.schedule_points, tol=c.schedule_tol, max_points=c.schedule_max_points)
     params = ControllerParams(
         otg=otg, Q=list(Q), R=list(R), schedule=schedule, discrete=c.discrete,
         compensate_operator=c.compensate_operator,
