@@ -37,7 +37,7 @@ import pinocchio as pin
 import scipy.linalg
 
 from comanip.exceptions import ComanipWarning, InvalidParameter
-from comanip.robot import PlanarArm
+from comanip.robot import PlanarArm, as_vector
 
 __all__ = [
     "Controllability",
@@ -235,6 +235,7 @@ def linear_matrices(arm: PlanarArm, q0: np.ndarray, *, model_order: bool = False
     """
     model, data = arm.model, arm.data
     n = arm.n
+    q0 = as_vector(q0, n, "q0", "joint angles [rad], one per joint in the model's order")
     order = np.arange(n) if model_order else control_order(arm)
     tau0 = np.asarray(pin.computeGeneralizedGravity(model, data, q0), dtype=float).copy()
     ddq_dq, ddq_dv, minv = pin.computeABADerivatives(model, data, q0, np.zeros(n), tau0)
