@@ -67,3 +67,21 @@ def test_every_public_name_resolves():
     for name in comanip.__all__:
         assert getattr(comanip, name) is not None, name
     assert comanip.PlanarArm.__module__ == "comanip.robot"
+
+
+def test_readme_layout_names_every_module_example_and_benchmark():
+    """The README's layout tree lists each file of comanip/, examples/ and benchmarks/ (by name or stem)."""
+    text = (ROOT / "README.md").read_text()
+    tree = text[text.index("## Layout"):]
+    tree = tree[: tree.index("```", tree.index("```") + 3)]
+    words = set(re.findall(r"[\w.]+", tree))
+    missing = []
+    for folder in ("comanip", "examples", "benchmarks"):
+        for path in (ROOT / folder).rglob("*"):
+            if path.is_dir() or "__pycache__" in path.parts or path.suffix in {".so", ".typed"}:
+                continue
+            if path.name == "__init__.py":
+                continue
+            if path.name not in words and path.stem not in words:
+                missing.append(str(path.relative_to(ROOT)))
+    assert not missing, f"README's layout tree misses {missing}"
