@@ -11,7 +11,7 @@ import pytest
 from comanip import cli
 from comanip.data import penducobot_urdf
 from comanip.log import TF_TOPIC, layout_path, part_path
-from comanip.log.schemas import STATE_FIELDS, TOPICS
+from comanip.log.schemas import MESHES_TOPIC, STATE_FIELDS, TOPICS
 from comanip.robot import PlanarArm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -34,6 +34,9 @@ def test_inspect_lists_topics_counts_duration_and_metrics(run, capsys):
     assert cli.main(["inspect", str(run)]) == 0
     out = capsys.readouterr().out
     for topic, schema in TOPICS.items():
+        if topic == MESHES_TOPIC:  # written only for a robot with mesh visuals (the penducobot has none)
+            assert topic not in out
+            continue
         assert topic in out and schema in out
     assert "/comanip/state" in out and " 4000 " in out and "duration 3.999 s" in out
     assert "status    completed" in out and "peak_speed" in out and "[0.001, 0.02]" in out
