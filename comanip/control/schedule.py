@@ -278,15 +278,11 @@ class GainSchedule:
         (a0, a1, a2, a3), (d0, d1, d2, d3) = self._blend1[i]
         return (a0 + w * d0, a1 + w * d1, a2 + w * d2, a3 + w * d3)
 
-    def gain_into(self, q_active: Sequence[float], out: np.ndarray) -> np.ndarray:
-        """Interpolate the gain at the active angles ``q_active`` [rad] into ``out`` (n_active × 2n)."""
-        flat_out = out.reshape(-1)
-        if not self._live:
-            flat_out[:] = self._flat[0]
-            return out
-        # the cell's corner weights, corner bit b ↔ live axis b: each axis doubles the list, the lower corners
-        # first (index loops: list comprehensions cost more than the arithmetic on these few weights; no
-        # scratch kept on the schedule, which several controllers may share)
+    def _cell_weights(self, q_active: Sequence[float]) -> tuple[int, list[float], bool]:
+        """The grid cell holding ``q_active`` [rad] (clamped to the grid), its corners' multilinear weights and
+        whether ``q_active`` was outside the grid. Corner bit b ↔ live axis b: each axis doubles the list, the
+        lower corners first (index loops: list comprehensions cost more than the arithmetic on these few
+        weights; no scratch kept on the schedule, which several controllers may share)."""
         cell = 0
         ws = [1.0] * self._ncorners
         nw = 1
@@ -311,6 +307,15 @@ class GainSchedule:
                 ws[k] = c * w1
                 ws[nw + k] = c * w
             nw += nw
+        return cell, ws, clamped
+
+    def gain_into(self, q_active: Sequence[float], out: np.ndarray) -> np.ndarray:
+        """Interpolate the gain at the active angles ``q_active`` [rad] into ``out`` (n_active × 2n)."""
+        flat_out = out.reshape(-1)
+        if not self._live:
+            flat_out[:] = self._flat[0]
+            return out
+        cell, ws, clamped = self._cell_weights(q_active)
         self.clamped = clamped
         np.array(ws).dot(self._cells[cell], out=flat_out)
         return out
@@ -324,27 +329,7 @@ class GainSchedule:
             return 0.0
         if not self._live:
             return 0.0
-        cell = 0
-        ws = [1.0] * self._ncorners
-        nw = 1
-        axl, live, cst = self._axl, self._live, self._cell_strides
-        for b in range(len(live)):
-            br = axl[live[b]]
-            x = float(q_active[live[b]])
-            if x <= br[0]:
-                i, w = 0, 0.0
-            elif x >= br[-1]:
-                i, w = len(br) - 2, 1.0
-            else:
-                i = bisect.bisect_right(br, x) - 1
-                w = (x - br[i]) / (br[i + 1] - br[i])
-            cell += i * cst[b]
-            w1 = 1.0 - w
-            for k in range(nw):
-                c = ws[k]
-                ws[k] = c * w1
-                ws[nw + k] = c * w
-            nw += nw
+        cell, ws, _ = self._cell_weights(q_active)
         bad = self._cell_bad[cell]
         return float(sum(w * f for w, f in zip(ws, bad)))
 
