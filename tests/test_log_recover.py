@@ -28,7 +28,6 @@ from comanip.log import (
     TF_TOPIC,
     LogError,
     McapLogger,
-    RunInterrupted,
     finish_on_signals,
     part_path,
     read_log,
@@ -213,29 +212,3 @@ def test_sigint_and_sigterm_leave_a_finished_indexed_file(tmp_path, sig):
     with open(path, "rb") as f:
         stats = make_reader(f).get_summary().statistics
     assert sum(stats.channel_message_counts.values()) == sum(len(v) for v in log.messages.values())
-
-
-def test_a_second_signal_stops_at_once_but_never_inside_a_write(tmp_path, arm):
-    previous = signal.getsignal(signal.SIGTERM)
-    rec = synthetic_recording(arm, duration=2.0, events=False)
-    path = tmp_path / "twice.mcap"
-    with pytest.raises(RunInterrupted) as info, McapLogger(path, arm) as log, finish_on_signals(log) as stop:
-        os.kill(os.getpid(), signal.SIGTERM)
-        for _ in range(100):
-            if stop.requested:
-                break
-            time.sleep(0.01)
-        assert stop.requested and stop.signal_name == "SIGTERM"
-        # the second signal arrives while the logger is busy: deferred to the end of that write
-        log._busy += 1
-        os.kill(os.getpid(), signal.SIGTERM)
-        time.sleep(0.05)
-        log._busy -= 1
-        assert log._pending_signal == signal.SIGTERM
-        log.write_rows(rec, 0, 1000)  # completes, then raises
-    assert info.value.signum == signal.SIGTERM
-    assert signal.getsignal(signal.SIGTERM) is previous
-    data = read_log(path)
-    assert len(data.state["t"]) == 2000  # abort() also wrote the complete rows not handed over yet
-    assert data.status["status"] == "aborted"
-    assert json.loads(data.metadata["comanip"]["joint_names"]) == list(arm.joint_names)

@@ -1,7 +1,8 @@
 """MCAP logs of co-manipulation runs, for Foxglove-style viewers (Foxglove, Lichtblick) and for comanip's tools.
 
 - :class:`McapLogger` writes a run while it runs (state, /tf, arrows, events, URDF, scenario, metrics);
-- :func:`finish_on_signals` turns SIGINT/SIGTERM into a stop request so that the file is finished properly;
+- :func:`finish_on_signals` turns SIGINT/SIGTERM into a stop request so that the file is finished properly (later
+  signals are ignored until it is);
 - :func:`read_log` reads a finished log back (every topic decoded, the state as numpy arrays);
 - :func:`recover` rewrites every complete message of a truncated or unfinished file into a valid indexed file;
 - :func:`log_layout` / :func:`write_layout` make the Foxglove layout of a log's robot (``comanip layout``);
@@ -31,7 +32,6 @@ from comanip.log.writer import (
     LogError,
     LogInUse,
     McapLogger,
-    RunInterrupted,
     StopRequest,
     finish_on_signals,
     part_path,
@@ -51,7 +51,6 @@ __all__ = [
     "LogSummary",
     "McapLogger",
     "RecoveryReport",
-    "RunInterrupted",
     "StopRequest",
     "finish_on_signals",
     "layout_path",

@@ -106,7 +106,6 @@ __all__ = [
     "LogError",
     "LogInUse",
     "McapLogger",
-    "RunInterrupted",
     "StopRequest",
     "finish_on_signals",
     "json_text",
@@ -232,17 +231,6 @@ def _lock_holder(fd: int) -> int | None:
     return max(candidates)[1]  # one on the same device first
 
 
-class RunInterrupted(KeyboardInterrupt):
-    """A second SIGINT/SIGTERM arrived while a run was already asked to stop: stop now.
-
-    It derives from :class:`KeyboardInterrupt` so that ``except Exception`` in a run loop does not swallow it.
-    """
-
-    def __init__(self, signum: int) -> None:
-        self.signum = int(signum)
-        super().__init__(f"interrupted by {signal.Signals(signum).name}")
-
-
 def part_path(path: str | os.PathLike[str]) -> Path:
     """The temporary name a log is written under until it is finished: ``<path>.part``."""
     p = Path(path)
@@ -322,7 +310,12 @@ def _metrics_message(metrics: Mapping[str, Any]) -> dict[str, Any]:
 # --------------------------------------------------------------------------- #
 @dataclass
 class StopRequest:
-    """Set by :func:`finish_on_signals` when SIGINT or SIGTERM arrives; the run loop polls ``requested``."""
+    """Set by :func:`finish_on_signals` when SIGINT or SIGTERM arrives; the run loop polls ``requested``.
+
+    Attributes:
+        requested: a signal asked the run to stop; signum: that first signal (the CLI exits with 128 + signum).
+        count: the signals received in all, the first and those ignored after it.
+    """
 
     requested: bool = False
     signum: int | None = None
@@ -334,6 +327,36 @@ class StopRequest:
         return signal.Signals(self.signum).name if self.signum is not None else ""
 
 
+def _signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
+def _report_ignored(signum: int, logger: McapLogger | None) -> None:
+    """One line on stderr for a signal that arrived while the run was stopping or its log was being finished.
+
+    Written with ``os.write``: a handler that wrote through ``sys.stderr`` or ``logging`` could re-enter a
+    write the main code was doing on that stream and raise in the middle of finishing the log."""
+    name = _signal_name(signum)
+    if logger is not None:
+        text = (f"comanip: still finishing the log {logger.path} ({name} ignored); SIGKILL aborts, then "
+                f"`comanip recover {logger.part} {logger.path}` restores the .part\n")
+    else:
+        text = f"comanip: still stopping the run ({name} ignored); SIGKILL aborts\n"
+    with contextlib.suppress(Exception):
+        os.write(2, text.encode(errors="replace"))
+
+
+def _pass_on(signum: int, handler: Any, frame: Any) -> None:
+    """Handle ``signum`` as ``handler`` (a previous handler, already reinstated) would have."""
+    if callable(handler):
+        handler(signum, frame)
+    elif handler != signal.SIG_IGN:  # the default action (None: a handler not installed from Python)
+        os.kill(os.getpid(), signum)
+
+
 @contextlib.contextmanager
 def finish_on_signals(
     logger: McapLogger | None = None, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)
@@ -342,38 +365,55 @@ def finish_on_signals(
 
     The first signal only sets ``stop.requested`` (and ``stop.signum``): the loop must check it once per
     control period, leave the loop, write the remaining rows and call ``logger.finish(..., status="interrupted")``
-    as on a normal end. A second signal raises :class:`RunInterrupted` at once (for a loop that does not poll),
-    deferred to the end of the logger's current write when ``logger`` is given, so that the MCAP writer is never
-    left half-way through a record; an enclosing ``with logger:`` then finishes the file via :meth:`McapLogger.abort`.
-    The previous handlers are restored on exit. Outside the main thread (where Python cannot install signal
-    handlers) nothing is installed and ``requested`` stays false.
+    as on a normal end. Every later signal is reported (one line on stderr) and ignored until the log is
+    finished: with ``logger``, the handlers stay after the block for as long as the logger is open (the rows,
+    metrics, summary and indexes written after the loop), and the previous handlers come back when
+    :meth:`~McapLogger.finish`, :meth:`~McapLogger.abort` or :meth:`~McapLogger.discard` closes it; without a
+    logger, when the block ends. A second SIGTERM or Ctrl-C can therefore not leave the log unfinished; SIGKILL
+    still stops the process at once, leaving ``<path>.part`` for ``comanip recover``.
+
+    Outside the main thread (where Python cannot install signal handlers) nothing is installed and
+    ``requested`` stays false.
     """
     stop = StopRequest(_logger=logger)
     if threading.current_thread() is not threading.main_thread():
         yield stop
         return
+    previous = {s: signal.getsignal(s) for s in signals}
+    finishing = False  # the block is over, the logger still open
+    restored = False
 
-    def handler(signum: int, frame: object) -> None:
+    def restore() -> None:
+        nonlocal restored
+        if restored or threading.current_thread() is not threading.main_thread():
+            return  # closed in another thread: the handler passes the next signal on and restores then
+        restored = True
+        for s, h in previous.items():
+            signal.signal(s, h if h is not None else signal.SIG_DFL)
+
+    def handler(signum: int, frame: Any) -> None:
+        if logger is not None and logger.closed and finishing:  # finished, but not restored yet
+            restore()
+            _pass_on(signum, previous.get(signum), frame)
+            return
         stop.count += 1
-        if not stop.requested:
+        if not stop.requested and not finishing:
             stop.requested, stop.signum = True, signum
             _log.warning("%s received: the run stops at the end of this control period and the log is finished "
-                         "(send it again to stop at once)", signal.Signals(signum).name)
+                         "(further signals are ignored until then; SIGKILL aborts)", _signal_name(signum))
             return
-        if logger is not None and logger._busy:
-            logger._pending_signal = signum
-            return
-        raise RunInterrupted(signum)
+        _report_ignored(signum, logger)
 
-    previous = {}
     for s in signals:
-        previous[s] = signal.getsignal(s)
         signal.signal(s, handler)
     try:
         yield stop
     finally:
-        for s, h in previous.items():
-            signal.signal(s, h if h is not None else signal.SIG_DFL)
+        if logger is not None and logger._state == "open":
+            finishing = True
+            logger._on_close.append(restore)
+        else:
+            restore()
 
 
 # --------------------------------------------------------------------------- #
@@ -585,8 +625,7 @@ class McapLogger:
         self._pieces: dict[tuple[bytes, tuple[bytes, ...], tuple[bytes, ...]], list[str]] = {}  # see _fill
 
         self._state = "new"  # new -> open -> closed
-        self._busy = 0
-        self._pending_signal: int | None = None
+        self._on_close: list[Any] = []  # called once the log is closed (finish_on_signals' handlers come back)
         self._file: Any = None
         self._writer: Any = None
         self._ch: dict[str, int] = {}
@@ -987,10 +1026,13 @@ class McapLogger:
         with _fast_chunk_compression():
             self._writer.flush()
 
-    def _check_pending_signal(self) -> None:
-        if self._pending_signal is not None and not self._busy:
-            s, self._pending_signal = self._pending_signal, None
-            raise RunInterrupted(s)
+    def _set_closed(self) -> None:
+        """Mark the log closed and run what waited for it (:func:`finish_on_signals` restoring its handlers)."""
+        self._state = "closed"
+        hooks, self._on_close = self._on_close, []
+        for hook in hooks:
+            with contextlib.suppress(Exception):
+                hook()
 
     # ------------------------------------------------------------------ #
     # rows                                                                #
@@ -1008,7 +1050,6 @@ class McapLogger:
         self._rec = rec
         start = max(int(start), self._next_row)
         stop = min(int(stop), rec.count)
-        self._busy += 1
         try:
             t = rec.t
             i = start
@@ -1023,9 +1064,6 @@ class McapLogger:
                 self._next_row = stop
         except OSError as e:
             raise LogError(f"cannot write the log {str(self.part)!r}: {e.strerror or e}") from e
-        finally:
-            self._busy -= 1
-        self._check_pending_signal()
 
     def _segment(self, rec: Recording, a: int, b: int) -> None:
         t = rec.t[a:b]
@@ -1176,7 +1214,7 @@ class McapLogger:
         # renamed while still locked: a run waiting for the lock then finds the name gone and makes a new file
         os.replace(self.part, self.path)
         self._file.close()
-        self._state = "closed"
+        self._set_closed()
 
     def finish(self, metrics: Mapping[str, Any] | None = None, *, status: str = "completed") -> Path:
         """Write the remaining events and the metrics, finish the file (summary and indexes) and rename it to
@@ -1186,18 +1224,21 @@ class McapLogger:
             return self.path
         if self._state != "open":
             raise LogError(f"the log {str(self.path)!r} was never started")
-        self._busy += 1
         try:
             self._write_remaining_events()
             if metrics is not None:  # after the running metrics, at the last row's time
                 self._add(METRICS_TOPIC, self._last_ns, json_text(_metrics_message(metrics)))
             self._close(status)
-        except OSError as e:
-            raise LogError(f"cannot finish the log {str(self.part)!r}: {e.strerror or e}") from e
-        finally:
-            self._busy -= 1
+        except BaseException as e:
+            if self._state != "closed":  # what was written stays in the .part; release it
+                with contextlib.suppress(Exception):
+                    self._file.close()
+                self._set_closed()
+            if isinstance(e, OSError):
+                raise LogError(f"cannot finish the log {str(self.part)!r}: {e.strerror or e}; what was written "
+                               f"stays there: `comanip recover {self.part} {self.path}` restores it") from e
+            raise
         _log.info("log written: %s", self.path)
-        self._check_pending_signal()
         return self.path
 
     def discard(self) -> None:
@@ -1205,11 +1246,11 @@ class McapLogger:
         release it; an existing ``path`` is left as it was. Does nothing once the log is finished."""
         if self._state != "open":
             return
-        self._state = "closed"
         with contextlib.suppress(OSError):
             self.part.unlink()
         with contextlib.suppress(Exception):
             self._file.close()
+        self._set_closed()
 
     def abort(self, reason: str = "aborted") -> Path | None:
         """Finish the file with what it has so far (plus the Recording's complete rows not yet written), with a
@@ -1217,7 +1258,6 @@ class McapLogger:
         that fails, the ``.part`` file is left for ``comanip recover`` and None is returned."""
         if self._state != "open":
             return self.path if self._state == "closed" else None
-        self._busy += 1
         try:
             rec = self._rec
             if rec is not None and rec.count > self._next_row:
@@ -1234,8 +1274,5 @@ class McapLogger:
                        self.part, e, self.part)
             with contextlib.suppress(Exception):
                 self._file.close()
-            self._state = "closed"
+            self._set_closed()
             return None
-        finally:
-            self._busy -= 1
-            self._pending_signal = None
