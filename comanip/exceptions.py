@@ -20,6 +20,7 @@ __all__ = [
     "HandleMovesWithPassiveJoint",
     "InvalidInertia",
     "InvalidParameter",
+    "InvalidURDFValue",
     "JointNotFound",
     "MalformedURDF",
     "NoPassiveJoint",
@@ -27,6 +28,7 @@ __all__ = [
     "OutputPathError",
     "SeveralPassiveJoints",
     "URDFFileNotFound",
+    "URDFTooLarge",
     "UnsupportedJoint",
 ]
 
@@ -72,6 +74,46 @@ class MalformedURDF(ComanipError, ValueError):
             f"malformed URDF {source}: {self.reason}. Fix the XML (check it with `check_urdf` from "
             f"liburdfdom-tools, or `comanip check FILE`) and load it again."
         )
+
+
+class URDFTooLarge(ComanipError):
+    """A robot description beyond comanip's documented size, refused before it is parsed.
+
+    ``what`` is what was counted (``"moving joints"``, ``"<link> elements"``, ``"bytes"``, ...), ``count`` how
+    many there are (for a file, at least that many), ``limit`` the most comanip accepts.
+    """
+
+    def __init__(self, source: str, what: str, count: int, limit: int) -> None:
+        self.source = source
+        self.what = what
+        self.count = int(count)
+        self.limit = int(limit)
+        super().__init__(
+            f"URDF {source} is too large: {self.count:,} {what}, at most {self.limit:,} accepted (comanip is made "
+            "for planar arms with a few joints, and refuses larger descriptions before parsing them). Keep only "
+            "the planar arm and its load in the URDF."
+        )
+
+
+class InvalidURDFValue(ComanipError, ValueError):
+    """A number written in the URDF is missing, not a number, or outside its physical range.
+
+    ``element`` names the link or joint (``"link 'boom'"``), ``attribute`` the attribute as written
+    (``"<inertia iyy>"``), ``value`` the text found (None when missing), ``expected`` the valid range.
+    """
+
+    def __init__(self, source: str, element: str, attribute: str, value: object, expected: str) -> None:
+        self.source = source
+        self.element = element
+        self.attribute = attribute
+        self.value = value
+        self.expected = expected
+        if value is None:
+            found = "is missing"
+        else:
+            shown = repr(value) if len(repr(value)) <= 60 else repr(value)[:57] + "..."
+            found = f"= {shown}"
+        super().__init__(f"invalid URDF {source}: {element} {attribute} {found}: {expected}. Fix it in the URDF.")
 
 
 class JointNotFound(ComanipError, KeyError):
