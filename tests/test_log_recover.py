@@ -118,6 +118,156 @@ def test_recover_refuses_what_it_cannot_do(tmp_path, finished):
 
 
 # --------------------------------------------------------------------------- #
+# places recover cannot read or write: one line, exit 2, nothing left behind    #
+# --------------------------------------------------------------------------- #
+def _cli(capsys, *args: str) -> tuple[int, str, str]:
+    from comanip.cli import main
+
+    code = main(["recover", *args])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def _one_line_error(err: str, *words: str) -> None:
+    assert err.startswith("comanip: error: ") and err.count("\n") == 1, err
+    assert "Traceback" not in err
+    for w in words:
+        assert w in err, (w, err)
+
+
+def _no_temporary(*dirs: Path) -> None:
+    for d in dirs:
+        left = [p.name for p in d.iterdir() if ".recovering" in p.name]
+        assert not left, left
+
+
+def test_recover_into_a_directory_is_refused_and_leaves_nothing(finished, tmp_path, capsys):
+    good, _ = finished
+    logs = tmp_path / "DIR"
+    logs.mkdir()
+    code, out, err = _cli(capsys, str(good), str(logs))  # the issue's `comanip recover GOOD DIR`
+    assert code == 2 and out == ""
+    _one_line_error(err, repr(str(logs)), "is a directory", "name the file to write")
+    assert logs.is_dir() and not any(logs.iterdir())
+    assert not (tmp_path / "DIR.recovering").exists()
+    _no_temporary(tmp_path, logs)
+    code, _, err = _cli(capsys, str(good), str(tmp_path / "new") + "/")  # a directory's name, not yet made
+    assert code == 2 and not (tmp_path / "new").exists()
+    _one_line_error(err, "names a directory")
+    _no_temporary(tmp_path)
+
+
+def test_recover_into_a_place_that_cannot_be_created_is_refused(finished, tmp_path, capsys):
+    good, _ = finished
+    regular = tmp_path / "notes.txt"
+    regular.write_text("a file, not a directory\n")
+    code, out, err = _cli(capsys, str(good), str(regular / "out.mcap"))
+    assert code == 2 and out == ""
+    _one_line_error(err, repr(str(regular / "out.mcap")), "is a file, not a directory", "choose OUT")
+    assert regular.read_text() == "a file, not a directory\n"
+    code, _, err = _cli(capsys, str(good), str(tmp_path / "missing" / "out.mcap"))
+    assert code == 2
+    _one_line_error(err, "does not exist", "create it or choose another OUT")
+    _no_temporary(tmp_path)
+
+
+@pytest.mark.skipif(not Path("/sys/kernel").is_dir() or not Path("/proc/self").is_dir(), reason="Linux only")
+@pytest.mark.parametrize("where", ["/sys/kernel", "/proc"])
+def test_recover_into_a_read_only_place_is_refused(finished, capsys, where):
+    """sysfs and procfs refuse new regular files even to root (the tests run as root: chmod would not do)."""
+    good, _ = finished
+    target = Path(where) / "comanip-recovered.mcap"
+    code, out, err = _cli(capsys, str(good), str(target))
+    assert code == 2 and out == ""
+    _one_line_error(err, repr(str(target)), "choose OUT in a directory you can write")
+    assert not target.exists() and not Path(str(target) + ".recovering").exists()
+
+
+@pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="root writes into read-only directories")
+def test_recover_into_a_read_only_directory_is_refused(finished, tmp_path, capsys):
+    good, _ = finished
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        code, _, err = _cli(capsys, str(good), str(ro / "out.mcap"))
+        assert code == 2
+        _one_line_error(err, "Permission denied", "choose OUT in a directory you can write")
+        assert not any(ro.iterdir())
+    finally:
+        ro.chmod(0o700)
+
+
+def test_recover_onto_its_input_is_refused_and_the_input_kept(finished, tmp_path, capsys):
+    good, _ = finished
+    broken = tmp_path / "run.mcap.part"
+    broken.write_bytes(good.read_bytes()[:-100])
+    before = broken.read_bytes()
+    link = tmp_path / "link.mcap"
+    link.symlink_to(broken)
+    hard = tmp_path / "hard.mcap"
+    os.link(broken, hard)
+    for out in (broken, tmp_path / "." / "run.mcap.part", link, hard):
+        code, _, err = _cli(capsys, str(broken), str(out))
+        assert code == 2
+        _one_line_error(err, "OUT must differ from the input", repr(str(tmp_path / "run.mcap")))
+    assert broken.read_bytes() == before
+    _no_temporary(tmp_path)
+
+
+def test_recover_of_a_missing_file_a_directory_or_a_device_is_refused(tmp_path, capsys):
+    out = tmp_path / "out.mcap"
+    code, _, err = _cli(capsys, str(tmp_path / "nope.mcap.part"), str(out))
+    assert code == 2
+    _one_line_error(err, "not found", repr(str(tmp_path / "nope.mcap.part")))
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    (logs / "run.mcap.part").write_bytes(b"")
+    code, _, err = _cli(capsys, str(logs), str(out))
+    assert code == 2
+    _one_line_error(err, "is a directory, not a log", repr(str(logs / "run.mcap.part")))
+    code, _, err = _cli(capsys, os.devnull, str(out))
+    assert code == 2
+    _one_line_error(err, "not a regular file")
+    assert not out.exists()
+    _no_temporary(tmp_path)
+
+
+def test_recover_never_replaces_a_device_or_a_pipe(finished, tmp_path, capsys):
+    """OUT is replaced by a rename: a FIFO (like /dev/null for root) must be refused, not replaced."""
+    good, _ = finished
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    code, _, err = _cli(capsys, str(good), str(fifo))
+    assert code == 2
+    _one_line_error(err, "not a regular file", repr(str(fifo)))
+    assert fifo.is_fifo()
+    _no_temporary(tmp_path)
+
+
+@pytest.mark.skipif(os.name != "posix", reason="RLIMIT_FSIZE")
+def test_a_write_that_fails_half_way_leaves_no_temporary_and_the_old_out(finished, tmp_path):
+    """A file-size limit smaller than the recovered file (EFBIG, the same path as a full disk): one line, exit 2,
+    the existing OUT untouched, no ``.recovering``."""
+    import resource
+
+    good, _ = finished
+    assert good.stat().st_size > 200_000
+    out = tmp_path / "out.mcap"
+    out.write_bytes(b"the previous recovery")
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (100_000, 100_000))
+
+    proc = subprocess.run([sys.executable, "-m", "comanip.cli", "recover", str(good), str(out)],
+                          preexec_fn=limit, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stdout == ""
+    _one_line_error(proc.stderr, "File too large", repr(str(out)), "choose OUT on another disk")
+    assert out.read_bytes() == b"the previous recovery"
+    _no_temporary(tmp_path)
+
+
+# --------------------------------------------------------------------------- #
 # killed runs                                                                  #
 # --------------------------------------------------------------------------- #
 DRIVER = r"""

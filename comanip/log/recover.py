@@ -9,6 +9,8 @@ being written when the process died), and writes all of it into a new, finished,
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -75,19 +77,19 @@ class RecoveryReport:
 
 def recover(broken: str | os.PathLike[str], out: str | os.PathLike[str]) -> RecoveryReport:
     """Rewrite every complete message (with its schemas, channels and metadata) of ``broken`` into ``out``,
-    a finished and indexed MCAP file. ``broken`` may be truncated anywhere, or finished (then it is copied)."""
+    a finished and indexed MCAP file. ``broken`` may be truncated anywhere, or finished (then it is copied).
+
+    ``out`` is written as ``<out>.recovering`` and renamed when complete: an existing ``out`` is replaced only
+    then, and nothing is left behind when recovery fails. Raises :class:`LogError` (naming the file and the fix)
+    when ``broken`` is missing, a directory or not a regular file, when ``out`` is ``broken`` itself, a
+    directory, or in a place that does not exist or cannot be written, and when reading or writing fails."""
     from mcap.exceptions import InvalidMagic
     from mcap.records import Attachment, Channel, DataEnd, Footer, Header, Message, Metadata, Schema
     from mcap.stream_reader import StreamReader
     from mcap.writer import CompressionType, IndexType, Writer
 
     src, dst = Path(broken), Path(out)
-    if not src.is_file():
-        raise LogError(f"file to recover not found: {str(broken)!r}")
-    if dst.exists() and dst.resolve() == src.resolve():
-        raise LogError(f"recover writes a new file: OUT must differ from the input {str(broken)!r}")
-    if not dst.parent.is_dir():
-        raise LogError(f"cannot write {str(out)!r}: directory {str(dst.parent)!r} does not exist")
+    _check_paths(src, dst, str(broken), str(out))
     total = src.stat().st_size
     if total == 0:
         raise LogError(f"{str(broken)!r} is empty: the writer was killed before its first flush (nothing to "
@@ -110,10 +112,20 @@ def recover(broken: str | os.PathLike[str], out: str | os.PathLike[str]) -> Reco
     start_ns = 0
 
     try:
-        with open(src, "rb") as fin:
+        fin = open(src, "rb")  # closed by the with below; each open has its own message
+    except OSError as e:
+        raise LogError(f"cannot read {str(broken)!r}: {e.strerror or e}") from e
+    try:
+        fout = open(tmp, "wb")
+    except OSError as e:
+        fin.close()
+        raise LogError(f"cannot write {str(out)!r}: {e.strerror or e} (creating {str(tmp)!r}); choose OUT in a "
+                       "directory you can write") from e
+    try:
+        with fin:
             reader = StreamReader(fin, validate_crcs=True, record_size_limit=total + 1)
             records = reader.records
-            with open(tmp, "wb") as fout:
+            with fout:
                 writer = Writer(fout, compression=CompressionType.ZSTD, index_types=IndexType.ALL)
                 started = False
 
@@ -180,10 +192,13 @@ def recover(broken: str | os.PathLike[str], out: str | os.PathLike[str]) -> Reco
                     good_offset = total
                 ensure_started()
                 writer.finish()
-    except BaseException:
-        tmp.unlink(missing_ok=True)
+        os.replace(tmp, dst)
+    except BaseException as e:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        if isinstance(e, OSError):
+            raise _io_error(e, str(broken), str(out)) from e
         raise
-    os.replace(tmp, dst)
     bytes_read = min(good_offset, total)
     if not complete and bytes_read == total:  # stopped at the end of the file, between two records
         reason = "the file ends after its last complete record, without a summary and footer"
@@ -194,6 +209,60 @@ def recover(broken: str | os.PathLike[str], out: str | os.PathLike[str]) -> Reco
         schemas=len(schemas), channels=len(channels), metadata=n_meta, attachments=n_att, skipped=skipped,
         run_start_ns=start_ns,
     )
+
+
+def _check_paths(src: Path, dst: Path, broken: str, out: str) -> None:
+    """Refuse, before anything is written, what :func:`recover` cannot read or write (:class:`LogError`)."""
+    if not src.exists():
+        raise LogError(f"file to recover not found: {broken!r}; name the unfinished log (a run that was killed "
+                       "leaves RUN.mcap.part where RUN.mcap would be)")
+    if src.is_dir():
+        parts = sorted(src.glob("*.part"))
+        example = str(parts[0] if parts else src / "RUN.mcap.part")
+        raise LogError(f"{broken!r} is a directory, not a log: name the file to recover in it (e.g. {example!r})")
+    if not src.is_file():
+        raise LogError(f"{broken!r} is not a regular file (a pipe or a device): copy the log into a file and "
+                       "recover that")
+    suggestion = src.name[: -len(".part")] if src.name.endswith(".part") else src.stem + ".recovered.mcap"
+    if dst.is_dir() or out.endswith(("/", os.sep)):
+        what = "is a directory" if dst.is_dir() else "names a directory (it ends with a slash)"
+        raise LogError(f"OUT {out!r} {what}: name the file to write (e.g. {str(dst / suggestion)!r})")
+    if dst.exists() and _same_file(src, dst):
+        raise LogError(f"recover writes a new file: OUT must differ from the input {broken!r} (e.g. "
+                       f"{str(src.with_name(suggestion))!r})")
+    if dst.exists() and not dst.is_file():  # it would be replaced by the new file: never a device or a pipe
+        raise LogError(f"OUT {out!r} exists and is not a regular file (a device, a pipe or a socket): choose "
+                       "another OUT")
+    parent = dst.parent
+    if not parent.exists():
+        raise LogError(f"cannot write {out!r}: directory {str(parent)!r} does not exist; create it or choose "
+                       "another OUT")
+    if not parent.is_dir():
+        raise LogError(f"cannot write {out!r}: {str(parent)!r} is a file, not a directory; choose OUT in a "
+                       "directory")
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return a.resolve() == b.resolve()
+
+
+def _io_error(e: OSError, broken: str, out: str) -> LogError:
+    """A read or write that failed during recovery, as one line that names the files and the fix."""
+    why = e.strerror or str(e)
+    if e.errno in (errno.ENOSPC, errno.EDQUOT):
+        return LogError(f"cannot write {out!r}: {why}; free some space or choose OUT on another disk (nothing "
+                        f"was written, {broken!r} is unchanged)")
+    if e.errno == errno.EFBIG:
+        return LogError(f"cannot write {out!r}: {why} (over the file size this process may write, `ulimit -f`, "
+                        f"or the file system allows); raise the limit or choose OUT on another disk (nothing was "
+                        f"written, {broken!r} is unchanged)")
+    if e.errno == errno.EROFS or isinstance(e, PermissionError):
+        return LogError(f"cannot write {out!r}: {why}; choose OUT in a directory you can write")
+    return LogError(f"cannot recover {broken!r} into {out!r}: {why} (nothing was written, {broken!r} is "
+                    "unchanged)")
 
 
 def _describe(e: Exception) -> str:
