@@ -52,6 +52,7 @@ __all__ = [
 
 _MAX_GRID = 256  # largest number of linearisations of the workspace check
 _SAMPLES = 64  # random configurations when a grid would be larger (more than four active joints)
+_DEFAULT_DT = 1e-3  # [s] the control period of simulate --urdf's default scenario (--set run.dt=... changes it)
 
 
 def _num(x: float) -> float | None:
@@ -244,10 +245,15 @@ def simulate_urdf_scenario(args: argparse.Namespace) -> Scenario:
     if offset is not None and len(offset) != 3:
         raise InvalidParameter("--handle-offset", args.handle_offset, "three numbers X,Y,Z [m]")
     lock = [n.strip() for n in (getattr(args, "lock", None) or "").split(",") if n.strip()]
+    duration = getattr(args, "duration", None)
+    if duration is not None:  # refused here by its own name, not as the default scenario's run.duration
+        from comanip.scenario import check_duration
+
+        check_duration(duration, _DEFAULT_DT, option="--duration")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ComanipWarning)
         return default_scenario(
             urdf, passive=getattr(args, "passive", None), handle=getattr(args, "handle", None) or "handle",
             handle_offset=offset, lock=lock, operator=getattr(args, "operator", None) or "sine",
-            duration=getattr(args, "duration", None),
+            duration=duration, dt=_DEFAULT_DT,
         )

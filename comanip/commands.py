@@ -272,13 +272,13 @@ def parse_setting(text: str) -> tuple[str, Any]:
         raise InvalidParameter("--set", text, "section.key=VALUE, e.g. --set controller.schedule_tol=0.3")
     try:
         parsed = tomllib.loads(f"v = {value.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, RecursionError):  # not TOML, or nested too deep for the parser
         parsed = value.strip()
     return key.strip(), parsed
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from comanip.scenario import load_scenario, paper_scenario_path
+    from comanip.scenario import check_duration, load_scenario, paper_scenario_path
 
     if urdf_options_given(args):
         from comanip.anyarm_commands import simulate_urdf_scenario
@@ -288,6 +288,8 @@ def _simulate(args: argparse.Namespace) -> int:
         scenario = load_scenario(args.scenario or paper_scenario_path())
     if args.set:
         scenario = scenario.with_values(dict(parse_setting(text) for text in args.set))
+    if args.duration is not None:  # as run.duration: at most a day, at least one control period
+        check_duration(args.duration, scenario.run.dt, option="--duration")
     out, _, json_path, json_opt = _outputs(args, scenario)
     start_ns = parse_start_time(args.start_time) if args.start_time is not None else None
 

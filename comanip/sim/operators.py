@@ -17,19 +17,24 @@ from __future__ import annotations
 
 import bisect
 import csv
+import itertools
 import math
+from array import array
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
 from comanip.exceptions import InvalidParameter
+from comanip.scenario import KEY_RANGES, ScenarioError
 
 Vec2 = Sequence[float] | np.ndarray  # an in-plane vector: a pair of floats or a (2,) array
 
 __all__ = [
+    "MAX_CSV_SAMPLES",
     "CSVForce",
     "Direction",
     "Operator",
@@ -52,6 +57,9 @@ def _finite(name: str, value: float, *, positive: bool = False, nonneg: bool = F
         raise InvalidParameter(name, value, "must be > 0")
     if nonneg and x < 0:
         raise InvalidParameter(name, value, "must be ≥ 0")
+    rng = KEY_RANGES.get(name)  # the scenario key's range (comanip.scenario.KEY_RANGES)
+    if rng is not None and x not in rng:
+        raise InvalidParameter(name, value, rng.expected())
     return x
 
 
@@ -195,42 +203,87 @@ class PiecewiseLinearForce(_Profile):
         return vs[i] + w * (vs[i + 1] - vs[i])
 
 
+#: Most samples a CSV recording may hold (a day at 100 Hz, 2.8 h at 1 kHz; 240 MB as the arrays kept).
+MAX_CSV_SAMPLES = 10_000_000
+_MAX_CSV_LINE = 1 << 20  # [bytes]: a line of a force recording is a few dozen
+
+
 class CSVForce(Operator):
     """A recorded force: a CSV file with a header and columns ``time`` [s] and either ``fx, fy`` [N]
     (in-plane components) or ``f`` [N] (a signed magnitude along ``direction``). Linear interpolation,
-    zero before the first and after the last sample."""
+    zero before the first and after the last sample.
 
-    def __init__(self, path: str | Path, direction: Direction | None = None) -> None:
+    The file is UTF-8 (a byte-order mark, as spreadsheet programs write, is accepted); a header naming a column
+    twice, a row whose field count differs from the header's, a field that is not a finite number, a line over
+    1 MiB, more than :data:`MAX_CSV_SAMPLES` samples or times not strictly increasing are refused with one
+    :class:`~comanip.scenario.ScenarioError` naming ``key``, the file, the line and the fix (``source``: the
+    scenario file the path came from, if any).
+    """
+
+    def __init__(self, path: str | Path, direction: Direction | None = None, *, key: str = "operator.path",
+                 source: str = "") -> None:
         self.path = Path(path)
         self.direction = direction or Direction()
+        where = str(path)
+
+        def refuse(expected: str) -> ScenarioError:
+            return ScenarioError(key, where, expected, source)
+
         if not self.path.is_file():
-            raise InvalidParameter("operator.path", str(path), "an existing CSV file (time, fx, fy) or (time, f)")
-        with self.path.open(newline="") as fh:
-            reader = csv.DictReader(fh)
-            cols = [c.strip() for c in (reader.fieldnames or [])]
-            if "time" not in cols or not ({"fx", "fy"} <= set(cols) or "f" in cols):
-                raise InvalidParameter(
-                    "operator.path", str(path), f"a header with 'time' and 'fx','fy' (or 'f'); found {cols}"
-                )
-            self.planar = {"fx", "fy"} <= set(cols)
-            rows = []
-            for lineno, row in enumerate(reader, start=2):
-                row = {k.strip(): v for k, v in row.items() if k is not None}
-                try:
-                    vals = [float(row["time"])] + (
-                        [float(row["fx"]), float(row["fy"])] if self.planar else [float(row["f"])]
-                    )
-                except (TypeError, ValueError):
-                    raise InvalidParameter(f"{path}: line {lineno}", row, "numbers in every column") from None
-                if not all(math.isfinite(v) for v in vals):
-                    raise InvalidParameter(f"{path}: line {lineno}", row, "finite numbers")
-                rows.append(vals)
-        if len(rows) < 2:
-            raise InvalidParameter("operator.path", str(path), "at least two samples")
-        self.times = [r[0] for r in rows]
-        if any(b <= a for a, b in zip(self.times, self.times[1:])):
-            raise InvalidParameter("operator.path", str(path), "strictly increasing times")
-        self.samples = [r[1:] for r in rows]
+            raise refuse("an existing CSV file (time, fx, fy) or (time, f)")
+        times, first, second = array("d"), array("d"), array("d")
+        line = 0
+        try:
+            with self.path.open("rb") as fh:
+                reader = csv.reader(_text_lines(fh))
+                header = next(reader, None)
+                cols = [c.strip() for c in header or []]
+                seen: dict[str, int] = {}
+                for i, c in enumerate(cols):
+                    if c and c in seen:
+                        raise refuse(f"a header that names each column once; {c!r} is column {seen[c] + 1} and "
+                                     f"column {i + 1}: rename or remove one")
+                    seen[c] = i
+                if "time" not in seen or not ({"fx", "fy"} <= set(seen) or "f" in seen):
+                    raise refuse(f"a header with 'time' and 'fx','fy' (or 'f'); found {cols}")
+                self.planar = {"fx", "fy"} <= set(seen)
+                names = ["time", "fx", "fy"] if self.planar else ["time", "f"]
+                index = [seen[n] for n in names]
+                for row in reader:
+                    line = reader.line_num
+                    if not row:  # a blank line
+                        continue
+                    if len(row) != len(cols):
+                        raise refuse(f"line {line}: {len(row)} fields where the header has {len(cols)}")
+                    vals = []
+                    for n, j in zip(names, index):
+                        try:
+                            x = float(row[j])
+                        except ValueError:
+                            raise refuse(f"line {line}, column {n!r}: {row[j][:40]!r} is not a number") from None
+                        if not math.isfinite(x):
+                            raise refuse(f"line {line}, column {n!r}: {row[j]!r} is not a finite number")
+                        vals.append(x)
+                    if times and not vals[0] > times[-1]:
+                        raise refuse(f"line {line}: time {vals[0]:g} s after {times[-1]:g} s (strictly increasing "
+                                     "times)")
+                    if len(times) >= MAX_CSV_SAMPLES:
+                        raise refuse(f"at most {MAX_CSV_SAMPLES} samples (split the recording into several runs)")
+                    times.append(vals[0])
+                    first.append(vals[1])
+                    if self.planar:
+                        second.append(vals[2])
+        except _NotText as e:
+            raise refuse(str(e)) from None
+        except csv.Error as e:
+            raise refuse(f"a CSV file of numbers; line {line + 1}: {e}: check that the file is a force "
+                         "recording") from None
+        except OSError as e:
+            raise refuse(f"a readable file: {e.strerror or e}") from e
+        if len(times) < 2:
+            raise refuse("at least two samples")
+        self.times = times
+        self.samples = (first, second) if self.planar else (first,)
 
     def force(self, t, position, velocity, tangent):  # type: ignore[no-untyped-def]
         ts = self.times
@@ -238,12 +291,32 @@ class CSVForce(Operator):
             return 0.0, 0.0
         i = min(bisect.bisect_right(ts, t) - 1, len(ts) - 2)
         w = (t - ts[i]) / (ts[i + 1] - ts[i])
-        a, b = self.samples[i], self.samples[i + 1]
-        vals = [x + w * (y - x) for x, y in zip(a, b)]
+        vals = [c[i] + w * (c[i + 1] - c[i]) for c in self.samples]
         if self.planar:
             return vals[0], vals[1]
         ux, uy = self.direction.unit(t, tangent)
         return vals[0] * ux, vals[0] * uy
+
+
+class _NotText(Exception):
+    """A line of a CSV file that is not UTF-8, or too long to be a line of a force recording."""
+
+
+def _text_lines(fh: BinaryIO) -> Iterator[str]:
+    """The lines of a binary file as text: UTF-8 (a leading byte-order mark dropped), none longer than
+    ``_MAX_CSV_LINE`` bytes (a file of one endless line is not read whole)."""
+    for number in itertools.count(1):
+        raw = fh.readline(_MAX_CSV_LINE + 1)
+        if not raw:
+            return
+        if len(raw) > _MAX_CSV_LINE:
+            raise _NotText(f"a CSV file of short lines; line {number} is over {_MAX_CSV_LINE} bytes: check that the "
+                           "file is a force recording")
+        try:
+            yield raw.decode("utf-8-sig" if number == 1 else "utf-8")
+        except UnicodeDecodeError as e:
+            raise _NotText(f"UTF-8 text; byte 0x{raw[e.start]:02x} of line {number} (column {e.start + 1}) is not "
+                           "UTF-8: save the file as UTF-8 (or plain ASCII)") from None
 
 
 class VirtualOperator(Operator):
@@ -289,6 +362,8 @@ class VirtualOperator(Operator):
             )
         self.t_start = _finite("operator.t_start", t_start, nonneg=True)
         self.dt = _finite("dt", dt, positive=True)
+        if self.dt not in KEY_RANGES["run.dt"]:
+            raise InvalidParameter("dt", dt, KEY_RANGES["run.dt"].expected())
         self._lag = round(self.delay / self.dt)
         self.reset()
 

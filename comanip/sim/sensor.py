@@ -8,6 +8,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from comanip.exceptions import InvalidParameter
+from comanip.scenario import KEY_RANGES
 
 __all__ = ["ForceSensor", "SensorFault", "SensorParams"]
 
@@ -51,14 +52,17 @@ class SensorParams:
     faults: tuple[SensorFault, ...] = ()
 
     def __post_init__(self) -> None:
-        for name in ("noise", "cutoff", "latency"):
+        for name in ("noise", "cutoff", "latency"):  # the scenario keys' ranges (comanip.scenario.KEY_RANGES)
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise InvalidParameter(f"sensor.{name}", v, "a finite number ≥ 0")
+            if v not in KEY_RANGES[f"sensor.{name}"]:
+                raise InvalidParameter(f"sensor.{name}", v, KEY_RANGES[f"sensor.{name}"].expected())
         if not 0.0 <= self.dropout < 1.0:
             raise InvalidParameter("sensor.dropout", self.dropout, "a probability in [0, 1)")
-        if len(self.bias) != 2 or not all(math.isfinite(b) for b in self.bias):
-            raise InvalidParameter("sensor.bias", self.bias, "two finite numbers [N]")
+        if len(self.bias) != 2 or not all(b in KEY_RANGES["sensor.bias"] for b in self.bias):
+            raise InvalidParameter("sensor.bias", self.bias, "two finite numbers [N], "
+                                   + KEY_RANGES["sensor.bias"].expected())
 
 
 class ForceSensor:
@@ -71,6 +75,8 @@ class ForceSensor:
     def __init__(self, params: SensorParams, dt: float) -> None:
         if not dt > 0:
             raise InvalidParameter("dt", dt, "must be > 0")
+        if dt not in KEY_RANGES["run.dt"]:
+            raise InvalidParameter("dt", dt, KEY_RANGES["run.dt"].expected())
         self.params = params
         self.dt = float(dt)
         self._lag = round(params.latency / self.dt)
