@@ -1040,7 +1040,8 @@ class McapLogger:
     def write_rows(self, rec: Recording, start: int, stop: int) -> None:
         """Write rows ``[start, stop)`` of ``rec`` (state, /tf and arrows at ``tf_rate``, the events up to the
         last row's period), then flush. Rows already written are skipped; rows must be complete (below
-        ``rec.count``)."""
+        ``rec.count``). ``rec`` may be a block that is reused (:meth:`Recording.recycle`): the rows are counted
+        from its ``first_row``, its events from its ``first_event``."""
         if self._state != "open":
             raise LogError(f"the log {str(self.path)!r} is not open (call start() first; after finish() or "
                            "abort() nothing more can be written)")
@@ -1048,7 +1049,7 @@ class McapLogger:
             raise LogError(f"the recording's joints {list(rec.joint_names)} are not the logged arm's "
                            f"{list(self.arm.joint_names)}")
         self._rec = rec
-        start = max(int(start), self._next_row)
+        start = max(int(start), self._next_row - rec.first_row)
         stop = min(int(stop), rec.count)
         try:
             t = rec.t
@@ -1061,7 +1062,7 @@ class McapLogger:
                 self._flush()
                 i = j
             if stop > start:
-                self._next_row = stop
+                self._next_row = rec.first_row + stop
         except OSError as e:
             raise LogError(f"cannot write the log {str(self.part)!r}: {e.strerror or e}") from e
 
@@ -1104,9 +1105,10 @@ class McapLogger:
         # events up to this segment's end (before the next row's time)
         t_end = rec.t[b] if b < rec.count else t[-1] + rec.dt * (1.0 - 1e-9)
         events: dict[int, list[Any]] = {}
-        evs = rec.events
-        while self._next_event < len(evs) and evs[self._next_event].t < t_end:
-            ev = evs[self._next_event]
+        evs, e0 = rec.events, rec.first_event
+        self._next_event = max(self._next_event, e0)
+        while self._next_event - e0 < len(evs) and evs[self._next_event - e0].t < t_end:
+            ev = evs[self._next_event - e0]
             events.setdefault(int(np.searchsorted(t, ev.t, side="right")), []).append(ev)
             self._next_event += 1
         metrics_at = self._running_metrics(rec, a, b, q - qr, hv, f, finite, events)
@@ -1198,9 +1200,9 @@ class McapLogger:
         rec = self._rec
         if rec is None:
             return
-        evs = rec.events
-        rest = evs[self._next_event:]
-        self._next_event = len(evs)
+        evs, e0 = rec.events, rec.first_event
+        rest = evs[max(self._next_event - e0, 0):]
+        self._next_event = e0 + len(evs)
         self._write_events(rest)
 
     def _close(self, status: str, extra: Mapping[str, str] | None = None) -> None:
@@ -1260,10 +1262,10 @@ class McapLogger:
             return self.path if self._state == "closed" else None
         try:
             rec = self._rec
-            if rec is not None and rec.count > self._next_row:
+            if rec is not None and rec.first_row + rec.count > self._next_row:
                 with contextlib.suppress(Exception):
-                    self._segment(rec, self._next_row, rec.count)
-                    self._next_row = rec.count
+                    self._segment(rec, max(self._next_row - rec.first_row, 0), rec.count)
+                    self._next_row = rec.first_row + rec.count
             self._write_remaining_events()
             self._log_event(self._last_ns, "log_aborted", f"the log ends here: {reason}", 3)
             self._close("aborted", {"reason": str(reason)})

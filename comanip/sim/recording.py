@@ -1,4 +1,9 @@
-"""The signals of a run, one row per control period, preallocated before the run starts."""
+"""The signals of a run, one row per control period, preallocated before the run starts.
+
+A :class:`Recording` holds either a whole run (``rows`` periods) or a block of it that is reused: the simulator
+fills the block, hands it to the log and the metrics, then :meth:`Recording.recycle` starts it over at the next
+row, so that a run of any length needs the memory of one block (see :func:`comanip.sim.simulate.simulate`).
+"""
 
 from __future__ import annotations
 
@@ -29,6 +34,9 @@ class Event:
 class Recording:
     """Preallocated signals of a run (``rows`` periods of ``dt`` [s]); ``count`` rows are filled.
 
+    Row ``i`` of the arrays is the run's period ``first_row + i`` (``first_row`` is 0 for a whole run, and
+    advances when a block is recycled); ``events`` are the run's events from number ``first_event`` on.
+
     Joint-space arrays are in the model's joint order (``joint_names``); active-joint arrays in the order of
     ``active_names``. In-plane vectors are in the basis (e1, e2) of the arm's plane.
 
@@ -47,6 +55,8 @@ class Recording:
     active_names: tuple[str, ...]
     count: int = 0
     events: list[Event] = field(default_factory=list)
+    first_row: int = 0
+    first_event: int = 0
 
     def __post_init__(self) -> None:
         n, na, r = len(self.joint_names), len(self.active_names), self.rows
@@ -80,13 +90,29 @@ class Recording:
         "handle_vel", "ref_speed", "phase", "state", "saturated", "fault", "fresh",
     )
 
+    @property
+    def bytes_per_row(self) -> int:
+        """Memory of one row [bytes]: (4n + 3·n_active + 10) doubles and 5 flags, n the joints."""
+        return sum(getattr(self, name).itemsize * (getattr(self, name)[0].size if self.rows else 0)
+                   for name in self.ARRAYS)
+
     def fill_time(self, start: int, stop: int) -> None:
-        """Set ``t`` on rows ``start:stop`` (row k is at k·dt; written in blocks, not per period)."""
-        self.t[start:stop] = np.arange(start, stop) * self.dt
+        """Set ``t`` on rows ``start:stop`` (row i is period ``first_row + i``, at that number times ``dt``;
+        written in blocks, not per period)."""
+        self.t[start:stop] = np.arange(self.first_row + start, self.first_row + stop) * self.dt
+
+    def recycle(self) -> None:
+        """Start the block over after its rows and events were used: the next row filled is period
+        ``first_row + count`` of the run, at index 0; the events are dropped."""
+        self.first_row += self.count
+        self.first_event += len(self.events)
+        self.count = 0
+        self.events.clear()
 
     def trimmed(self) -> Recording:
         """A copy holding only the filled rows."""
-        out = Recording(self.dt, self.count, self.joint_names, self.active_names, self.count, list(self.events))
+        out = Recording(self.dt, self.count, self.joint_names, self.active_names, self.count, list(self.events),
+                        self.first_row, self.first_event)
         for name in self.ARRAYS:
             setattr(out, name, getattr(self, name)[: self.count].copy())
         return out

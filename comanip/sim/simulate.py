@@ -10,6 +10,13 @@ Each control period ``k`` (time ``t = k·dt``):
 
 Everything the loop needs is built and validated before the first period; the loop itself only calls
 per-cycle methods and writes preallocated arrays. The log (MCAP) is written about every simulated second.
+
+Memory: the rows are filled into a block of ``run.flush_every`` simulated seconds (at most the run), which is
+handed to the log and to the online metrics (:class:`~comanip.sim.metrics.MetricsAccumulator`) when full and
+then reused, so that a run of any length needs the memory of one block — unless the caller asks for the whole
+recording (``keep_recording=True``, the Python API's default), which costs ``Recording.bytes_per_row``
+(4n + 3·n_active + 10 doubles and 5 flags: 173 B for the penducobot) per control period, 0.17 MB per simulated
+second at 1 kHz.
 """
 
 from __future__ import annotations
@@ -27,7 +34,7 @@ import numpy as np
 from comanip.exceptions import ComanipError, DivergenceError, InvalidParameter
 from comanip.robot import PlanarArm
 from comanip.scenario import Scenario
-from comanip.sim.metrics import Metrics, compute_metrics
+from comanip.sim.metrics import Metrics, MetricsAccumulator
 from comanip.sim.operators import (
     CSVForce,
     Direction,
@@ -56,13 +63,15 @@ class SimulationResult:
     """What a run produced.
 
     Attributes:
-        recording: every signal, one row per control period (trimmed to what ran).
-        metrics: the run's figures (None if nothing ran).
+        recording: every signal, one row per control period (trimmed to what ran); None when the run was
+            asked not to keep it (``simulate(..., keep_recording=False)``).
+        metrics: the run's figures (None if fewer than two periods ran).
         status: ``"completed"``, ``"diverged"`` or ``"interrupted"``.
         error: the divergence or interruption message, if any.
         wall_time: [s] spent in the loop; real_time_factor: simulated seconds per wall second.
         log_path: the MCAP file written, if any.
         stop_signal: the signal number (SIGINT, SIGTERM) that stopped an ``"interrupted"`` run, else None.
+        rows: the control periods that ran (recorded rows), kept or not.
     """
 
     recording: Recording
@@ -75,6 +84,7 @@ class SimulationResult:
     arm: PlanarArm = field(repr=False)
     log_path: Path | None = None
     stop_signal: int | None = None
+    rows: int = 0
 
 
 # --------------------------------------------------------------------------- #
@@ -222,6 +232,7 @@ def simulate(
     progress: bool | None = None,
     on_row: Callable[[int], None] | None = None,
     start_time_ns: int | None = None,
+    keep_recording: bool = True,
 ) -> SimulationResult:
     """Run a scenario.
 
@@ -235,10 +246,16 @@ def simulate(
         on_row: called with the row index after every period (tests and tools; not for per-cycle work).
         start_time_ns: the log time [ns since the Unix epoch] of simulated time 0 (default: the wall clock
             when ``simulate`` is called), so that viewers show the run at its date.
+        keep_recording: return every row in ``result.recording``, at ``Recording.bytes_per_row`` per control
+            period (173 B for the penducobot: 0.17 MB per simulated second at 1 kHz, 0.62 GB per hour). False
+            (what ``comanip simulate`` does): the rows go to the log and to the metrics in blocks of
+            ``run.flush_every`` seconds and are dropped, so memory does not grow with the duration.
 
     Returns:
         The result; a divergence ends the run early with status ``"diverged"`` (the recording and the log
-        keep everything up to it), a SIGINT/SIGTERM with ``"interrupted"``.
+        keep everything up to it), a SIGINT/SIGTERM with ``"interrupted"``. The metrics are computed online,
+        equal to :func:`~comanip.sim.metrics.compute_metrics` on the whole recording (with ``rows`` the planned
+        number of periods) to round-off.
     """
     from comanip.commands import load_arm
 
@@ -279,12 +296,13 @@ def simulate(
         operator = build_operator(scenario, parm)
         operator.reset()
         sensor = build_sensor(scenario)
-        rec = Recording(dt, rows, arm.joint_names, arm.active_names)
+        flush_rows = max(1, min(rows, round(scenario.run.flush_every / dt)))
+        rec = Recording(dt, rows if keep_recording else flush_rows, arm.joint_names, arm.active_names)
+        acc = MetricsAccumulator(arm, v0=scenario.controller.v0, rows=rows)
     except BaseException:
         if logger is not None:
             logger.discard()  # the run never began: no log written, an existing one at out_path is kept
         raise
-    flush_rows = max(1, round(scenario.run.flush_every / dt))
     bar = _Progress(total, sys.stderr.isatty() if progress is None else progress)
 
     status, error = "completed", None
@@ -300,7 +318,9 @@ def simulate(
     phase_code = {p: _PHASE_CODE[p.name] for p in Phase}
     state_code = {m: _STATE_CODE[m.name] for m in MotionState}
     k = 0
-    flushed = 0
+    flushed = 0  # rows of the block handed to the log and the metrics
+    base = 0  # the run's period of the block's row 0
+    recycle = not keep_recording
     t_wall0 = time.perf_counter()
     try:
         with finish_on_signals(logger) as stop:
@@ -320,6 +340,7 @@ def simulate(
                     stop_signal = stop.signum
                     break
                 t = k * dt
+                i = k - base  # the row in the block
                 q, v = plant.q, plant.v
                 jx, jy = jac_col.tolist()
                 norm = hypot(jx, jy) or 1.0
@@ -328,39 +349,43 @@ def simulate(
                 forces[0], forces[1], forces[2], forces[3] = fx, fy, mx, my
                 cmd = update(t, q, v, force_meas, fresh)
                 # record before stepping: the row is the state at t and what was applied from t on
-                r_plant[k] = snapshot  # q, v, the handle's position and velocity
-                r_ref[k] = cmd.reference  # q_ref, v_ref
-                r_torques[k] = cmd.torques  # u_ff, tau_cmd
-                r_forces[k] = forces
-                r_speed[k] = cmd.otg.speed
+                r_plant[i] = snapshot  # q, v, the handle's position and velocity
+                r_ref[i] = cmd.reference  # q_ref, v_ref
+                r_torques[i] = cmd.torques  # u_ff, tau_cmd
+                r_forces[i] = forces
+                r_speed[i] = cmd.otg.speed
                 if cmd.phase is not last_phase:  # Enum hashing is Python code: look the codes up on changes only
                     last_phase, last_state = cmd.phase, cmd.state
                     phase_now, state_now = phase_code[last_phase], state_code[last_state]
                 elif cmd.state is not last_state:
                     last_state = cmd.state
                     state_now = state_code[last_state]
-                r_phase[k] = phase_now
-                r_state[k] = state_now
-                r_fault[k] = bool(cmd.fault)
-                r_fresh[k] = fresh
+                r_phase[i] = phase_now
+                r_state[i] = state_now
+                r_fault[i] = bool(cmd.fault)
+                r_fresh[i] = fresh
                 if cmd.events:
                     for ev in cmd.events:
                         rec.events.append(_event(ev))
                 step(cmd.tau, force_true)
-                r_tau[k] = applied
-                r_sat[k] = plant.saturated or cmd.saturated
-                rec.count = k + 1
+                r_tau[i] = applied
+                r_sat[i] = plant.saturated or cmd.saturated
+                rec.count = i + 1
                 if on_row is not None:
                     on_row(k)
                 if rec.count - flushed >= flush_rows:
-                    rec.fill_time(flushed, rec.count)
-                    if logger is not None:
-                        logger.write_rows(rec, flushed, rec.count)
+                    _hand_over(rec, flushed, logger, acc)
                     flushed = rec.count
+                    if recycle:
+                        rec.recycle()
+                        base, flushed = rec.first_row, 0
                     bar(t)
     except DivergenceError as e:
         status, error = "diverged", str(e)
-        rec.count = k + 1
+        i = k - base
+        rec.count = i + 1
+        rec.tau[i] = 0.0  # the period that diverged applied nothing recorded
+        rec.saturated[i] = False
         rec.events.append(Event(e.time, "divergence", str(e), 5))
         _log.error("%s", e)
     except BaseException as e:  # a second signal, a bug: keep what was logged, then let it through
@@ -371,27 +396,41 @@ def simulate(
     finally:
         bar.close()
     wall = time.perf_counter() - t_wall0
-    rec.fill_time(flushed, rec.count)
+    ran = rec.first_row + rec.count
     if status == "interrupted":
-        rec.events.append(Event(rec.count * dt, "interrupted", error or "interrupted", 3))
-    trimmed = rec.trimmed()
-    metrics = _metrics(arm, trimmed, scenario) if trimmed.count > 1 else None
+        rec.events.append(Event(ran * dt, "interrupted", error or "interrupted", 3))
+    rec.fill_time(flushed, rec.count)
+    if rec.count > flushed:
+        acc.add_recording(rec, flushed, rec.count)
+    metrics = acc.result() if ran > 1 else None
     if logger is not None:
         if rec.count > flushed:
             logger.write_rows(rec, flushed, rec.count)
         logger.finish(metrics.to_dict() if metrics else None, status=status)
+    recording = None
+    if keep_recording:
+        recording = rec if rec.count == rec.rows else rec.trimmed()  # a whole run is returned as it is
     return SimulationResult(
-        recording=trimmed,
+        recording=recording,
         metrics=metrics,
         status=status,
         error=error,
         wall_time=wall,
-        real_time_factor=(trimmed.count * dt) / wall if wall > 0 else math.inf,
+        real_time_factor=(ran * dt) / wall if wall > 0 else math.inf,
         scenario=scenario,
         arm=arm,
         log_path=out_path,
         stop_signal=stop_signal,
+        rows=ran,
     )
+
+
+def _hand_over(rec: Recording, start: int, logger, acc: MetricsAccumulator) -> None:  # type: ignore[no-untyped-def]
+    """Rows ``[start, rec.count)`` of the block, complete: their times, then the log and the metrics."""
+    rec.fill_time(start, rec.count)
+    if logger is not None:
+        logger.write_rows(rec, start, rec.count)
+    acc.add_recording(rec, start, rec.count)
 
 
 def _event(ev) -> Event:  # type: ignore[no-untyped-def]
@@ -404,14 +443,6 @@ def _event(ev) -> Event:  # type: ignore[no-untyped-def]
     else:
         msg = f"{kind.lower()} crossing, force {ev.force:+.3f} N (speed {ev.speed:.4f} m/s)"
     return Event(float(ev.t), f"otg.{kind.lower()}", msg, _EVENT_LEVEL.get(kind, 2))
-
-
-def _metrics(arm: PlanarArm, rec: Recording, scenario: Scenario) -> Metrics:
-    return compute_metrics(
-        arm, t=rec.t, q=rec.q, v=rec.v, q_ref=rec.q_ref, torque=rec.tau, saturated=rec.saturated,
-        force=rec.force, handle_velocity=rec.handle_vel, phase=rec.phase, state=rec.state,
-        v0=scenario.controller.v0,
-    )
 
 
 def _linear_plant(
