@@ -299,11 +299,11 @@ def _simulate(args: argparse.Namespace) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ComanipWarning)
         result = simulate(scenario, out=out, duration=args.duration, progress=None if not args.quiet else False,
-                          **kwargs)
+                          keep_recording=False, **kwargs)
     for w in caught:
         print(f"comanip: warning: {w.message}", file=sys.stderr)
     rtf = result.real_time_factor
-    print(f"{scenario.name}: {result.status}, {result.recording.count * scenario.run.dt:g} s simulated in "
+    print(f"{scenario.name}: {result.status}, {result.rows * scenario.run.dt:g} s simulated in "
           f"{result.wall_time:.2f} s ({rtf:.1f}× real time)")
     if result.error:
         print(f"  {result.error}", file=sys.stderr)
