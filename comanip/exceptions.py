@@ -99,16 +99,20 @@ class InvalidURDFValue(ComanipError, ValueError):
     """A number written in the URDF is missing, not a number, or outside its physical range.
 
     ``element`` names the link or joint (``"link 'boom'"``), ``attribute`` the attribute as written
-    (``"<inertia iyy>"``), ``value`` the text found (None when missing), ``expected`` the valid range.
+    (``"<inertia iyy>"``), ``value`` the text found (None when missing), ``expected`` the valid range;
+    ``found`` replaces "= value" in the message (e.g. "was not read as written").
     """
 
-    def __init__(self, source: str, element: str, attribute: str, value: object, expected: str) -> None:
+    def __init__(self, source: str, element: str, attribute: str, value: object, expected: str,
+                 found: str | None = None) -> None:
         self.source = source
         self.element = element
         self.attribute = attribute
         self.value = value
         self.expected = expected
-        if value is None:
+        if found is not None:
+            pass
+        elif value is None:
             found = "is missing"
         else:
             shown = repr(value) if len(repr(value)) <= 60 else repr(value)[:57] + "..."
