@@ -20,6 +20,7 @@ data, a file too large or TOML nested too deep for the parser are refused with o
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import re
 import sys
@@ -206,7 +207,7 @@ KEY_RANGES: dict[str, KeyRange] = {
     "plant.max_velocity": KeyRange(0.0, 1e4, "rad/s", lo_open=True, why="the divergence threshold"),
     "sensor.noise": KeyRange(0.0, _FORCE, "N", why="a ton-force"),
     "sensor.bias": _FORCE_RANGE,
-    "sensor.cutoff": KeyRange(0.0, 0.5 / _MIN_DT, "Hz", why="0: no low-pass; at most 1/(2·run.dt)"),
+    "sensor.cutoff": KeyRange(0.0, 5e4, "Hz", why="0: no low-pass; at most 1/(2·run.dt)"),
     "sensor.dropout": KeyRange(0.0, 1.0, hi_open=True, why="a probability"),
     "sensor.latency": KeyRange(0.0, _DELAY, "s", why="a force sensor's latency is milliseconds"),
     "sensor.seed": KeyRange(-(2**63), 2**63 - 1, shown="[-2⁶³, 2⁶³ − 1]", why="a 64-bit integer"),
@@ -239,7 +240,7 @@ KEY_RANGES: dict[str, KeyRange] = {
     "operator.regrab_distance": KeyRange(0.0, _LENGTH, "m", lo_open=True, why="planar arms and cranes are metres"),
     "run.duration": KeyRange(0.0, MAX_DURATION, "s", lo_open=True, why="24 h; a longer study is several runs"),
     "run.dt": KeyRange(_MIN_DT, _MAX_DT, "s", why="a control rate from 10 Hz to 100 kHz"),
-    "run.tf_rate": KeyRange(0.0, 1.0 / _MIN_DT, "Hz", lo_open=True, why="at most 1/run.dt; viewers advise 60 Hz"),
+    "run.tf_rate": KeyRange(0.0, 1e5, "Hz", lo_open=True, why="at most 1/run.dt; viewers advise 60 Hz"),
     "run.flush_every": KeyRange(0.0, 10.0, "s", lo_open=True, why="what a killed run may lose"),
 }
 
@@ -614,10 +615,15 @@ _CHOICES = {
     "operator.direction": ("tangent", "fixed", "rotating"),
 }
 _STRING_CHOICES = {"robot.q_passive": ("hanging",)}  # a string here must be one of these (else an angle)
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls, globalns={**globals(), "Angle": Angle})
+
+
 def _parse_section(name: str, cls: type, raw: Any, source: str) -> Any:
     if not isinstance(raw, dict):
         raise ScenarioError(name, raw, f"a table [{name}]", source)
-    hints = typing.get_type_hints(cls, globalns={**globals(), "Angle": Angle})
+    hints = _hints(cls)
     fields = {f.name for f in dataclasses.fields(cls)}
     kwargs = {}
     for key, value in raw.items():
@@ -704,13 +710,15 @@ def _check_rules(sections: dict[str, Any], source: str) -> None:
             refuse(key, eps, f"must be ≥ run.dt = {dt:g} s so that every transient is sampled; lengthen it "
                    "or shorten run.dt")
     hyst = _OTG_DEFAULT_HYSTERESIS if c.hysteresis is None else c.hysteresis
-    unset = " (its default; set controller.hysteresis lower)" if c.hysteresis is None else ""
+    default = " (its default)" if c.hysteresis is None else ""
     if not c.threshold_pos - hyst >= 0.0:
         refuse("controller.threshold_pos", c.threshold_pos,
-               f"must be ≥ controller.hysteresis = {hyst:g} N{unset}: its off level would be below 0")
+               f"must be ≥ controller.hysteresis = {hyst:g} N{default}: its off level, threshold_pos − hysteresis, "
+               "would be below 0; lower controller.hysteresis or raise the threshold")
     if not c.threshold_neg + hyst <= 0.0:
         refuse("controller.threshold_neg", c.threshold_neg,
-               f"must be ≤ −controller.hysteresis = {-hyst:g} N{unset}: its off level would be above 0")
+               f"must be ≤ −{hyst:g} N, −controller.hysteresis{default}: its off level, threshold_neg + hysteresis, "
+               "would be above 0; lower controller.hysteresis or lower the threshold")
     level = max(c.threshold_pos, -c.threshold_neg)
     if c.force_max is not None and not c.force_max > level:
         refuse("controller.force_max", c.force_max, f"must be > the largest threshold, {level:g} N (a force "

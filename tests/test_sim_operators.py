@@ -122,3 +122,39 @@ def test_sensor_latency_dropout_and_faults():
     res = [s.measure(k * 1e-3, float(k), 0.0) for k in range(50)]
     assert all(math.isnan(r[0]) for r in res[10:20]) and not math.isnan(res[20][0])
     assert all(r[2] is False and r[0] == 29.0 for r in res[30:40]) and res[40][2]
+
+
+def test_huge_delays_and_periods_are_refused_by_the_scenario_key_not_an_overflow():
+    # issue 13: latency = 1e300 and delay = 1e300 sized a deque (OverflowError); the API refuses them as the
+    # scenario does, with the scenario key's range
+    with pytest.raises(InvalidParameter, match=r"invalid sensor\.latency = 1e\+300: must be ≥ 0 and ≤ 2 s"):
+        SensorParams(latency=1e300)
+    with pytest.raises(InvalidParameter, match=r"invalid operator\.delay = 1e\+300: must be ≥ 0 and ≤ 2 s"):
+        VirtualOperator((1.0, 0.0), delay=1e300)
+    with pytest.raises(InvalidParameter, match=r"invalid dt = 1e-300: must be ≥ 1e-5 and ≤ 0\.1 s"):
+        ForceSensor(SensorParams(latency=1.0), 1e-300)  # 1e300 periods of latency
+    with pytest.raises(InvalidParameter, match=r"invalid dt = 1e-300"):
+        VirtualOperator((1.0, 0.0), delay=1.0, dt=1e-300)
+    with pytest.raises(InvalidParameter, match=r"invalid operator\.period = 1e\+300: must be > 0 and ≤ 86400 s"):
+        SineForce(period=1e300)
+    with pytest.raises(InvalidParameter, match=r"invalid sensor\.bias"):
+        SensorParams(bias=(1e300, 0.0))
+    # the bounds themselves are fine: two seconds of latency at the finest period
+    s = ForceSensor(SensorParams(latency=2.0), 1e-5)
+    assert [s.measure(k * 1e-5, float(k + 1), 0.0)[0] for k in range(3)] == [1.0, 1.0, 1.0]  # held 2e5 periods
+
+
+def test_csv_recording_reads_strictly(tmp_path):
+    p = tmp_path / "push.csv"
+    # a BOM, CRLF line ends, spaces around the names, a blank line and an extra column are fine
+    p.write_bytes(b"\xef\xbb\xbf time , f , note\r\n0,0,a\r\n\r\n2,10,b\r\n")
+    assert CSVForce(p).force(1.0, ZERO, ZERO, TANGENT) == pytest.approx((3.0, 4.0), abs=1e-15)
+    p.write_text("time,f,f\n0,0,0\n1,1,1\n")
+    with pytest.raises(InvalidParameter, match=r"'f' is column 2 and column 3"):
+        CSVForce(p)
+    p.write_text("time,f\n0,0\n1,inf\n")
+    with pytest.raises(InvalidParameter, match=r"line 3, column 'f': 'inf' is not a finite number"):
+        CSVForce(p)
+    p.write_text("time,f\n")
+    with pytest.raises(InvalidParameter, match=r"at least two samples"):
+        CSVForce(p)

@@ -265,8 +265,8 @@ class CSVForce(Operator):
                             raise refuse(f"line {line}, column {n!r}: {row[j]!r} is not a finite number")
                         vals.append(x)
                     if times and not vals[0] > times[-1]:
-                        raise refuse(f"line {line}: time {vals[0]:g} s after {times[-1]:g} s (strictly increasing "
-                                     "times)")
+                        raise refuse(f"line {line}: time {vals[0]:g} s is not after the previous sample's "
+                                     f"{times[-1]:g} s (times must increase strictly)")
                     if len(times) >= MAX_CSV_SAMPLES:
                         raise refuse(f"at most {MAX_CSV_SAMPLES} samples (split the recording into several runs)")
                     times.append(vals[0])
