@@ -8,7 +8,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from comanip.log.reader import read_log, summarize_log
+from comanip.log.reader import summarize_log
 from comanip.log.recover import recover
 
 __all__ = ["register"]
@@ -95,8 +95,7 @@ def _layout(args: argparse.Namespace) -> int:
 def _plot(args: argparse.Namespace) -> int:
     from comanip.log.plot import plot_log
 
-    log = read_log(args.file)
-    out = plot_log(log, args.output, dpi=args.dpi)
+    out = plot_log(args.file, args.output, dpi=args.dpi)  # one streaming pass: any log size
     print(f"wrote {out}")
     return 0
 
