@@ -278,6 +278,16 @@ def parse_setting(text: str) -> tuple[str, Any]:
 
 
 def _simulate(args: argparse.Namespace) -> int:
+    from comanip.log import ignore_signals_after_stop
+
+    # once a signal stopped the run, later ones cannot cut its log, the results printed or --json short
+    with ignore_signals_after_stop():
+        code = _run_simulate(args)
+        sys.stdout.flush()
+        return code
+
+
+def _run_simulate(args: argparse.Namespace) -> int:
     from comanip.scenario import check_duration, load_scenario, paper_scenario_path
 
     if urdf_options_given(args):

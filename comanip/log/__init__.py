@@ -34,6 +34,7 @@ from comanip.log.writer import (
     McapLogger,
     StopRequest,
     finish_on_signals,
+    ignore_signals_after_stop,
     part_path,
 )
 
@@ -53,6 +54,7 @@ __all__ = [
     "RecoveryReport",
     "StopRequest",
     "finish_on_signals",
+    "ignore_signals_after_stop",
     "layout_path",
     "log_layout",
     "part_path",

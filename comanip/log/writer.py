@@ -108,6 +108,7 @@ __all__ = [
     "McapLogger",
     "StopRequest",
     "finish_on_signals",
+    "ignore_signals_after_stop",
     "json_text",
     "part_path",
 ]
@@ -340,7 +341,9 @@ def _report_ignored(signum: int, logger: McapLogger | None) -> None:
     Written with ``os.write``: a handler that wrote through ``sys.stderr`` or ``logging`` could re-enter a
     write the main code was doing on that stream and raise in the middle of finishing the log."""
     name = _signal_name(signum)
-    if logger is not None:
+    if logger is not None and logger.closed:
+        text = f"comanip: still stopping ({name} ignored; the log {logger.path} is closed); SIGKILL aborts\n"
+    elif logger is not None:
         text = (f"comanip: still finishing the log {logger.path} ({name} ignored); SIGKILL aborts, then "
                 f"`comanip recover {logger.part} {logger.path}` restores the .part\n")
     else:
@@ -372,6 +375,9 @@ def finish_on_signals(
     logger, when the block ends. A second SIGTERM or Ctrl-C can therefore not leave the log unfinished; SIGKILL
     still stops the process at once, leaving ``<path>.part`` for ``comanip recover``.
 
+    Inside :func:`ignore_signals_after_stop` (or another ``finish_on_signals``), the first signal also sets the
+    enclosing block's request, so that it keeps ignoring signals once these handlers are gone.
+
     Outside the main thread (where Python cannot install signal handlers) nothing is installed and
     ``requested`` stays false.
     """
@@ -380,6 +386,7 @@ def finish_on_signals(
         yield stop
         return
     previous = {s: signal.getsignal(s) for s in signals}
+    enclosing = {id(o): o for o in (getattr(h, "comanip_stop", None) for h in previous.values()) if o is not None}
     finishing = False  # the block is over, the logger still open
     restored = False
 
@@ -399,11 +406,15 @@ def finish_on_signals(
         stop.count += 1
         if not stop.requested and not finishing:
             stop.requested, stop.signum = True, signum
+            for outer in enclosing.values():
+                if not outer.requested:
+                    outer.requested, outer.signum, outer._logger = True, signum, logger
             _log.warning("%s received: the run stops at the end of this control period and the log is finished "
                          "(further signals are ignored until then; SIGKILL aborts)", _signal_name(signum))
             return
         _report_ignored(signum, logger)
 
+    handler.comanip_stop = stop  # type: ignore[attr-defined]  (found by nested blocks, see above)
     for s in signals:
         signal.signal(s, handler)
     try:
@@ -414,6 +425,43 @@ def finish_on_signals(
             logger._on_close.append(restore)
         else:
             restore()
+
+
+@contextlib.contextmanager
+def ignore_signals_after_stop(signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[StopRequest]:
+    """Around a command that runs under :func:`finish_on_signals` (``comanip simulate``): once the run inside
+    took its first SIGINT/SIGTERM, every later one is reported (one line on stderr) and ignored until this block
+    ends, also after the log is finished, while the command prints its results and writes its other files.
+    Until then a signal acts as it did before the block (SIGINT raises :class:`KeyboardInterrupt`, SIGTERM ends
+    the process). ``stop.requested`` and ``stop.signum`` say whether and by which signal the run was stopped.
+    In another thread than the main one, nothing is installed."""
+    stop = StopRequest()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    previous = {s: signal.getsignal(s) for s in signals}
+
+    def handler(signum: int, frame: Any) -> None:
+        if stop.requested:
+            stop.count += 1
+            _report_ignored(signum, stop._logger)
+            return
+        before = previous.get(signum)
+        if callable(before):
+            before(signum, frame)
+        elif before != signal.SIG_IGN:  # the default action (None: a handler not installed from Python)
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            signal.signal(signum, handler)  # a signal whose default action is not to end the process
+
+    handler.comanip_stop = stop  # type: ignore[attr-defined]
+    for s in signals:
+        signal.signal(s, handler)
+    try:
+        yield stop
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h if h is not None else signal.SIG_DFL)
 
 
 # --------------------------------------------------------------------------- #
