@@ -129,7 +129,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                           "schemas, channels, metadata), and write them into OUT, a finished "
                                           "and indexed MCAP file. Says how many messages it kept.")
     p.add_argument("broken", metavar="BROKEN", help="the unfinished file (e.g. run.mcap.part)")
-    p.add_argument("out", metavar="OUT", help="the file to write")
+    p.add_argument("out", metavar="OUT", help="the file to write (not BROKEN itself, not a directory); an "
+                                              "existing one is replaced only by a complete file")
     p.set_defaults(func=_recover)
 
     p = subparsers.add_parser("layout", help="a Foxglove / Lichtblick layout for the robot of a log",

@@ -51,7 +51,8 @@ Nothing is lost: the file is written under ``<path>.part`` and renamed to ``path
 :meth:`write_rows` call ends with a flush (the chunk is finalised, compressed and handed to the OS), and a call that
 spans more than ``flush_every`` simulated seconds is flushed inside as well, so a process killed outright loses
 at most the rows since the last flush (``comanip recover`` restores the rest). :func:`finish_on_signals` turns
-SIGINT and SIGTERM into a request the run loop polls, so that the file is finished and indexed.
+SIGINT and SIGTERM into a request the run loop polls, so that the file is finished and indexed; later signals
+are reported and ignored until it is (SIGKILL still aborts).
 """
 
 from __future__ import annotations
