@@ -687,7 +687,7 @@ def _check_rules(sections: dict[str, Any], source: str) -> None:
     c, r, op, sen = sections["controller"], sections["run"], sections["operator"], sections["sensor"]
     dt = r.dt
 
-    def refuse(key: str, value: object, expected: str) -> None:
+    def refuse(key: str, value: object, expected: str) -> typing.NoReturn:
         raise ScenarioError(key, value, expected, source)
 
     # the run
