@@ -415,7 +415,7 @@ def finish_on_signals(
             return
         _report_ignored(signum, logger)
 
-    handler.comanip_stop = stop  # type: ignore[attr-defined]  (found by nested blocks, see above)
+    handler.comanip_stop = stop  # type: ignore[attr-defined]  # nested blocks find it
     for s in signals:
         signal.signal(s, handler)
     try:
