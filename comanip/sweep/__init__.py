@@ -2,7 +2,8 @@
 
 A sweep file (:mod:`comanip.sweep.spec`) names a base scenario and the values to vary: grid axes, random draws
 with a seed, and a Monte-Carlo count. :func:`run_sweep` runs it serially, on a local Dask cluster (one process
-per core) or on any Dask scheduler, with the same rows in every mode; results go to a journal as runs end and to
+per core) or on any Dask scheduler, with the same rows in every mode; each run within a wall-clock limit, in a
+child process that is killed past it (:mod:`comanip.sweep.child`); results go to a journal as runs end and to
 one Parquet table (:mod:`comanip.sweep.results`). Importing this package does not import Dask.
 """
 
@@ -18,6 +19,7 @@ from comanip.sweep.spec import (
     SweepError,
     SweepSpec,
     apply_values,
+    default_run_timeout,
     load_sweep,
     parse_sweep,
 )
@@ -32,6 +34,7 @@ __all__ = [
     "SweepResult",
     "SweepSpec",
     "apply_values",
+    "default_run_timeout",
     "load_sweep",
     "parse_sweep",
     "plot_results",

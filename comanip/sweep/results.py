@@ -8,7 +8,9 @@ The results directory holds
 - ``sweep.toml`` (the sweep file as run), ``summary.txt`` and ``plot.png``.
 
 Rows are keyed by run id (:class:`~comanip.sweep.spec.Run`): resuming runs only the ids that are not in the
-journal yet; journal lines of ids the sweep no longer has are kept but left out of the table.
+journal yet (and those interrupted; with ``--retry-failed`` also those that failed or timed out); journal lines
+of ids the sweep no longer has are kept but left out of the table. The error text of a row that did not
+complete starts with where it comes from: ``sweep FILE, run N (key = value, …): `` then the run's own error.
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ from comanip.sweep.spec import Run, SweepSpec
 
 __all__ = [
     "FIXED_COLUMNS",
+    "RETRY",
+    "RETRY_FAILED",
     "Journal",
     "build_rows",
     "metric_columns",
@@ -39,6 +43,9 @@ JOURNAL = "runs.jsonl"
 TABLE = "results.parquet"
 # statuses a resumed sweep runs again: the run did not end on its own
 RETRY = frozenset({"interrupted"})
+# statuses ``--retry-failed`` runs again too: the run may succeed another time (a larger limit, a fixed bug, a
+# worker that is not killed); a divergence is the run's result and is kept
+RETRY_FAILED = frozenset({"failed", "timeout"})
 FIXED_COLUMNS = ("run", "run_id", "point", "sample")
 RESULT_COLUMNS = ("status", "error", "warnings", "wall_time_s", "real_time_factor")
 
@@ -191,6 +198,8 @@ def build_rows(spec: SweepSpec, runs: list[Run], records: dict[str, dict[str, An
             row[k] = json.dumps(v) if kinds[k] == "json" else float(v) if kinds[k] == "float" else v
         for c in RESULT_COLUMNS:
             row[c] = rec.get(c)
+        if row["error"] and rec.get("status") != "completed":
+            row["error"] = f"{spec.describe_run(r)}: {row['error']}"
         metrics = rec.get("metrics") or {}
         for c in mcols:
             v = metrics.get(c)
@@ -337,10 +346,13 @@ def summary_table(spec: SweepSpec, rows: list[dict[str, Any]], *, total: int | N
     if failed:
         out += ["", "runs that did not complete:"]
         labelled = {k for a in spec.grid if a.labels is not None for k in a.keys}
+        runs = spec.runs()
         for r in failed[:max_errors]:
             where = [f"{a.name} = {r[a.name]}" for a in spec.grid if a.labels is not None]
             where += [f"{k} = {_fmt(r[k])}" for k in spec.keys if k not in labelled]
             err = (r.get("error") or "").splitlines()[0] if r.get("error") else ""
+            if 0 <= r["run"] < len(runs):  # the table's error names the sweep and the keys: the line does here
+                err = err.removeprefix(f"{spec.describe_run(runs[r['run']])}: ")
             err = err if len(err) <= 160 else err[:159] + "…"
             out.append(f"  run {r['run']} ({', '.join(where)}): {r['status']}: {err}")
         if len(failed) > max_errors:

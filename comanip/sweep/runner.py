@@ -1,15 +1,21 @@
 """Running a sweep: serially in this process, on a local Dask cluster, or on any Dask scheduler.
 
 Every run goes through :func:`run_one`, which never raises: a scenario value refused, a controller that cannot
-be designed, a divergence or a bug in a run all give a record with a status and the error text. The driver
+be designed, a divergence or a bug in a run all give a record with a status and the error text. With a
+wall-clock limit (the default: :meth:`~comanip.sweep.spec.SweepSpec.run_limit`) the run goes to a child process
+of this process or of the Dask worker (:mod:`comanip.sweep.child`), killed when the limit passes: the record
+then has status ``timeout`` and the wall time used, and the sweep goes on with the next run. The driver
 (this process) is the only writer of the journal: it appends each record as the run ends, so the workers need
 no shared file system, and a killed sweep loses only the runs in flight. A resumed sweep skips every run whose
-id is in the journal.
+id is in the journal, but those that were interrupted (and, with ``retry_failed``, those that failed or timed
+out: :data:`RETRY_FAILED`).
 
 Workers are processes with one thread each (the simulation is pure Python on Pinocchio: threads would share
-one GIL), and each run holds BLAS to one thread, in whichever process it runs. The local cluster turns off
-Dask's stack profiler (see :data:`WORKER_CONFIG`); on a cluster of your own, start the workers the same way
-and with the same comanip (checked before the first run)::
+one GIL), and each run holds BLAS to one thread, in whichever process it runs. With a wall-clock limit each
+worker thread hands its runs to one child process of its own, which does the work while the worker waits
+(a comanip process per worker thread in memory, ≈ 0.2 GB; its start, ≈ 1–2 s, paid once per worker). The
+local cluster turns off Dask's stack profiler (see :data:`WORKER_CONFIG`); on a cluster of your own, start the
+workers the same way and with the same comanip (checked before the first run)::
 
     dask scheduler                                  # prints tcp://HOST:8786
     DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False dask worker tcp://HOST:8786 --nworkers 8 --nthreads 1
@@ -38,7 +44,7 @@ from typing import Any
 import comanip
 from comanip.exceptions import ComanipError
 from comanip.scenario import Scenario
-from comanip.sweep.results import RETRY, TABLE, Journal, build_rows, write_parquet
+from comanip.sweep.results import RETRY, RETRY_FAILED, TABLE, Journal, build_rows, write_parquet
 from comanip.sweep.spec import Run, SweepSpec, apply_values
 
 __all__ = [
@@ -150,13 +156,24 @@ def _record(run_id: str, params: dict[str, Any]) -> dict[str, Any]:
             "wall_time_s": None, "real_time_factor": None, "metrics": None, "version": comanip.__version__}
 
 
-def run_one(base: Scenario, params: dict[str, Any], run_id: str = "") -> dict[str, Any]:
+def run_one(base: Scenario, params: dict[str, Any], run_id: str = "", *,
+            timeout: float | None = None) -> dict[str, Any]:
     """Run the base scenario with ``params`` set; never raises (but on KeyboardInterrupt).
 
-    Returns the journal record: ``run_id``, ``params``, ``status`` (``completed``, ``diverged``, ``interrupted``
-    or ``failed``), ``error`` (text or None), ``warnings``, ``wall_time_s`` (the whole run, set-up included),
-    ``real_time_factor`` (simulated / wall seconds of the loop) and ``metrics`` (flat: one column per joint).
+    Args:
+        base, params, run_id: the run.
+        timeout: a wall-clock limit [s]: the run goes to this thread's child process
+            (:func:`comanip.sweep.child.thread_process`), killed past the limit. None: in this process, no limit.
+
+    Returns the journal record: ``run_id``, ``params``, ``status`` (``completed``, ``diverged``, ``interrupted``,
+    ``timeout`` or ``failed``), ``error`` (text or None), ``warnings``, ``wall_time_s`` (the whole run, set-up
+    included; for a timeout, until it was cancelled), ``real_time_factor`` (simulated / wall seconds of the
+    loop) and ``metrics`` (flat: one column per joint).
     """
+    if timeout is not None:
+        from comanip.sweep.child import thread_process
+
+        return thread_process().run(base, params, run_id, timeout)
     from comanip.sim.simulate import simulate
 
     t0 = time.perf_counter()
@@ -164,7 +181,7 @@ def run_one(base: Scenario, params: dict[str, Any], run_id: str = "") -> dict[st
     with _quiet_run() as messages:
         try:
             scenario = apply_values(base, params)
-            result = simulate(scenario, progress=False)
+            result = simulate(scenario, progress=False, keep_recording=False)  # metrics online, no rows kept
             record["status"], record["error"] = result.status, result.error
             rtf = result.real_time_factor
             record["real_time_factor"] = rtf if math.isfinite(rtf) else None
@@ -244,15 +261,23 @@ def _need_dask() -> Any:
     return distributed
 
 
-def _serial(base: Scenario, todo: list[Run], on_record: Callable[[Run, dict[str, Any]], None]) -> None:
-    for run in todo:
-        record = run_one(base, run.params, run.run_id)
-        if record["status"] == "interrupted":  # SIGINT/SIGTERM during the run (the simulator caught it)
-            raise KeyboardInterrupt
-        on_record(run, record)
+def _serial(base: Scenario, todo: list[Run], limits: dict[str, float | None],
+            on_record: Callable[[Run, dict[str, Any]], None]) -> None:
+    from comanip.sweep.child import RunProcess
+
+    with RunProcess() as child:  # runs with a limit, one after the other in one child process
+        for run in todo:
+            limit = limits[run.run_id]
+            if limit is None:
+                record = run_one(base, run.params, run.run_id)
+            else:
+                record = child.run(base, run.params, run.run_id, limit)
+            if record["status"] == "interrupted":  # SIGINT/SIGTERM during the run (the simulator caught it)
+                raise KeyboardInterrupt
+            on_record(run, record)
 
 
-def _distributed(client: Any, base: Scenario, todo: list[Run],
+def _distributed(client: Any, base: Scenario, todo: list[Run], limits: dict[str, float | None],
                  on_record: Callable[[Run, dict[str, Any]], None]) -> None:
     distributed = _need_dask()
     versions = client.run(worker_version)
@@ -270,8 +295,8 @@ def _distributed(client: Any, base: Scenario, todo: list[Run],
         run = next(pending, None)
         if run is None:
             return False
-        fut = client.submit(run_one, base_future, run.params, run.run_id, key=f"comanip-run-{run.run_id}",
-                            retries=0)
+        fut = client.submit(run_one, base_future, run.params, run.run_id, timeout=limits[run.run_id],
+                            key=f"comanip-run-{run.run_id}", retries=0)
         runs[fut.key] = run
         done.add(fut)
         return True
@@ -377,7 +402,8 @@ def _client(workers: int, scheduler: Any) -> Iterator[tuple[Any, str]]:
 
 def run_sweep(spec: SweepSpec, out: str | os.PathLike[str], *, workers: int | None = None, scheduler: Any = None,
               restart: bool = False, progress: bool | None = None,
-              on_start: Callable[[str, int, int], None] | None = None) -> SweepResult:
+              on_start: Callable[[str, int, int], None] | None = None, run_timeout: float | None = None,
+              retry_failed: bool = False) -> SweepResult:
     """Run every run of ``spec`` that ``out`` has no result for, and write ``out/results.parquet``.
 
     Args:
@@ -387,6 +413,11 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike[str], *, workers: int | No
             this process, without Dask.
         scheduler: an address (``tcp://host:8786``) or a ``distributed.Client``: run on that cluster instead.
         restart: forget the results in ``out`` first.
+        run_timeout: the wall-clock limit of each run [s], over the sweep file's ``run_timeout`` (default:
+            :func:`~comanip.sweep.spec.default_run_timeout` of each run's duration); 0: no limit (each run in this
+            process or its Dask worker, as it is, with nothing to cancel it).
+        retry_failed: run again the runs that ``out`` has as ``failed`` or ``timeout`` (for instance with a
+            larger ``run_timeout``); without it a resumed sweep keeps them.
         progress: a progress bar on stderr (default: when stderr is a terminal).
         on_start: called with (mode description, runs to do, runs already done) before the first run.
 
@@ -397,6 +428,8 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike[str], *, workers: int | No
     directory = Path(out)
     if scheduler is not None and workers is not None:
         raise ComanipError("give either workers (a local cluster) or a scheduler (its own workers), not both")
+    if run_timeout is not None and not (run_timeout >= 0 and math.isfinite(run_timeout)):
+        raise ComanipError(f"invalid run_timeout = {run_timeout!r}: seconds of wall time per run, ≥ 0 (0: no limit)")
     if scheduler is not None or workers != 0:
         _need_dask()  # before touching the directory
     journal = Journal(directory)
@@ -407,7 +440,8 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike[str], *, workers: int | No
         if spec.text:
             (directory / "sweep.toml").write_text(spec.text, encoding="utf-8")
         records = journal.read()
-        records = {k: v for k, v in records.items() if v.get("status") not in RETRY}
+        retry = RETRY | RETRY_FAILED if retry_failed else RETRY
+        records = {k: v for k, v in records.items() if v.get("status") not in retry}
         older = {v.get("version") for r in runs if (v := records.get(r.run_id))} - {comanip.__version__}
         if older:
             _log.warning("some results in %s were computed by comanip %s (this is %s); run with --restart to "
@@ -417,6 +451,7 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike[str], *, workers: int | No
             if r.run_id not in records and r.run_id not in queued:
                 todo.append(r)
                 queued.add(r.run_id)
+        limits = {r.run_id: spec.run_limit(r, run_timeout) for r in todo}
         reused = sum(r.run_id in records for r in runs)
         distinct = len({r.run_id for r in runs})
         n_workers = default_workers() if workers is None else workers
@@ -440,17 +475,19 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike[str], *, workers: int | No
                         if on_start:
                             on_start(mode, 0, reused)
                     elif scheduler is None and n_workers == 0:
-                        mode = "serial, in this process"
+                        limited = any(v is not None for v in limits.values())
+                        mode = "serial, one run at a time in a child process" if limited else \
+                            "serial, in this process"
                         if on_start:
                             on_start(mode, len(todo), reused)
                         bar = _Progress(distinct, distinct - len(todo), _tty(progress))
-                        _serial(spec.scenario, todo, on_record)
+                        _serial(spec.scenario, todo, limits, on_record)
                     else:
                         with _client(max(1, n_workers), scheduler) as (client, mode):
                             if on_start:
                                 on_start(mode, len(todo), reused)
                             bar = _Progress(distinct, distinct - len(todo), _tty(progress))
-                            _distributed(client, spec.scenario, todo, on_record)
+                            _distributed(client, spec.scenario, todo, limits, on_record)
                 except KeyboardInterrupt:
                     if bar is not None:
                         bar.close()

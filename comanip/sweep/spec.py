@@ -7,6 +7,7 @@ random draws per grid point from its ``[[random]]`` entries::
     scenario = "paper"              # or a scenario file, relative to this file
     seed = 0                        # seeds every random draw (with the sample index and the key)
     samples = 1                     # random draws per grid point (the Monte-Carlo count)
+    run_timeout = 600               # [s] of wall time per run (default: max(60 s, 20 × run.duration); 0: none)
 
     [set]                           # overrides common to every run
     "run.duration" = 5.0
@@ -39,6 +40,16 @@ a list (``controller.Q[1]``, ``plant.initial_error[1]``: the list must exist in 
 ``[set]``). Values are TOML values as in a scenario file (angles may be ``"5deg"``). A key that does not
 exist is an error of the sweep file, before anything runs; a value the scenario or the controller refuses is
 an error of that run only (a row with its error).
+
+**Wall-clock limit.** Each run may use at most ``run_timeout`` seconds of wall time, set-up included
+(``comanip sweep --run-timeout`` overrides the file); past it the run is cancelled and recorded with status
+``timeout`` and the time it had used (:mod:`comanip.sweep.child`). The default, :func:`default_run_timeout`,
+is ``max(60 s, 20 × run.duration)`` of each run's own duration. On the 2-core machine a run's set-up (the
+URDF, the gain schedule's LQR designs) takes 0.1 s for the penducobot and ≈ 7 s for the 2-joint crane or the
+planar UR5, and its loop 1/30 to 1/60 of the simulated time: the floor leaves ≈ 8× for the slowest set-up, the
+factor ≈ 600× for the loop (a loaded machine, the pure-Python fallback, bigger robots, finer steps), while a
+run that would take hours (``plant.substeps = 1000000``: ≈ 2.5 s per 1 ms period) ends in minutes. ``0``
+means no limit.
 
 **Determinism.** A random draw depends only on ``(seed, sample index, key)`` — through SHA-256 and Python's
 ``random.Random``, whose ``random()`` stream is guaranteed stable across Python versions — so every grid point
@@ -80,6 +91,7 @@ __all__ = [
     "SweepError",
     "SweepSpec",
     "apply_values",
+    "default_run_timeout",
     "load_sweep",
     "parse_key",
     "parse_sweep",
@@ -94,6 +106,15 @@ _DIST_KEYS = {
     "choice": ({"values"}, set()),
     "seed": (set(), set()),
 }
+
+
+TIMEOUT_FLOOR = 60.0  # [s] the shortest default limit (a run's set-up: URDF, gain schedule, LQR designs)
+TIMEOUT_FACTOR = 20.0  # the default limit per simulated second [s/s]
+
+
+def default_run_timeout(duration: float) -> float:
+    """The default wall-clock limit [s] of a run of ``duration`` simulated seconds: ``max(60, 20 · duration)``."""
+    return max(TIMEOUT_FLOOR, TIMEOUT_FACTOR * duration)
 
 
 class SweepError(ComanipError):
@@ -298,6 +319,7 @@ class SweepSpec:
     plot: PlotSpec = field(default_factory=PlotSpec)
     source: str = "<dict>"
     text: str = field(default="", repr=False)
+    run_timeout: float | None = None
 
     @property
     def points(self) -> int:
@@ -324,6 +346,43 @@ class SweepSpec:
         """A stable id of the run that sets ``params`` on this sweep's base scenario."""
         return _run_id(self.context_hash, params)
 
+    def run_limit(self, run: Run, run_timeout: float | None = None) -> float | None:
+        """The wall-clock limit [s] of ``run``, or None for none.
+
+        ``run_timeout`` (the command line's) overrides the file's; with neither, :func:`default_run_timeout` of
+        the run's ``run.duration`` (swept or the base scenario's). 0 means no limit.
+        """
+        limit = self.run_timeout if run_timeout is None else run_timeout
+        if limit is None:
+            duration = run.params.get("run.duration", self.scenario.run.duration)
+            ok = isinstance(duration, int | float) and not isinstance(duration, bool) and math.isfinite(duration)
+            return default_run_timeout(float(duration) if ok and duration > 0 else self.scenario.run.duration)
+        return float(limit) if limit > 0 else None
+
+    def limit_text(self, run_timeout: float | None = None) -> str:
+        """What limits each run's wall time, in words (for the command line)."""
+        if run_timeout is not None:
+            return f"{run_timeout:g} s of wall time per run (--run-timeout)" if run_timeout > 0 else \
+                "no wall-clock limit per run (--run-timeout 0)"
+        if self.run_timeout is not None:
+            return f"{self.run_timeout:g} s of wall time per run (run_timeout)" if self.run_timeout > 0 else \
+                "no wall-clock limit per run (run_timeout = 0)"
+        return (f"max({TIMEOUT_FLOOR:g} s, {TIMEOUT_FACTOR:g} × run.duration) of wall time per run (the default; "
+                f"{default_run_timeout(self.scenario.run.duration):g} s for the base scenario's "
+                f"{self.scenario.run.duration:g} s)")
+
+    def describe_run(self, run: Run, width: int = 60) -> str:
+        """``sweep FILE, run N (axis = label; key = value, …)``: where a run's error comes from, every varied
+        key with its value (each value cut to ``width`` characters)."""
+        labels = ", ".join(f"{name} = {label}" for name, label in run.labels.items())
+        values = []
+        for k, v in run.params.items():
+            text = _canonical(v).replace(",", ", ")
+            values.append(f"{k} = {text if len(text) <= width else text[:width - 1] + '…'}")
+        keys = "; ".join(x for x in (labels, ", ".join(values)) if x)
+        where = f"sweep {self.source}" if self.source not in ("<dict>", "") else f"sweep {self.name!r}"
+        return f"{where}, run {run.index}" + (f" ({keys})" if keys else "")
+
     def runs(self) -> list[Run]:
         """Every run, in order: grid points (first axis slowest), then samples."""
         out = []
@@ -346,7 +405,7 @@ class SweepSpec:
 # parsing                                                                      #
 # --------------------------------------------------------------------------- #
 _RESERVED = {"run", "run_id", "point", "sample", "status", "error", "warnings", "wall_time_s", "real_time_factor"}
-_TOP = {"name", "description", "scenario", "seed", "samples", "set", "grid", "random", "plot"}
+_TOP = {"name", "description", "scenario", "seed", "samples", "set", "grid", "random", "plot", "run_timeout"}
 
 
 def _number(key: str, value: Any, source: str, *, integer: bool = False) -> Any:
@@ -582,8 +641,14 @@ def parse_sweep(data: dict[str, Any], *, base_dir: Path | None = None, source: s
             if not isinstance(current, list) or index >= len(current):
                 raise SweepError("key", k, f"the base scenario has no {section}.{fname} with an item {index}: set the "
                                  "whole list in [set]", source)
+    run_timeout = data.get("run_timeout")
+    if run_timeout is not None:
+        run_timeout = float(_number("run_timeout", run_timeout, source))
+        if run_timeout < 0:
+            raise SweepError("run_timeout", run_timeout, "seconds of wall time per run, ≥ 0 (0: no limit)", source)
     return SweepSpec(name=name, scenario=scenario, description=description, set_values=set_values, grid=grid,
-                     random=draws, samples=samples, seed=seed, plot=plot, source=source, text=text)
+                     random=draws, samples=samples, seed=seed, plot=plot, source=source, text=text,
+                     run_timeout=run_timeout)
 
 
 def _flatten_set(raw: dict[str, Any], prefix: str = "") -> dict[str, Any]:
