@@ -181,3 +181,41 @@ def test_set_accepts_quoted_dotted_keys_and_subtables():
     b = sweep(set={"run": {"duration": 3.0}, "plant": {"mass_scale": {"load": 1.5}}})
     assert a.scenario == b.scenario and a.context_hash == b.context_hash
     assert a.scenario.run.duration == 3.0 and a.scenario.plant.mass_scale == {"load": 1.5}
+
+
+def test_each_run_has_a_wall_clock_limit_from_its_duration_the_file_or_the_command_line():
+    # the default: max(60 s, 20 × run.duration) of each run's own duration (the paper's base run lasts 20 s)
+    s = sweep(grid=[{"key": "run.duration", "values": [1.0, 10.0, 20.0, 100.0]}])
+    assert [s.run_limit(r) for r in s.runs()] == [60.0, 200.0, 400.0, 2000.0]
+    base = sweep()
+    assert base.scenario.run.duration == 20.0 and base.run_limit(base.runs()[0]) == 400.0
+    assert "max(60 s, 20 × run.duration)" in base.limit_text() and "400 s" in base.limit_text()
+    # the sweep file's run_timeout, then the command line's --run-timeout; 0 is no limit
+    f = sweep(run_timeout=7, grid=[{"key": "run.duration", "values": [1.0, 100.0]}])
+    assert [f.run_limit(r) for r in f.runs()] == [7.0, 7.0]
+    assert [f.run_limit(r, 0.5) for r in f.runs()] == [0.5, 0.5]
+    assert f.run_limit(f.runs()[0], 0) is None and sweep(run_timeout=0).run_limit(base.runs()[0]) is None
+    assert "(run_timeout)" in f.limit_text() and "(--run-timeout)" in f.limit_text(0.5)
+    # changing the limit keeps the run ids: a resume with a larger limit and --retry-failed finds its runs
+    assert [r.run_id for r in f.runs()] == [r.run_id for r in sweep(
+        grid=[{"key": "run.duration", "values": [1.0, 100.0]}]).runs()]
+
+
+@pytest.mark.parametrize("value", [-1, "10", float("inf"), float("nan"), True])
+def test_run_timeout_must_be_seconds(value):
+    with pytest.raises(SweepError, match=r"invalid run_timeout"):
+        sweep(run_timeout=value)
+
+
+def test_describe_run_names_the_sweep_file_and_every_varied_key(tmp_path):
+    path = tmp_path / "mine.toml"
+    path.write_text('scenario = "paper"\nseed = 2\nsamples = 2\n'
+                    '[[grid]]\nname = "w"\nkeys = ["controller.Q", "controller.R"]\nlabels = ["a"]\n'
+                    'values = [[[1.0, 2.0, 3.0, 4.0], [1e-9]]]\n'
+                    '[[random]]\nkey = "sensor.seed"\ndistribution = "seed"\n')
+    s = load_sweep(path)
+    run = s.runs()[1]
+    seed = run.params["sensor.seed"]
+    assert s.describe_run(run) == (f"sweep {path}, run 1 (w = a; controller.Q = [1.0, 2.0, 3.0, 4.0], "
+                                   f"controller.R = [1e-09], sensor.seed = {seed})")
+    assert sweep().describe_run(sweep().runs()[0]) == "sweep 'sweep', run 0"
