@@ -65,11 +65,14 @@ def _no_constant(name: str) -> Any:
     raise ValueError(f"the constant {name}, which JSON does not have")
 
 
+_DECODER = json.JSONDecoder(parse_constant=_no_constant)
+
+
 def decode_message(path: str | os.PathLike[str], topic: str, ns: int, t0: int, data: bytes) -> dict[str, Any]:
     """A message's JSON object, or a :class:`LogError` naming the record (not JSON, NaN/Infinity, not an
     object)."""
     try:
-        value = json.loads(data, parse_constant=_no_constant)
+        value = _DECODER.decode(data.decode("utf-8"))
     except (ValueError, UnicodeDecodeError, RecursionError) as e:
         why = str(e).splitlines()[0] if str(e) else type(e).__name__
         raise LogError(f"{_where(path, topic, ns, t0)} is not valid JSON ({why}): {_REWRITE}") from None
@@ -133,8 +136,8 @@ def _column(name: str, kind: str, size: int, values: list[Any], fail: Any) -> np
             ok = arr.shape == (n,) and arr.dtype.kind in "iu"
         elif kind == "bool":
             ok = arr.shape == (n,) and arr.dtype.kind == "b"
-        else:
-            ok = arr.shape == (n,) and arr.dtype.kind == "U"
+        else:  # numpy would turn numbers among strings into strings
+            ok = arr.shape == (n,) and arr.dtype.kind == "U" and all(type(x) is str for x in values)
         if ok:
             return arr.astype(float) if kind not in ("int", "bool", "string") else arr
     for i, v in enumerate(values):
@@ -362,9 +365,11 @@ class LogData:
         return self.metadata.get("comanip.status", {})
 
 
-def _messages(path: str | os.PathLike[str], reader: Any, topics: list[str] | None) -> Iterator[Any]:
-    """``reader.iter_messages`` in log-time order; a chunk that cannot be read is a LogError."""
-    it = reader.iter_messages(topics=topics, log_time_order=True)
+def _messages(path: str | os.PathLike[str], reader: Any, topics: list[str] | None, *,
+              log_time_order: bool = True) -> Iterator[Any]:
+    """``reader.iter_messages`` (in log-time order, or in the file's order); a chunk that cannot be read is a
+    LogError."""
+    it = reader.iter_messages(topics=topics, log_time_order=log_time_order)
     while True:
         try:
             item = next(it)
@@ -494,17 +499,24 @@ class LogStream:
         self.close()
 
     def state_batches(self, fields: Sequence[str], batch: int = 4096) -> Iterator[dict[str, np.ndarray]]:
-        """The state topic's ``fields`` (names of :data:`~comanip.log.schemas.STATE_FIELDS`) in log-time
-        order, ``batch`` rows at a time (each value checked); the scenario and the final metrics are kept on
-        the way."""
+        """The state topic's ``fields`` (names of :data:`~comanip.log.schemas.STATE_FIELDS`) in the file's
+        order (comanip writes in log-time order), ``batch`` rows at a time (each value checked); the scenario
+        and the final metrics are kept on the way. One pass over the file, one chunk of it in memory."""
         unknown = [f for f in fields if f not in _STATE_KIND]
         if unknown:
             raise ValueError(f"unknown state fields {unknown}; known: {list(_STATE_KIND)}")
+        from mcap.reader import NonSeekingReader
+
         path, t0 = self.path, self.start_ns
+        # the file from its start, record after record: one chunk in memory at a time (the indexed reader's
+        # file-order iteration reads every chunk before the first message; its log-time order keeps a heap)
+        self._file.seek(0)
+        reader = NonSeekingReader(self._file)
         msgs: list[dict[str, Any]] = []
         times: list[int] = []
         sizes: dict[str, int] | None = None
-        for _, channel, msg in _messages(path, self._reader, [STATE_TOPIC, SCENARIO_TOPIC, METRICS_TOPIC]):
+        for _, channel, msg in _messages(path, reader, [STATE_TOPIC, SCENARIO_TOPIC, METRICS_TOPIC],
+                                         log_time_order=False):
             topic = channel.topic
             m = decode_message(path, topic, msg.log_time, t0, msg.data)
             if topic == STATE_TOPIC:
