@@ -101,6 +101,7 @@ from comanip.log.schemas import (
     metrics_schema,
 )
 from comanip.robot import PlanarArm
+from comanip.sim.metrics import RowTotals
 from comanip.sim.recording import PHASES, STATES, Recording
 
 __all__ = [
@@ -688,9 +689,10 @@ class McapLogger:
         self._rows = 0
         self._events_written = 0
         n, na = arm.n, len(arm.active_indices)
-        # the running metrics over the rows written so far (those with every number finite): sums of the
-        # squared errors (n), saturated rows, rows, power F.v; maxima of |error| (n), speed, |torque| (na)
-        self._acc: dict[str, Any] = {"sums": np.zeros(n + 3), "maxima": np.zeros(n + 1 + na), "t0": None}
+        # the running metrics over the rows written so far (those with every number finite), summed as the
+        # run's metrics are
+        self._totals = RowTotals(n, na)
+        self._metrics_t0: float | None = None
         self._suffix: dict[int, bytes] = {}
         # the same texts by code (phase << 8 | flags), for the compiled formatter
         self._suffix_table: list[bytes] = [b""] * 1024
@@ -1193,26 +1195,22 @@ class McapLogger:
 
     def _running_metrics(self, rec: Recording, a: int, b: int, err: np.ndarray, hv: np.ndarray, f: np.ndarray,
                          finite: np.ndarray, events: dict[int, list[Any]]) -> dict[int, bytes]:
-        """Add rows ``[a, b)`` to the running metrics' sums; return the ``/comanip/metrics`` messages of this
-        segment by row (the first row of each ``1/metrics_rate`` slot of simulated time), each over the rows
-        up to and including its own. Rows with a non-finite number are left out of the sums."""
-        acc, dt = self._acc, rec.dt
+        """Add rows ``[a, b)`` to the running totals (:class:`~comanip.sim.metrics.RowTotals`, as the run's
+        metrics sum them); return the ``/comanip/metrics`` messages of this segment by row (the first row of
+        each ``1/metrics_rate`` slot of simulated time), each over the rows up to and including its own. Rows
+        with a non-finite number are left out of the sums and maxima (not of the saturated time)."""
+        tot, dt = self._totals, rec.dt
         t = rec.t[a:b]
-        if acc["t0"] is None:
-            acc["t0"] = float(t[0])
-        # sums in one cumulative sum, maxima in one running maximum (columns: per joint, then the others)
-        n, na = err.shape[1], rec.tau.shape[1]
-        fin = finite[:, None]
-        e = np.where(fin, err, 0.0)
-        speed = np.where(finite, np.hypot(hv[:, 0], hv[:, 1]), 0.0)
-        power = np.where(finite, np.einsum("ij,ij->i", f, hv), 0.0)
-        sums = np.cumsum(np.column_stack([e * e, rec.saturated[a:b], finite, power]), axis=0)
-        sums += acc["sums"]
-        maxima = np.maximum.accumulate(np.abs(np.column_stack([e, speed, np.where(fin, rec.tau[a:b], 0.0)])),
-                                       axis=0)
-        np.maximum(maxima, acc["maxima"], out=maxima)
-        sq, sat, rows, work = sums[:, :n], sums[:, n], sums[:, n + 1], sums[:, n + 2] * dt
-        emax, speed, tmax = maxima[:, :n], maxima[:, n], maxima[:, n + 1:n + 1 + na]
+        if self._metrics_t0 is None:
+            self._metrics_t0 = float(t[0])
+        speed = np.hypot(hv[:, 0], hv[:, 1])
+        power = np.einsum("ij,ij->i", f, hv)
+        tau, sat = rec.tau[a:b], rec.saturated[a:b]
+
+        def feed(lo: int, hi: int) -> None:
+            ok = finite[lo:hi]
+            tot.add(err[lo:hi][ok], speed[lo:hi][ok], tau[lo:hi][ok], power[lo:hi][ok], np.count_nonzero(sat[lo:hi]))
+
         slot = np.floor(t * self.metrics_rate + 1e-6).astype(np.int64)
         prev = np.empty_like(slot)
         prev[0] = self._last_metrics_k if self._last_metrics_k is not None else slot[0] - 1
@@ -1221,18 +1219,20 @@ class McapLogger:
         keys = sorted(events)
         counts = np.cumsum([len(events[k]) for k in keys]) if keys else np.zeros(0, dtype=np.int64)
         out: dict[int, bytes] = {}
+        done = 0
         for i in np.flatnonzero(slot != prev).tolist():
+            feed(done, i + 1)
+            done = i + 1
             j = int(np.searchsorted(keys, i, side="right"))  # this segment's events before row i + 1
-            nrow = max(int(rows[i]), 1)
             msg = {
-                "running": True, "t": float(t[i]), "duration_s": float(t[i]) - acc["t0"] + dt,
-                "tracking_rms_rad": np.sqrt(sq[i] / nrow).tolist(), "tracking_max_rad": emax[i].tolist(),
-                "peak_speed": float(speed[i]), "peak_torque": tmax[i].tolist(),
-                "saturation_time_s": int(sat[i]) * dt, "operator_work": float(work[i]),
+                "running": True, "t": float(t[i]), "duration_s": float(t[i]) - self._metrics_t0 + dt,
+                "tracking_rms_rad": list(tot.tracking_rms(max(tot.rows, 1))), "tracking_max_rad": tot.err_max.tolist(),
+                "peak_speed": tot.speed_max, "peak_torque": tot.torque_max.tolist(),
+                "saturation_time_s": tot.saturated * dt, "operator_work": tot.power.value * dt,
                 "events": self._events_written + (int(counts[j - 1]) if j else 0),
             }
             out[i] = json_text(_clean_numbers(msg)).encode()
-        acc["sums"], acc["maxima"] = sums[-1].copy(), maxima[-1].copy()
+        feed(done, len(t))
         self._events_written += int(counts[-1]) if keys else 0
         return out
 

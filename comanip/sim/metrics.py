@@ -22,7 +22,7 @@ import numpy as np
 
 from comanip.robot import PlanarArm
 
-__all__ = ["Metrics", "MetricsAccumulator", "compute_metrics", "hanging_angles", "sample_strides"]
+__all__ = ["Metrics", "MetricsAccumulator", "RowTotals", "compute_metrics", "hanging_angles", "sample_strides"]
 
 # Phase and motion-state codes as recorded (the OTG's enums are mapped to these by the simulator).
 STOP, RISE, CRUISE, FALL = 0, 1, 2, 3
@@ -276,6 +276,40 @@ class _Sum:
         return self.hi + self.lo + self.special
 
 
+class RowTotals:
+    """The figures that are sums or maxima over rows, added block by block: per joint Σ e² and max |e| of the
+    tracking error e = q − q_ref, the largest handle speed, per active joint max |τ|, the saturated rows and
+    Σ F·ẋ. Shared by :class:`MetricsAccumulator` and the log's running metrics (which leave out the rows
+    with a non-finite number)."""
+
+    def __init__(self, n: int, n_active: int) -> None:
+        self.rows = 0
+        self.sq = [_Sum() for _ in range(n)]
+        self.err_max = np.zeros(n)
+        self.speed_max = 0.0
+        self.torque_max = np.zeros(n_active)
+        self.saturated = 0
+        self.power = _Sum()
+
+    def add(self, err: np.ndarray, speed: np.ndarray, torque: np.ndarray, power: np.ndarray, saturated: int) -> None:
+        """Rows of e (m × n), |ẋ| (m), τ (m × n_active), F·ẋ (m) and how many of them were saturated."""
+        if len(err):
+            sq = err**2
+            for j, s in enumerate(self.sq):
+                s.add(sq[:, j])
+            self.err_max = np.maximum(self.err_max, np.max(np.abs(err), axis=0))
+            self.speed_max = float(np.maximum(self.speed_max, np.max(speed)))
+            self.torque_max = np.maximum(self.torque_max, np.max(np.abs(torque), axis=0))
+            self.power.add(power)
+        self.rows += len(err)
+        self.saturated += int(saturated)
+
+    def tracking_rms(self, rows: int | None = None) -> tuple[float, ...]:
+        """√(Σ e² / rows) per joint (rows: the rows added, unless given)."""
+        n = self.rows if rows is None else rows
+        return tuple(math.sqrt(v / n) if v >= 0 else math.nan for v in (s.value for s in self.sq))
+
+
 def _cat(parts: list[np.ndarray]) -> np.ndarray:
     return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
@@ -310,12 +344,7 @@ class MetricsAccumulator:
         self._done = False
         # sums and maxima over every row
         self._coll = {"cruise": [_Sum(), 0, -math.inf], "moving": [_Sum(), 0, -math.inf]}
-        self._sq = [_Sum() for _ in range(n)]
-        self._emax = np.full(n, -np.inf)
-        self._speed = -math.inf
-        self._tmax = np.full(na, -np.inf)
-        self._sat = 0
-        self._work = _Sum()
+        self._totals = RowTotals(n, na)
         self._ke = -math.inf
         # hanging angle: the last sample (row, angle, ω) and the rows after it, not yet interpolated
         self._h_last: tuple[int, float, float] | None = None
@@ -382,15 +411,8 @@ class MetricsAccumulator:
                 c[0].add(a)
                 c[1] += len(a)
                 c[2] = float(np.maximum(c[2], np.max(a)))
-        err = q - b["q_ref"]
-        sq = err**2
-        for j, s in enumerate(self._sq):
-            s.add(sq[:, j])
-        self._emax = np.maximum(self._emax, np.max(np.abs(err), axis=0))
-        self._speed = float(np.maximum(self._speed, np.max(speed)))
-        self._tmax = np.maximum(self._tmax, np.max(np.abs(b["torque"]), axis=0))
-        self._sat += int(np.count_nonzero(b["saturated"]))
-        self._work.add(np.einsum("ij,ij->i", f, hv))
+        self._totals.add(q - b["q_ref"], speed, b["torque"], np.einsum("ij,ij->i", f, hv),
+                         np.count_nonzero(b["saturated"]))
         k = self._ke_stride
         for i in range((-i0) % k, m, k):  # the rows whose number in the run is a multiple of the stride
             self._ke = float(np.maximum(self._ke, self.arm.kinetic_energy(q[i], v[i])))
@@ -550,21 +572,22 @@ class MetricsAccumulator:
 
         c_mean, c_max = coll("cruise")
         m_mean, m_max = coll("moving")
+        tot = self._totals
         return Metrics(
             collinearity_cruise_mean_deg=c_mean,
             collinearity_cruise_max_deg=c_max,
             collinearity_moving_mean_deg=m_mean,
             collinearity_moving_max_deg=m_max,
-            tracking_rms_rad=tuple(math.sqrt(s.value / self.count) if s.value >= 0 else math.nan for s in self._sq),
-            tracking_max_rad=tuple(float(x) for x in self._emax),
+            tracking_rms_rad=tot.tracking_rms(),
+            tracking_max_rad=tuple(float(x) for x in tot.err_max),
             sway_max_deg=self._sway_max,
             sway_residual_deg=residual,
             sway_settling_time_s=settle,
             settle_tolerance_deg=self.tol,
-            peak_speed=self._speed,
+            peak_speed=tot.speed_max,
             peak_kinetic_energy=self._ke,
-            peak_torque=tuple(float(x) for x in self._tmax),
-            saturation_time_s=float(self._sat * dt),
-            operator_work=self._work.value * dt,
+            peak_torque=tuple(float(x) for x in tot.torque_max),
+            saturation_time_s=float(tot.saturated * dt),
+            operator_work=tot.power.value * dt,
             duration_s=float(self._t_last - self._t0 + dt),
         )
