@@ -6,6 +6,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from comanip import cli
@@ -54,6 +55,60 @@ def test_plot_regenerates_the_figures_from_the_log_alone(run, tmp_path, capsys):
     assert f"wrote {png}" in capsys.readouterr().out
     data = png.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 30_000
+
+
+def test_plot_streams_the_log_and_never_reads_it_whole(run, tmp_path, monkeypatch, capsys):
+    """``comanip plot`` makes one pass with mcap's stream reader: the whole-log reader and the indexed
+    reader's message iteration are never called."""
+    import mcap.reader
+
+    from comanip.log import reader
+
+    def refuse(*a, **kw):
+        raise AssertionError("plot read the whole log")
+
+    monkeypatch.setattr(reader, "read_log", refuse)
+    monkeypatch.setattr(mcap.reader.SeekingReader, "iter_messages", refuse)
+    png = tmp_path / "fig.png"
+    assert cli.main(["plot", str(run), "-o", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("dpi", ["0", "-5", "100000"])
+def test_plot_refuses_a_resolution_out_of_range(run, tmp_path, capsys, dpi):
+    assert cli.main(["plot", str(run), "-o", str(tmp_path / "x.png"), "--dpi", dpi]) == 2
+    err = capsys.readouterr().err
+    assert "--dpi" in err and "10 to 1200" in err and err.count("\n") == 1
+
+
+def test_min_max_bins_keep_each_pixels_extremes():
+    """Against a loop over the bins: per bin the smallest and largest value and when they occur, whatever
+    the batches' cut and order; the decimated curve passes through them in time order."""
+    from comanip.log.plot import MinMaxBins
+
+    rng = np.random.default_rng(3)
+    t = np.sort(rng.uniform(0.0, 10.0, 5000))
+    y = np.column_stack([np.sin(3 * t) + 0.1 * rng.standard_normal(5000), rng.standard_normal(5000)])
+    phase = np.array(["STOP", "RISE", "CRUISE", "FALL"])[(t // 2.5).astype(int)]
+    dec = MinMaxBins(37, 0.0, 10.0, 2)
+    cut = [0, 1, 700, 701, 2500, 5000]
+    for a, b in zip(cut[:-1], cut[1:]):
+        order = rng.permutation(b - a) + a  # a batch need not be sorted
+        dec.add(t[order], y[order], phase[order])
+    width = 10.0 / 37
+    for k in range(37):
+        inside = (t >= k * width) & (t < (k + 1) * width) if k < 36 else t >= k * width
+        for j in range(2):
+            lo, hi = np.argmin(np.where(inside, y[:, j], np.inf)), np.argmax(np.where(inside, y[:, j], -np.inf))
+            assert dec.lo[k, j] == y[lo, j] and dec.t_at_lo[k, j] == t[lo]
+            assert dec.hi[k, j] == y[hi, j] and dec.t_at_hi[k, j] == t[hi]
+    x, v = dec.curve(1)
+    assert len(x) == 2 * 37 and np.all(np.diff(x) >= 0)
+    assert dec.peak(1) == np.max(np.abs(y[:, 1]))
+    bands = dec.bands()
+    assert [b[2] for b in bands] == ["STOP", "RISE", "CRUISE", "FALL"]
+    for (a, b, _), edge in zip(bands, (2.5, 5.0, 7.5)):
+        assert abs(b - edge) <= width  # to a pixel
 
 
 def test_plot_without_matplotlib_says_how_to_install(run, tmp_path, monkeypatch, capsys):

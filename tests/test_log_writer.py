@@ -440,3 +440,31 @@ def test_state_fields_are_documented_once():
     names = [f[0] for f in STATE_FIELDS]
     assert len(names) == len(set(names))
     assert set(SCHEMAS["comanip.State"]["properties"]) == set(names)
+
+
+def test_a_reused_block_writes_the_file_the_whole_recording_writes(tmp_path, arm):
+    """The simulator's streaming: rows and events go through one block that is recycled after each write
+    (its rows counted from first_row, its events from first_event); the file is the same, byte for byte."""
+    rec = synthetic_recording(arm, duration=2.5)
+    t0 = 1_750_000_000_123_456_789
+    whole = tmp_path / "whole.mcap"
+    write_log(whole, arm, rec, step=0.7, scenario=SCENARIO, metrics=METRICS, start_time_ns=t0)
+    block = Recording(rec.dt, 700, rec.joint_names, rec.active_names)
+    streamed = tmp_path / "block.mcap"
+    with McapLogger(streamed, arm, scenario=SCENARIO, start_time_ns=t0) as log:
+        for s in range(0, rec.count, 700):
+            e = min(s + 700, rec.count)
+            assert block.first_row == s and block.count == 0
+            for name in Recording.ARRAYS:
+                if name != "t":
+                    getattr(block, name)[: e - s] = getattr(rec, name)[s:e]
+            block.count = e - s
+            block.fill_time(0, block.count)
+            np.testing.assert_array_equal(block.t[: block.count], rec.t[s:e])  # k·dt, k counted in the run
+            block.events.extend(ev for ev in rec.events if s * rec.dt <= ev.t < e * rec.dt)
+            log.write_rows(block, 0, block.count)
+            log.write_rows(block, 0, block.count)  # already written: nothing new
+            block.recycle()
+        log.finish(METRICS)
+    assert block.first_event == len(rec.events) > 5
+    assert streamed.read_bytes() == whole.read_bytes()
