@@ -67,3 +67,32 @@ def test_collinearity_angle_and_operator_work(arm):
     assert m.saturation_time_s == pytest.approx(0.5, abs=2 * dt)
     assert m.peak_speed == pytest.approx(0.2)
     assert m.peak_torque == (5.0,)
+
+
+def test_sampling_is_2000_and_5000_per_run_and_at_least_every_100_and_40_ms():
+    from comanip.sim.metrics import sample_strides
+
+    assert sample_strides(20_000, 1e-3) == (10, 4)  # the paper's 20 s: 2000 and 5000 samples
+    assert sample_strides(1_800_000, 1e-3) == (100, 40)  # 30 min: every 0.1 s and 0.04 s
+    assert sample_strides(1_800_000, 1e-2) == (10, 4)
+    assert sample_strides(1500, 1e-3) == (1, 1) and sample_strides(1, 0.0) == (1, 1)
+
+
+def test_the_accumulator_needs_rows_and_ends_once(arm):
+    from comanip.sim.metrics import MetricsAccumulator
+
+    acc = MetricsAccumulator(arm, v0=0.2, rows=10)
+    with pytest.raises(ValueError, match="no rows"):
+        acc.result()
+    n = 3
+    q = np.tile([math.radians(-45.0), math.radians(45.0)], (n, 1))
+    kw = dict(t=np.arange(n) * 1e-3, q=q, v=np.zeros((n, 2)), q_ref=q, torque=np.ones((n, 1)),
+              saturated=np.zeros(n, bool), force=np.zeros((n, 2)), handle_velocity=np.zeros((n, 2)),
+              phase=np.zeros(n, np.int8), state=np.zeros(n, np.int8))
+    acc = MetricsAccumulator(arm, v0=0.2, rows=10)
+    acc.add(**kw)
+    m = acc.result()
+    assert m.duration_s == pytest.approx(3e-3) and m.peak_torque == (1.0,)
+    assert m == compute_metrics(arm, v0=0.2, rows=10, **kw)
+    with pytest.raises(RuntimeError, match="result"):
+        acc.add(**kw)
