@@ -264,6 +264,8 @@ def simulate(
     if not (total > 0 and math.isfinite(total)):
         raise InvalidParameter("duration", total, "a finite number of seconds > 0")
     rows = round(total / dt)
+    if rows < 1:
+        raise InvalidParameter("duration", total, f"at least one control period (run.dt = {dt:g} s)")
     start_ns = time.time_ns() if start_time_ns is None else start_time_ns
     arm = load_arm(scenario)
     out_path = Path(out) if out is not None else (Path(scenario.output.mcap) if scenario.output.mcap else None)
