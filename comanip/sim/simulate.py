@@ -253,9 +253,11 @@ def simulate(
 
     Returns:
         The result; a divergence ends the run early with status ``"diverged"`` (the recording and the log
-        keep everything up to it), a SIGINT/SIGTERM with ``"interrupted"``. The metrics are computed online,
-        equal to :func:`~comanip.sim.metrics.compute_metrics` on the whole recording (with ``rows`` the planned
-        number of periods) to round-off.
+        keep everything up to it), a SIGINT/SIGTERM with ``"interrupted"``. The metrics are computed block by
+        block by :class:`~comanip.sim.metrics.MetricsAccumulator` (while the run goes on when the recording is
+        not kept; after the loop, in the same blocks, when it is), equal to
+        :func:`~comanip.sim.metrics.compute_metrics` on the whole recording (``rows`` the planned number of
+        periods) to round-off.
     """
     from comanip.commands import load_arm
 
@@ -376,11 +378,14 @@ def simulate(
                 if on_row is not None:
                     on_row(k)
                 if rec.count - flushed >= flush_rows:
-                    _hand_over(rec, flushed, logger, acc)
-                    flushed = rec.count
-                    if recycle:
+                    rec.fill_time(flushed, rec.count)
+                    if logger is not None:
+                        logger.write_rows(rec, flushed, rec.count)
+                    if recycle:  # the block's rows are measured, then dropped
+                        acc.add_recording(rec, flushed, rec.count)
                         rec.recycle()
-                        base, flushed = rec.first_row, 0
+                        base = rec.first_row
+                    flushed = rec.count
                     bar(t)
     except DivergenceError as e:
         status, error = "diverged", str(e)
@@ -402,8 +407,9 @@ def simulate(
     if status == "interrupted":
         rec.events.append(Event(ran * dt, "interrupted", error or "interrupted", 3))
     rec.fill_time(flushed, rec.count)
-    if rec.count > flushed:
-        acc.add_recording(rec, flushed, rec.count)
+    # a kept recording is measured after the loop, in the blocks a streamed one is (the same numbers)
+    for a in range(0 if keep_recording else flushed, rec.count, flush_rows):
+        acc.add_recording(rec, a, min(a + flush_rows, rec.count))
     metrics = acc.result() if ran > 1 else None
     if logger is not None:
         if rec.count > flushed:
@@ -426,13 +432,6 @@ def simulate(
         rows=ran,
     )
 
-
-def _hand_over(rec: Recording, start: int, logger, acc: MetricsAccumulator) -> None:  # type: ignore[no-untyped-def]
-    """Rows ``[start, rec.count)`` of the block, complete: their times, then the log and the metrics."""
-    rec.fill_time(start, rec.count)
-    if logger is not None:
-        logger.write_rows(rec, start, rec.count)
-    acc.add_recording(rec, start, rec.count)
 
 
 def _event(ev) -> Event:  # type: ignore[no-untyped-def]
