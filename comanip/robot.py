@@ -19,13 +19,11 @@ matters (forward dynamics here, linearisation in :mod:`comanip.control`).
 
 from __future__ import annotations
 
-import contextlib
 import os
 import re
-import tempfile
 import warnings
 import xml.etree.ElementTree as ET
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,6 +38,7 @@ from comanip.exceptions import (
     HandleMovesWithPassiveJoint,
     InvalidInertia,
     InvalidParameter,
+    InvalidURDFValue,
     JointNotFound,
     MalformedURDF,
     NonParallelAxes,
@@ -47,7 +46,9 @@ from comanip.exceptions import (
     SeveralPassiveJoints,
     UnsupportedJoint,
     URDFFileNotFound,
+    URDFTooLarge,
 )
+from comanip.urdf_checks import MAX_URDF_BYTES, check_urdf_values, parse_urdf, screen_urdf
 
 __all__ = ["Equilibrium", "PlanarArm", "Plane", "as_vector"]
 
@@ -150,45 +151,23 @@ class Equilibrium:
         return float(self.q[self.passive_index])
 
 
-@contextlib.contextmanager
-def _capture_stderr() -> Iterator[list[str]]:
-    """Capture what C++ code writes to file descriptor 2 (urdfdom prints its reasons there)."""
-    out: list[str] = []
-    try:
-        fd = 2
-        saved = os.dup(fd)
-    except OSError:  # pragma: no cover - no real stderr
-        yield out
-        return
-    with tempfile.TemporaryFile(mode="w+b") as tmp:
-        os.dup2(tmp.fileno(), fd)
-        try:
-            yield out
-        finally:
-            os.dup2(saved, fd)
-            os.close(saved)
-            tmp.seek(0)
-            out.append(tmp.read().decode("utf-8", errors="replace"))
-
-
-def _urdfdom_reason(text: str) -> str:
-    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
-    msgs = [ln[len("Error:") :].strip() for ln in lines if ln.startswith("Error:")]
-    if not msgs:
-        msgs = [ln for ln in lines if not ln.startswith("at line")]
-    return "; ".join(msgs)
-
-
-def _prepare_urdf_xml(xml: str, source: str) -> str:
-    """Check the XML and turn continuous joints into unbounded revolute ones (so that q is angles)."""
+def _prepare_urdf_xml(xml: str, source: str) -> tuple[str, ET.Element]:
+    """Screen and check the URDF text (:mod:`comanip.urdf_checks`) and turn continuous joints into unbounded
+    revolute ones (so that q is angles). Returns the text for Pinocchio and the XML tree as written."""
+    if not isinstance(xml, str):
+        raise MalformedURDF(source, f"the URDF must be text (str), not {type(xml).__name__}")
+    screen_urdf(xml, source)
     try:
         root = ET.fromstring(xml)
     except ET.ParseError as e:
         raise MalformedURDF(source, f"XML syntax error: {e}") from e
     if root.tag != "robot":
         raise MalformedURDF(source, f"the root element is <{root.tag}>, not <robot>")
-    changed = False
-    for joint in root.iter("joint"):
+    check_urdf_values(root, source)
+    if not any(j.get("type") == "continuous" for j in root.iter("joint")):
+        return xml, root
+    prepared = ET.fromstring(xml)  # a copy to edit; root stays as written
+    for joint in prepared.iter("joint"):
         if joint.get("type") == "continuous":
             joint.set("type", "revolute")
             lim = joint.find("limit")
@@ -198,8 +177,7 @@ def _prepare_urdf_xml(xml: str, source: str) -> str:
                 lim.set("velocity", "0")
             lim.set("lower", "-1e10")
             lim.set("upper", "1e10")
-            changed = True
-    return ET.tostring(root, encoding="unicode") if changed else xml
+    return ET.tostring(prepared, encoding="unicode"), root
 
 
 class PlanarArm:
@@ -231,6 +209,7 @@ class PlanarArm:
         self.urdf_path: Path | None = None
         model = self._reduce(model, lock, q_lock)
         self._check_joint_kinds(model)
+        self._check_joint_values(model, source)
         self._model = model
         self._data = model.createData()
         n = model.nv
@@ -282,11 +261,18 @@ class PlanarArm:
     # ------------------------------------------------------------------ #
     @classmethod
     def from_urdf(cls, path: str | os.PathLike[str], **kwargs: object) -> PlanarArm:
-        """Load the arm from a URDF file (keyword arguments as in the constructor)."""
+        """Load the arm from a URDF file (keyword arguments as in the constructor).
+
+        The file is screened, checked and cross-checked as :mod:`comanip.urdf_checks` describes (a file
+        larger than :data:`comanip.urdf_checks.MAX_URDF_BYTES` is refused before it is read).
+        """
         p = Path(path)
         if not p.is_file():
             raise URDFFileNotFound(str(path))
         try:
+            size = p.stat().st_size
+            if size > MAX_URDF_BYTES:
+                raise URDFTooLarge(repr(str(path)), "bytes", size, MAX_URDF_BYTES)
             xml = p.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as e:
             raise MalformedURDF(repr(str(path)), f"cannot read the file: {e}") from e
@@ -296,18 +282,19 @@ class PlanarArm:
 
     @classmethod
     def from_xml(cls, xml: str, *, source: str = "<xml>", **kwargs: object) -> PlanarArm:
-        """Load the arm from URDF text (keyword arguments as in the constructor)."""
-        prepared = _prepare_urdf_xml(xml, source)
-        with _capture_stderr() as err:
-            try:
-                model = pin.buildModelFromXML(prepared)
-            except (ValueError, RuntimeError) as e:
-                failure: Exception | None = e
-            else:
-                failure = None
-        if failure is not None:
-            reason = _urdfdom_reason(err[0] if err else "") or str(failure)
-            raise MalformedURDF(source, reason) from failure
+        """Load the arm from URDF text (keyword arguments as in the constructor).
+
+        Raises:
+            URDFTooLarge: beyond comanip's documented size (:mod:`comanip.urdf_checks`), refused before parsing.
+            MalformedURDF: not XML, a DOCTYPE, or refused by urdfdom (with its reason).
+            InvalidURDFValue: a number that is missing, does not parse or is out of its range, or a model
+                that differs from the XML as written (names the link or joint and the attribute).
+
+        Warns:
+            ComanipWarning: what else urdfdom printed while reading it.
+        """
+        prepared, root = _prepare_urdf_xml(xml, source)
+        model = parse_urdf(prepared, source, root)
         return cls(model, urdf=xml, source=source, **kwargs)  # type: ignore[arg-type]
 
     @staticmethod
@@ -360,6 +347,22 @@ class PlanarArm:
             base = re.sub(r"[XYZ]$", "", kind)
             desc = _JOINT_KINDS.get(base) or _JOINT_KINDS.get(kind) or f"of kind {kind}"
             raise UnsupportedJoint(model.names[i], desc)
+
+    @staticmethod
+    def _check_joint_values(model: pin.Model, source: str) -> None:
+        # a URDF's values were checked as written (comanip.urdf_checks); these guard a model built elsewhere
+        for i in range(1, model.njoints):
+            j = model.joints[i]
+            for k in range(j.idx_v, j.idx_v + j.nv):
+                d = float(model.damping[k])
+                if not d >= 0.0 or not np.isfinite(d):
+                    raise InvalidURDFValue(source, f"joint {model.names[i]!r}", "<dynamics damping>", d,
+                                           "a finite viscous damping [N·m·s/rad] >= 0")
+            for k in range(j.idx_q, j.idx_q + j.nq):
+                lo, hi = float(model.lowerPositionLimit[k]), float(model.upperPositionLimit[k])
+                if lo > hi:
+                    raise InvalidURDFValue(source, f"joint {model.names[i]!r}", "<limit lower>", lo,
+                                           f"more than <limit upper> = {hi!r}: lower must be <= upper")
 
     def _find_passive(self, model: pin.Model, passive: str | None) -> int:
         names = self._joint_names

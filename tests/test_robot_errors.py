@@ -121,6 +121,30 @@ CASES = {
         arm_xml(load=link("load", mass=0.0, com="0 0 -0.5", inertia=(0, 0, 0))),
         {}, ex.InvalidInertia, r"'load' has mass 0",
     ),
+    "zero joint axis": (
+        arm_xml(j1=joint("shoulder", "base", "arm", axis="0 0 0")),
+        {}, ex.InvalidURDFValue, r"joint 'shoulder' <axis xyz> = '0 0 0': a nonzero direction",
+    ),
+    "negative effort limit": (  # Pinocchio's own words were "min_effort are greater than max_effort"
+        arm_xml(j1=joint("shoulder", "base", "arm", effort=-100.0)),
+        {}, ex.InvalidURDFValue, r"joint 'shoulder' <limit effort> = '-100.0': a limit >= 0",
+    ),
+    "origin with two coordinates": (
+        arm_xml(j2=joint("swing", "arm", "load", xyz="1 0", effort=0.0)),
+        {}, ex.InvalidURDFValue, r"joint 'swing' <origin xyz> = '1 0': three numbers",
+    ),
+    "origin a kilometre away": (
+        arm_xml(j2=joint("swing", "arm", "load", xyz="1e4 0 0", effort=0.0)),
+        {}, ex.InvalidURDFValue, r"joint 'swing' <origin xyz> = '1e4 0 0': coordinates \[m\] at most 1000",
+    ),
+    "inertial without inertia": (
+        arm_xml(load='<link name="load"><inertial><mass value="2"/></inertial></link>'),
+        {}, ex.InvalidURDFValue, r"link 'load' <inertia ixx> is missing",
+    ),
+    "mass without value": (
+        arm_xml(load=link("load", mass=2.0).replace('<mass value="2.0"/>', "<mass/>")),
+        {}, ex.InvalidURDFValue, r"link 'load' <mass value> is missing",
+    ),
     "handle offset of wrong shape": (
         arm_xml(), {"handle_offset": (1.0, 2.0)}, ex.InvalidParameter, r"handle_offset.*three finite",
     ),
