@@ -37,6 +37,7 @@ import os
 import re
 import sys
 import tempfile
+import threading
 import warnings
 import xml.etree.ElementTree as ET
 from xml.parsers import expat
@@ -86,6 +87,7 @@ MAX_LENGTH = 1e3
 
 _DECIMAL = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 _NOT_A_NUMBER = "not a number: write a plain decimal number, '.' as the decimal point and no unit (e.g. 8.53)"
+_CAPTURE_LOCK = threading.Lock()  # fd 2 is the process's: one capture at a time, or a thread restores another's
 _INERTIA_KEYS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
 _MOVING = frozenset({"revolute", "continuous", "prismatic", "floating", "planar"})
 
@@ -382,7 +384,7 @@ def parse_urdf(xml: str, source: str, root: ET.Element) -> pin.Model:
     Warns:
         ComanipWarning: for each other message urdfdom printed (e.g. an undefined material).
     """
-    with _capture_stderr() as err:
+    with _CAPTURE_LOCK, _capture_stderr() as err:
         try:
             model = pin.buildModelFromXML(xml)
         except (ValueError, RuntimeError) as e:

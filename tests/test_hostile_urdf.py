@@ -329,3 +329,14 @@ def test_a_doctype_is_refused(tmp_path, capsys, text):
         PlanarArm.from_urdf(path)
     assert str(path) in str(info.value)
     check_exits_2_with_one_line(path, capsys, "DOCTYPE", "not supported", str(path))
+
+
+def test_parses_in_threads_leave_stderr_as_it_was(capfd):
+    """fd 2 is redirected during each parse: concurrent loads take turns, so none restores another's capture."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(4) as pool:
+        arms = list(pool.map(lambda _: PlanarArm.from_xml(CRANE), range(16)))
+    assert all(a.n == 3 for a in arms)
+    os.write(2, b"still the real stderr\n")
+    assert "still the real stderr" in capfd.readouterr().err
