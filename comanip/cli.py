@@ -97,7 +97,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ComanipError as exc:
         print(f"comanip: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt as exc:  # Ctrl-C, or a second SIGINT/SIGTERM during a run (it carries ``signum``)
+    except KeyboardInterrupt as exc:  # Ctrl-C outside a run's loop (a run turns signals into a stop request)
         print("comanip: interrupted", file=sys.stderr)
         return _exit_code_of_signal(exc)
     except BrokenPipeError:  # output piped into `head` and the like

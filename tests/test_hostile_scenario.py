@@ -340,3 +340,14 @@ def test_a_csv_recording_with_a_bom_is_read(tmp_path, capsys):
     assert op.force(0.25, (0, 0), (0, 0), (1, 0)) == pytest.approx((0.5, -0.5), abs=1e-15)
     code, lines = _simulate(capsys, _csv_scenario(tmp_path, "push.csv"))
     assert code == 0, lines
+
+
+def test_the_python_api_checks_its_duration_as_the_cli_does():
+    """simulate(duration=1e9) from Python is refused by name before anything is allocated."""
+    from comanip.scenario import ScenarioError, load_scenario, paper_scenario_path
+    from comanip.sim.simulate import simulate
+
+    scenario = load_scenario(paper_scenario_path())
+    for bad in (1e9, 1e300, float("inf"), 1e-6, -1.0):
+        with pytest.raises(ScenarioError, match=r"invalid duration"):
+            simulate(scenario, duration=bad, progress=False)

@@ -33,7 +33,7 @@ import numpy as np
 
 from comanip.exceptions import ComanipError, DivergenceError, InvalidParameter
 from comanip.robot import PlanarArm
-from comanip.scenario import Scenario
+from comanip.scenario import Scenario, check_duration
 from comanip.sim.metrics import Metrics, MetricsAccumulator
 from comanip.sim.operators import (
     CSVForce,
@@ -103,7 +103,7 @@ def build_operator(scenario: Scenario, arm: PlanarArm) -> Operator:
     if op.kind == "table":
         return PiecewiseLinearForce(direction, op.times, op.values)
     if op.kind == "csv":
-        return CSVForce(scenario.resolve(op.path or ""), direction)
+        return CSVForce(scenario.resolve(op.path or ""), direction, source=scenario.source)
     # goal: the virtual operator
     if op.goal_active is not None:
         q = arm.configuration(op.goal_active, 0.0)
@@ -262,9 +262,8 @@ def simulate(
     from comanip.commands import load_arm
 
     dt = scenario.run.dt
-    total = float(duration if duration is not None else scenario.run.duration)
-    if not (total > 0 and math.isfinite(total)):
-        raise InvalidParameter("duration", total, "a finite number of seconds > 0")
+    total = check_duration(duration if duration is not None else scenario.run.duration, dt, option="duration",
+                           source=scenario.source)
     rows = round(total / dt)
     if rows < 1:
         raise InvalidParameter("duration", total, f"at least one control period (run.dt = {dt:g} s)")
@@ -395,7 +394,7 @@ def simulate(
         rec.saturated[i] = False
         rec.events.append(Event(e.time, "divergence", str(e), 5))
         _log.error("%s", e)
-    except BaseException as e:  # a second signal, a bug: keep what was logged, then let it through
+    except BaseException as e:  # an error of the log or a bug: keep what was logged, then let it through
         rec.fill_time(flushed, rec.count)
         if logger is not None:
             logger.abort(f"run stopped by {type(e).__name__}: {e}")
@@ -410,11 +409,16 @@ def simulate(
     # a kept recording is measured after the loop, in the blocks a streamed one is (the same numbers)
     for a in range(0 if keep_recording else flushed, rec.count, flush_rows):
         acc.add_recording(rec, a, min(a + flush_rows, rec.count))
-    metrics = acc.result() if ran > 1 else None
-    if logger is not None:
-        if rec.count > flushed:
-            logger.write_rows(rec, flushed, rec.count)
-        logger.finish(metrics.to_dict() if metrics else None, status=status)
+    try:
+        metrics = acc.result() if ran > 1 else None
+        if logger is not None:
+            if rec.count > flushed:
+                logger.write_rows(rec, flushed, rec.count)
+            logger.finish(metrics.to_dict() if metrics else None, status=status)
+    except BaseException as e:  # the log is left valid (and the signal handlers restored) whatever failed
+        if logger is not None:
+            logger.abort(f"run stopped by {type(e).__name__}: {e}")  # nothing to do once finished
+        raise
     recording = None
     if keep_recording:
         recording = rec if rec.count == rec.rows else rec.trimmed()  # a whole run is returned as it is
