@@ -5,7 +5,9 @@ from __future__ import annotations
 import json
 import os
 import platform
+import subprocess
 import sys
+import time
 from typing import Any
 
 
@@ -32,3 +34,14 @@ def write_json(path: str | None, report: dict[str, Any]) -> None:
     with open(path, "w", encoding="utf-8") as fh:
         json.dump({**report, **machine_info()}, fh, indent=2, allow_nan=False)
         fh.write("\n")
+
+
+def run_measured(argv: list[str], **popen: Any) -> tuple[float, float, int]:
+    """Run a command to its end: (wall time [s], peak resident memory [MB], exit code). The peak is the largest
+    resident set of the command or of any process it waited for (``ru_maxrss`` of ``os.wait4``, as
+    ``/usr/bin/time`` reports it); ``popen`` goes to :class:`subprocess.Popen` (cwd, stdout, ...)."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(argv, **popen)
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    return time.perf_counter() - t0, usage.ru_maxrss / 1024.0, proc.returncode  # ru_maxrss: KiB on Linux

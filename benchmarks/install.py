@@ -20,10 +20,9 @@ import shutil
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
-from _common import write_json  # benchmarks/ is on sys.path when a script runs
+from _common import run_measured, write_json  # benchmarks/ is on sys.path when a script runs
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -40,11 +39,7 @@ def readme_command(marker: str) -> str:
 def timed(command: str, cwd: Path, log: Path) -> tuple[float, float, int]:
     """Run ``command`` in a shell: (wall [s], peak RSS of its processes [MB], exit code). Output goes to ``log``."""
     with open(log, "wb") as out:
-        t0 = time.perf_counter()
-        proc = subprocess.Popen(["bash", "-c", command], cwd=cwd, stdout=out, stderr=subprocess.STDOUT)
-        _, status, usage = os.wait4(proc.pid, 0)
-        wall = time.perf_counter() - t0
-    return wall, usage.ru_maxrss / 1024.0, os.waitstatus_to_exitcode(status)
+        return run_measured(["bash", "-c", command], cwd=cwd, stdout=out, stderr=subprocess.STDOUT)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,14 +11,12 @@ does not grow with the duration: the rows stream to the log in blocks and the me
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
-from _common import write_json  # benchmarks/ is on sys.path when a script runs
+from _common import run_measured, write_json  # benchmarks/ is on sys.path when a script runs
 
 RATIO_TARGET = 1.2
 PLOT_TARGET_MB = 1000.0
@@ -27,12 +25,8 @@ _CLI = "import sys; from comanip.cli import main; sys.exit(main(sys.argv[1:]))"
 
 def peak_rss(args: list[str]) -> tuple[float, float, int]:
     """Run ``comanip ARGS`` in a child process: (peak RSS [MB], wall time [s], exit code)."""
-    t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-c", _CLI, *args], stdout=subprocess.DEVNULL)
-    _, status, usage = os.wait4(proc.pid, 0)
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    wall = time.perf_counter() - t0
-    return usage.ru_maxrss / 1024.0, wall, proc.returncode  # ru_maxrss is in KiB on Linux
+    wall, peak, code = run_measured([sys.executable, "-c", _CLI, *args], stdout=subprocess.DEVNULL)
+    return peak, wall, code
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -7,7 +7,6 @@ exercises the logger's flush and signal paths without depending on the simulator
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import subprocess
@@ -27,8 +26,6 @@ from comanip.log import (
     STATE_TOPIC,
     TF_TOPIC,
     LogError,
-    McapLogger,
-    finish_on_signals,
     part_path,
     read_log,
     recover,
