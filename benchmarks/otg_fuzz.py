@@ -27,7 +27,7 @@ import numpy as np
 from _common import write_json  # benchmarks/ is on sys.path when a script runs
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from otg_programs import (  # noqa: E402  (tests/ holds the shared generators)
+from otg_programs import (
     INVARIANTS_1D,
     INVARIANTS_2D,
     NumpyDraw,

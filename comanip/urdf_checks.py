@@ -40,9 +40,9 @@ import tempfile
 import threading
 import warnings
 import xml.etree.ElementTree as ET
-from xml.parsers import expat
 from collections.abc import Iterator
 from dataclasses import dataclass
+from xml.parsers import expat
 
 import numpy as np
 import pinocchio as pin

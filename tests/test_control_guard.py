@@ -85,7 +85,7 @@ def frictionless_run(tmp_path_factory):
 
 
 def test_one_joint_reference_stops_before_a_left_out_point(frictionless_run):
-    s, res, sched, messages = frictionless_run
+    _, res, sched, messages = frictionless_run
     assert res.status == "completed", res.error
     assert sum("leaves out" in m for m in messages) == 1
     assert [tuple(round(x, 12) for x in qa) for qa in sched.excluded] == [(0.0,)]  # the horizontal arm

@@ -214,9 +214,9 @@ def test_linear_matrices_take_lists_and_refuse_wrong_lengths_by_name():
 
     arm = PlanarArm.from_urdf(penducobot_urdf())
     q0 = arm.hanging_equilibrium([-math.pi / 4]).q
-    A, B, u0 = linear_matrices(arm, np.array(q0))
-    A2, B2, u02 = linear_matrices(arm, [float(x) for x in q0])
+    A, B, _ = linear_matrices(arm, np.array(q0))
+    A2, B2, _ = linear_matrices(arm, [float(x) for x in q0])
     np.testing.assert_array_equal(A, A2)
     np.testing.assert_array_equal(B, B2)
-    with pytest.raises(InvalidParameter, match="q0.*needs 2 values"):
+    with pytest.raises(InvalidParameter, match=r"q0.*needs 2 values"):
         linear_matrices(arm, [0.1, 0.2, 0.3])

@@ -66,7 +66,8 @@ NUMBERS = [
     ("[run]\ntf_rate = 2000.0\n", "run.tf_rate", r"≤ 1/run\.dt = 1000 Hz"),
     ("[sensor]\ncutoff = 600.0\n", "sensor.cutoff", r"≤ 1/\(2·run\.dt\) = 500 Hz"),
     # the OTG's constraints, by the scenario's key names (not on_neg, off_neg, turn_rate_max, force_max…)
-    ("[controller]\nthreshold_neg = -0.5\n", "controller.threshold_neg", r"≤ −1 N, −controller\.hysteresis \(its default\)"),
+    ("[controller]\nthreshold_neg = -0.5\n", "controller.threshold_neg",
+     r"≤ −1 N, −controller\.hysteresis \(its default\)"),
     ("[controller]\nhysteresis = 5.0\n", "controller.threshold_pos", r"≥ controller\.hysteresis = 5 N"),
     ("[controller]\nturn_rate = -1.0\n", "controller.turn_rate", r"> 0 and ≤ 100 rad/s"),
     ("[controller]\nforce_max = 4.0\n", "controller.force_max", r"> the largest threshold, 4.475 N"),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import sys
 from pathlib import Path
@@ -92,7 +93,7 @@ def test_min_max_bins_keep_each_pixels_extremes():
     phase = np.array(["STOP", "RISE", "CRUISE", "FALL"])[(t // 2.5).astype(int)]
     dec = MinMaxBins(37, 0.0, 10.0, 2)
     cut = [0, 1, 700, 701, 2500, 5000]
-    for a, b in zip(cut[:-1], cut[1:]):
+    for a, b in itertools.pairwise(cut):
         order = rng.permutation(b - a) + a  # a batch need not be sorted
         dec.add(t[order], y[order], phase[order])
     width = 10.0 / 37
@@ -102,12 +103,12 @@ def test_min_max_bins_keep_each_pixels_extremes():
             lo, hi = np.argmin(np.where(inside, y[:, j], np.inf)), np.argmax(np.where(inside, y[:, j], -np.inf))
             assert dec.lo[k, j] == y[lo, j] and dec.t_at_lo[k, j] == t[lo]
             assert dec.hi[k, j] == y[hi, j] and dec.t_at_hi[k, j] == t[hi]
-    x, v = dec.curve(1)
+    x, _ = dec.curve(1)
     assert len(x) == 2 * 37 and np.all(np.diff(x) >= 0)
     assert dec.peak(1) == np.max(np.abs(y[:, 1]))
     bands = dec.bands()
     assert [b[2] for b in bands] == ["STOP", "RISE", "CRUISE", "FALL"]
-    for (a, b, _), edge in zip(bands, (2.5, 5.0, 7.5)):
+    for (_, b, _), edge in zip(bands, (2.5, 5.0, 7.5)):
         assert abs(b - edge) <= width  # to a pixel
 
 

@@ -20,7 +20,7 @@ from comanip.robot import PlanarArm
 from comanip.sim.metrics import compute_metrics
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_log_writer import synthetic_recording, write_log  # noqa: E402
+from test_log_writer import synthetic_recording, write_log
 
 
 @pytest.fixture(scope="module")

@@ -32,7 +32,7 @@ from comanip.log import (
 from comanip.robot import PlanarArm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_log_writer import SCENARIO, synthetic_recording, write_log  # noqa: E402
+from test_log_writer import SCENARIO, synthetic_recording, write_log
 
 T0 = 1_765_000_000_987_654_321  # 2025-12-06 05:46:40.987654321 UTC
 

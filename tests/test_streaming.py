@@ -24,7 +24,7 @@ from comanip.sim.metrics import MetricsAccumulator, compute_metrics
 from comanip.sim.simulate import simulate
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_log_writer import synthetic_recording, write_log  # noqa: E402
+from test_log_writer import synthetic_recording, write_log
 
 T0 = 1_760_000_000_000_000_000  # a fixed run start [ns], so that two logs of one run are byte for byte equal
 

@@ -518,10 +518,10 @@ class GainSchedule:
         if weak_grid:
             margin, where = min(weak_grid)
             warnings.warn(
-                f"{len(weak_grid)} of the gain schedule's {valid.size} points are close to losing controllability (smallest margin "
-                f"{margin:.2g} < {warn_below:g} at {where}). As in paper Remark 4.2, the arm's torque barely moves "
-                "the load there: expect large gains; add damping at the passive joint (<dynamics damping> in the "
-                "URDF) or narrow the schedule's range (ScheduleSpec(lower=..., upper=...)).",
+                f"{len(weak_grid)} of the gain schedule's {valid.size} points are close to losing controllability "
+                f"(smallest margin {margin:.2g} < {warn_below:g} at {where}). As in paper Remark 4.2, the arm's torque "
+                "barely moves the load there: expect large gains; add damping at the passive joint (<dynamics damping> "
+                "in the URDF) or narrow the schedule's range (ScheduleSpec(lower=..., upper=...)).",
                 ComanipWarning, stacklevel=2,
             )
         sched = cls(axes, gains, state_names=names, discrete=discrete, dt=float(dt) if discrete else None,

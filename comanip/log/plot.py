@@ -110,7 +110,7 @@ class MinMaxBins:
         if not counted.any():
             return []
         idx = np.flatnonzero(counted)
-        names = [(_PHASES + ("UNKNOWN",))[c] for c in np.argmax(self.phase_rows[idx], axis=1).tolist()]
+        names = [(*_PHASES, "UNKNOWN")[c] for c in np.argmax(self.phase_rows[idx], axis=1).tolist()]
         out: list[tuple[float, float, str]] = []
         for i, name in zip(idx.tolist(), names):
             a, b = self.t_lo + i * self.width, self.t_lo + (i + 1) * self.width
@@ -143,7 +143,7 @@ def plot_log(log: LogData | str | os.PathLike[str], out: str | os.PathLike[str],
     Figure = _matplotlib()
     if isinstance(dpi, bool) or not isinstance(dpi, int | np.integer) or not DPI_RANGE[0] <= dpi <= DPI_RANGE[1]:
         raise InvalidParameter("--dpi", dpi, f"an integer from {DPI_RANGE[0]} to {DPI_RANGE[1]} (dots per inch)")
-    bins = int(round(FIG_WIDTH_IN * dpi))  # one bin per pixel of the figure's width
+    bins = round(FIG_WIDTH_IN * dpi)  # one bin per pixel of the figure's width
     if isinstance(log, LogData):
         st = log.state
         count = len(st.get("t", ()))

@@ -21,6 +21,7 @@ from typing import Any
 __all__ = [
     "ARROWS_TOPIC",
     "EVENTS_TOPIC",
+    "MESHES_TOPIC",
     "METRICS_TOPIC",
     "ROBOT_DESCRIPTION_TOPIC",
     "RUNNING_METRICS_FIELDS",
@@ -28,7 +29,6 @@ __all__ = [
     "SCHEMAS",
     "STATE_TOPIC",
     "TF_TOPIC",
-    "MESHES_TOPIC",
     "TOPICS",
     "metrics_schema",
     "viewer_rule_violations",
