@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 
 from comanip.data import penducobot_urdf, resolve_urdf, shipped_urdfs
 from comanip.exceptions import ComanipWarning, InvalidParameter, OutputPathError
-from comanip.scenario import Scenario, check_fits_arm, parse_angle
+from comanip.scenario import Scenario, parse_angle
 
 if TYPE_CHECKING:
     from comanip.robot import PlanarArm
@@ -38,7 +38,6 @@ __all__ = [
     "check_output_dir",
     "check_output_file",
     "exit_code",
-    "load_arm",
     "parse_angles",
     "parse_floats",
     "parse_start_time",
@@ -161,32 +160,13 @@ def arm_from_args(args: argparse.Namespace) -> PlanarArm:
     return arm
 
 
-def load_arm(scenario: Scenario, *, urdf: str | None = None, xml: str | None = None,
-             source: str | None = None) -> PlanarArm:
-    """The arm a scenario's ``[robot]`` names (or ``urdf``/``xml`` with the same passive/handle/lock options).
-
-    ``urdf`` is a shipped robot's name (``penducobot``) or a path, relative to the scenario's folder. The
-    scenario's own robot (neither ``urdf`` nor ``xml`` given) is checked against the scenario with
-    :func:`comanip.scenario.check_fits_arm` (lengths of the per-joint keys, the start within the URDF limits).
-    """
-    from comanip.robot import PlanarArm
-
-    r = scenario.robot
-    kwargs = dict(passive=r.passive, handle=r.handle, handle_offset=r.handle_offset, lock=list(r.lock))
-    if xml is not None:
-        return PlanarArm.from_xml(xml, source=source or "<xml>", **kwargs)
-    arm = PlanarArm.from_urdf(resolve_urdf(urdf or r.urdf, scenario.base_dir), **kwargs)
-    if urdf is None:
-        check_fits_arm(scenario, arm)
-    return arm
-
-
 def path_of(args: argparse.Namespace) -> str:
     return str(resolve_urdf(args.urdf) if args.urdf else penducobot_urdf())
 
 
 def _check(args: argparse.Namespace) -> int:
-    from comanip.anyarm_commands import check_report, format_report
+    from comanip.analysis import check_report
+    from comanip.anyarm_commands import format_report
 
     arm = arm_from_args(args)
     report = check_report(arm, source=path_of(args))

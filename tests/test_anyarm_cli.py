@@ -14,13 +14,8 @@ import warnings
 import pytest
 
 import comanip.commands
-from comanip.anyarm_commands import (
-    add_simulate_arguments,
-    check_report,
-    format_report,
-    simulate_urdf_scenario,
-    workspace_controllability,
-)
+from comanip.analysis import check_report, workspace_controllability
+from comanip.anyarm_commands import add_simulate_arguments, format_report, simulate_urdf_scenario
 from comanip.chains import planar_chain_urdf
 from comanip.cli import main
 from comanip.control.ik import UnsupportedKinematics

@@ -67,7 +67,7 @@ def ur5_scenario(duration=None):
 
 @pytest.fixture(scope="module")
 def ur5_controller():
-    from comanip.commands import load_arm
+    from comanip.build import load_arm
     from comanip.sim.simulate import build_controller, initial_configuration
 
     s = ur5_scenario()

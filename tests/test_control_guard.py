@@ -74,7 +74,7 @@ def frictionless_run(tmp_path_factory):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = simulate(s, progress=False)
-    from comanip.commands import load_arm
+    from comanip.build import load_arm
     from comanip.sim.simulate import build_controller, initial_configuration
 
     arm = load_arm(s)

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from comanip.commands import load_arm
+from comanip.build import load_arm
 from comanip.control.schedule import exact_gain
 from comanip.scenario import load_scenario, paper_scenario_path
 from comanip.sim.simulate import build_controller, initial_configuration, simulate

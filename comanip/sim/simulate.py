@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from comanip.build import load_arm
 from comanip.exceptions import ComanipError, DivergenceError, InvalidParameter
 from comanip.robot import PlanarArm
 from comanip.scenario import Scenario, check_duration
@@ -179,8 +180,6 @@ def initial_configuration(scenario: Scenario, arm: PlanarArm) -> np.ndarray:
 
 def plant_arm(scenario: Scenario, arm: PlanarArm) -> PlanarArm:
     """The plant's model: the controller's, or another URDF, with scaled masses and other damping."""
-    from comanip.commands import load_arm  # local: commands imports this module's users
-
     p = scenario.plant
     if p.urdf is None and not p.mass_scale and not p.damping:
         return arm
@@ -259,8 +258,6 @@ def simulate(
         :func:`~comanip.sim.metrics.compute_metrics` on the whole recording (``rows`` the planned number of
         periods) to round-off.
     """
-    from comanip.commands import load_arm
-
     dt = scenario.run.dt
     total = check_duration(duration if duration is not None else scenario.run.duration, dt, option="duration",
                            source=scenario.source)
