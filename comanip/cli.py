@@ -8,6 +8,12 @@ gives ``128 + signal`` (130 for SIGINT, 143 for SIGTERM).
 Only the module of the command being run is imported (``comanip --help`` and ``comanip check --help`` import
 neither Pinocchio nor numpy): :data:`COMMANDS` says which module registers which command, and the other commands
 are listed with their one-line help only.
+
+argparse reads a token that starts with ``-`` as an option unless it is a plain number (``-5``, ``-0.5``), so
+``--at -45deg`` or ``--handle-offset -0.1,0,0`` would be refused as "expected one argument". Every comanip parser
+is a :class:`CommandParser`: the options a command declares with :meth:`CommandParser.allow_negative_values`
+have ``--opt VALUE`` rewritten as ``--opt=VALUE`` before parsing when VALUE starts like a negative number, which
+argparse's public syntax always takes as the option's value.
 """
 
 from __future__ import annotations
@@ -15,14 +21,16 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import re
 import signal
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from comanip import __version__
 from comanip.exceptions import ComanipError
 
-__all__ = ["COMMANDS", "build_parser", "main"]
+__all__ = ["COMMANDS", "CommandParser", "build_parser", "join_negative_values", "main"]
 
 # command → (module whose ``register(subparsers)`` adds it, its one-line help), in the order of the help text;
 # a new command goes here too (tests/test_cli_outputs.py checks this table against the modules' own parsers)
@@ -37,6 +45,49 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "layout": ("comanip.log.commands", "a Foxglove / Lichtblick layout for the robot of a log"),
     "sweep": ("comanip.sweep.commands", "run a parameter sweep or a Monte-Carlo study (on Dask)"),
 }
+
+
+_NEGATIVE_START = re.compile(r"^-\.?\d")  # -45deg, -0.1,0,0, -.5, -1e-3
+
+
+def join_negative_values(argv: Sequence[str], options: frozenset[str] | set[str]) -> list[str]:
+    """``argv`` with ``--opt VALUE`` joined into ``--opt=VALUE`` where ``--opt`` is one of ``options`` (or an
+    abbreviation of exactly one of them, as argparse allows) and VALUE starts like a negative number; nothing
+    after ``--`` is touched."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        arg = argv[i]
+        if arg == "--":
+            out.extend(argv[i:])
+            break
+        named = arg.startswith("--") and "=" not in arg and (
+            arg in options or sum(o.startswith(arg) for o in options) == 1)
+        if named and i + 1 < len(argv) and _NEGATIVE_START.match(argv[i + 1]):
+            out.append(f"{arg}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(arg)
+        i += 1
+    return out
+
+
+class CommandParser(argparse.ArgumentParser):
+    """An :class:`argparse.ArgumentParser` whose declared options take values that start like a negative
+    number (``--at -45deg``); its subparsers are CommandParsers too."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.negative_value_options: set[str] = set()
+
+    def allow_negative_values(self, *options: str) -> None:
+        """Let these options (each taking one value) be given ``--opt -45deg`` as well as ``--opt=-45deg``."""
+        self.negative_value_options.update(options)
+
+    def parse_known_args(self, args: Sequence[str] | None = None,
+                         namespace: argparse.Namespace | None = None) -> tuple[argparse.Namespace, list[str]]:
+        argv = list(sys.argv[1:] if args is None else args)
+        return super().parse_known_args(join_negative_values(argv, self.negative_value_options), namespace)
 
 
 def _command_in(argv: Sequence[str]) -> str | None:
@@ -57,7 +108,7 @@ def build_parser(command: str | None = None, *, full: bool = True) -> argparse.A
     ``command`` does (if any), and every other command is a placeholder with its help line, so that building the
     parser imports nothing heavy.
     """
-    parser = argparse.ArgumentParser(
+    parser = CommandParser(
         prog="comanip",
         description="Human-robot co-manipulation of heavy, swinging loads.",
     )

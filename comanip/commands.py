@@ -14,7 +14,6 @@ import contextlib
 import json
 import math
 import os
-import re
 import signal
 import sys
 import warnings
@@ -27,6 +26,7 @@ from comanip.exceptions import ComanipWarning, InvalidParameter, OutputPathError
 from comanip.scenario import Scenario, parse_angle
 
 if TYPE_CHECKING:
+    from comanip.cli import CommandParser
     from comanip.robot import PlanarArm
 
 __all__ = [
@@ -130,7 +130,7 @@ def _same_file(a: Path, b: Path) -> bool:
 # --------------------------------------------------------------------------- #
 # robots                                                                       #
 # --------------------------------------------------------------------------- #
-def add_robot_arguments(parser: argparse.ArgumentParser, *, urdf_required: bool = False) -> None:
+def add_robot_arguments(parser: CommandParser, *, urdf_required: bool = False) -> None:
     """The options that say which robot to load."""
     what = f"the robot's URDF file, or a shipped robot's name ({_shipped_names()})"
     if urdf_required:
@@ -143,6 +143,7 @@ def add_robot_arguments(parser: argparse.ArgumentParser, *, urdf_required: bool 
         "--handle-offset", metavar="X,Y,Z", help="offset [m] of the interaction point in the handle frame"
     )
     parser.add_argument("--lock", metavar="NAME[,NAME…]", help="joints to lock at their neutral position")
+    parser.allow_negative_values("--passive", "--handle", "--handle-offset", "--lock")  # --handle-offset -0.1,0,0
 
 
 def arm_from_args(args: argparse.Namespace) -> PlanarArm:
@@ -314,7 +315,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
     return exit_code(result.status, result.stop_signal)
 
 
-def add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
+def add_simulate_arguments(parser: CommandParser) -> None:
     """The ``simulate`` options for a default scenario on any URDF (``--urdf`` and the robot's names)."""
     g = parser.add_argument_group("default scenario on any URDF (instead of SCENARIO)")
     g.add_argument("--urdf", metavar="URDF", help=f"a URDF file or a shipped robot's name ({_shipped_names()})")
@@ -323,8 +324,8 @@ def add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--handle-offset", metavar="X,Y,Z", help="offset [m] of the interaction point in that frame")
     g.add_argument("--lock", metavar="NAME[,NAME…]", help="joints to lock at their neutral position")
     g.add_argument("--operator", choices=OPERATORS, help="sine (default) or goal (a virtual operator)")
-    # let "--handle-offset -0.1,0,0" through as a value
-    parser._negative_number_matcher = re.compile(r"^-\.?\d")  # type: ignore[attr-defined]
+    # "--handle-offset -0.1,0,0" (and every other option of the parser that takes a value)
+    parser.allow_negative_values("--urdf", "--passive", "--handle", "--handle-offset", "--lock", "--operator")
 
 
 def urdf_options_given(args: argparse.Namespace) -> bool:
@@ -371,5 +372,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "local time without a zone) or seconds since the Unix epoch (default: the wall clock when "
                    "the run starts)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.allow_negative_values("--out", "--duration", "--json", "--set", "--start-time")  # --duration -1: refused
     add_simulate_arguments(p)
     p.set_defaults(func=_simulate)

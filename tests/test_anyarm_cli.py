@@ -3,7 +3,6 @@ and no traceback) and ``comanip simulate --urdf`` (the pendubot of example-robot
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import inspect
 import io
@@ -17,7 +16,7 @@ import comanip.commands
 from comanip.analysis import check_report, workspace_controllability
 from comanip.anyarm_commands import add_simulate_arguments, format_report, simulate_urdf_scenario
 from comanip.chains import planar_chain_urdf
-from comanip.cli import main
+from comanip.cli import CommandParser, main
 from comanip.control.ik import UnsupportedKinematics
 from comanip.data import example_robot_data_urdf, shipped_urdf
 from comanip.exceptions import ComanipError, ComanipWarning
@@ -196,7 +195,7 @@ def test_check_prints_the_pendubot_with_its_warning(capsys):
 # comanip simulate --urdf                                                       #
 # --------------------------------------------------------------------------- #
 def _namespace(argv):
-    p = argparse.ArgumentParser()
+    p = CommandParser()
     p.add_argument("scenario", nargs="?")
     p.add_argument("--duration", type=float)
     add_simulate_arguments(p)
@@ -259,7 +258,7 @@ def test_the_max_points_advice_can_be_followed_on_the_command_line(capsys):
     lets the refinement finish (no warning) and the run complete."""
     import re
 
-    from comanip.cli import main
+    from comanip.cli import CommandParser, main
 
     assert main(["simulate", "--urdf", "crane_3dof", "--duration", "0.2", "-q"]) == 0
     err = capsys.readouterr().err
@@ -270,7 +269,7 @@ def test_the_max_points_advice_can_be_followed_on_the_command_line(capsys):
 
 
 def test_set_overrides_a_scenario_key_and_refuses_unknown_ones(capsys, tmp_path):
-    from comanip.cli import main
+    from comanip.cli import CommandParser, main
 
     out = tmp_path / "m.json"
     assert main(["simulate", "--duration", "2", "-q", "--set", "run.duration=1.0", "--set",

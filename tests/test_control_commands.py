@@ -89,3 +89,34 @@ def test_uncontrollable_point_is_an_error(capsys, tmp_path):
     assert cli.main(["gains", str(path), "--at", "0deg", "--Q", Q1, "--R", R1]) == 2
     err = capsys.readouterr().err
     assert "not controllable" in err and "Remark 4.2" in err
+
+
+# --------------------------------------------------------------------------- #
+# values that start like a negative number (argparse's public syntax only)     #
+# --------------------------------------------------------------------------- #
+def test_negative_values_are_joined_to_their_option():
+    opts = {"--at", "--handle-offset"}
+    assert cli.join_negative_values(["g", "--at", "-45deg", "--json"], opts) == ["g", "--at=-45deg", "--json"]
+    assert cli.join_negative_values(["--handle-off", "-0.1,0,0"], opts) == ["--handle-off=-0.1,0,0"]  # abbreviated
+    assert cli.join_negative_values(["--at", "-x"], opts) == ["--at", "-x"]  # not number-like: an option
+    assert cli.join_negative_values(["--Q", "-1"], opts) == ["--Q", "-1"]  # not declared
+    assert cli.join_negative_values(["--", "--at", "-1"], opts) == ["--", "--at", "-1"]
+    assert cli.join_negative_values(["--at=-1", "-.5"], opts) == ["--at=-1", "-.5"]
+
+
+@pytest.mark.parametrize("at", [["--at", "-45deg"], ["--at=-45deg"], ["--a", "-45deg"], ["--at", "-0.7853981633974483"]])
+def test_negative_angles_in_every_form(capsys, at):
+    rep = gains_json(capsys, PEND, *at, "--Q", Q1, "--R", R1)
+    assert rep["equilibrium"]["q_deg"]["theta"] == pytest.approx(-45.0)
+
+
+def test_negative_handle_offset_on_the_command_line(capsys):
+    rc = cli.main(["gains", PEND, "--at", "-45deg", "--handle-offset", "-0.1,0,0", "--Q", Q1, "--R", R1, "--json"])
+    assert rc == 0, capsys.readouterr()
+
+
+def test_no_parser_private_is_patched():
+    import comanip
+
+    root = __import__("pathlib").Path(comanip.__file__).parent
+    assert not [p for p in root.rglob("*.py") if "_negative_number_matcher" in p.read_text(encoding="utf-8")]

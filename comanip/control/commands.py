@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import re
 import sys
 import warnings
 from typing import Any
@@ -57,7 +56,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
                    help="design on the zero-order-hold model at this control period [s] (default: continuous)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     # argparse takes "-45deg" for an option; let values that start like a number through (--at -45deg)
-    p._negative_number_matcher = re.compile(r"^-\.?\d")  # type: ignore[attr-defined]
+    p.allow_negative_values("--at", "--Q", "--R", "--discrete")
     p.set_defaults(func=run_gains)
     return p
 
