@@ -48,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
-from comanip.control.schedule import DEFAULT_RANGE, default_points
+from comanip.control.schedule import default_points
 from comanip.exceptions import ComanipWarning, InvalidParameter
 from comanip.robot import PlanarArm
 from comanip.scenario import ControllerSection, OperatorSection, Scenario, parse_scenario
@@ -80,23 +80,17 @@ _MAX_ARM_RATE = 0.5  # [rad/s] default cruise speed at most this times the reach
 _ROTATION_RATE = 2.0 * math.pi / 40.0  # [rad/s] the default force direction's turning rate (2+ active joints)
 
 
-def _usable_range(lo: float, hi: float) -> bool:
-    return math.isfinite(lo) and math.isfinite(hi) and 0.0 < hi - lo <= 4.0 * math.pi
-
-
 def schedule_range(arm: PlanarArm) -> tuple[list[float], list[float], list[bool]]:
     """Per active joint, the schedule's range ``(lower, upper)`` [rad] and whether it came from the URDF.
 
-    The URDF's limits when they form a usable range (finite, ``upper > lower``, at most 4π wide), else
-    :data:`~comanip.control.schedule.DEFAULT_RANGE` — the same rule as
-    :class:`~comanip.control.schedule.ScheduleSpec`'s default.
+    :meth:`PlanarArm.usable_range <comanip.robot.PlanarArm.usable_range>` of each: the URDF's limits when they
+    form a usable range (finite, ``upper > lower``, at most 4π wide), else ``(−π, π)``.
     """
     lower, upper, from_urdf = [], [], []
     for i in arm.active_indices:
-        lo, hi = float(arm.lower_limit[i]), float(arm.upper_limit[i])
-        ok = _usable_range(lo, hi)
-        lower.append(lo if ok else DEFAULT_RANGE[0])
-        upper.append(hi if ok else DEFAULT_RANGE[1])
+        lo, hi, ok = arm.usable_range(i)
+        lower.append(lo)
+        upper.append(hi)
         from_urdf.append(ok)
     return lower, upper, from_urdf
 

@@ -19,6 +19,7 @@ matters (forward dynamics here, linearisation in :mod:`comanip.control`).
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import warnings
@@ -50,7 +51,10 @@ from comanip.exceptions import (
 )
 from comanip.urdf_checks import MAX_URDF_BYTES, check_urdf_values, parse_urdf, screen_urdf
 
-__all__ = ["Equilibrium", "PlanarArm", "Plane", "as_vector"]
+__all__ = ["DEFAULT_RANGE", "MAX_RANGE_WIDTH", "Equilibrium", "PlanarArm", "Plane", "as_vector", "usable_range"]
+
+DEFAULT_RANGE = (-math.pi, math.pi)  # [rad] a joint's range where its URDF limits give none
+MAX_RANGE_WIDTH = 4.0 * math.pi  # [rad] wider limits bound nothing usable (a continuous joint is written ±1e10)
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 _PARALLEL_TOL = 1e-9  # |sin| of the angle between a joint axis and the plane's normal
@@ -178,6 +182,21 @@ def _prepare_urdf_xml(xml: str, source: str) -> tuple[str, ET.Element]:
             lim.set("lower", "-1e10")
             lim.set("upper", "1e10")
     return ET.tostring(prepared, encoding="unicode"), root
+
+
+def usable_range(lower: float, upper: float) -> tuple[float, float, bool]:
+    """A joint's usable range ``(lower, upper, from_urdf)`` [rad] from its URDF limits: the rule every part of
+    comanip applies (gain schedule, default start, workspace guard, ``comanip check``).
+
+    The limits when they bound the joint — finite, ``upper > lower`` and at most :data:`MAX_RANGE_WIDTH` apart —
+    with ``from_urdf`` True; else (zero or missing limits, a continuous joint) :data:`DEFAULT_RANGE` with
+    ``from_urdf`` False: then the joint is unlimited, and (−π, π) is where the parts that need a finite range
+    (the schedule's grid) place it.
+    """
+    lo, hi = float(lower), float(upper)
+    if math.isfinite(lo) and math.isfinite(hi) and 0.0 < hi - lo <= MAX_RANGE_WIDTH:
+        return lo, hi, True
+    return DEFAULT_RANGE[0], DEFAULT_RANGE[1], False
 
 
 class PlanarArm:
@@ -539,6 +558,11 @@ class PlanarArm:
     @property
     def upper_limit(self) -> np.ndarray:
         return self._upper
+
+    def usable_range(self, i: int) -> tuple[float, float, bool]:
+        """Joint ``i``'s (model order) usable range ``(lower, upper, from_urdf)`` [rad]: :func:`usable_range`
+        of its limits."""
+        return usable_range(self._lower[i], self._upper[i])
 
     @property
     def velocity_limit(self) -> np.ndarray:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import numpy as np
@@ -321,3 +322,59 @@ def test_wrong_vectors_are_refused_by_name(penducobot, method, args, name, n):
         getattr(penducobot, method)(*args)
     assert info.value.name == name
     assert "C++" not in str(info.value) and "Boost" not in str(info.value)
+
+
+# --------------------------------------------------------------------------- #
+# one rule for a joint's usable range                                          #
+# --------------------------------------------------------------------------- #
+def _range_arm(shoulder_type, limit):
+    def link(name, mass, com):
+        return (f'<link name="{name}"><inertial><origin xyz="{com}"/><mass value="{mass}"/>'
+                f'<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.8" iyz="0" izz="0.8"/></inertial></link>')
+    return ('<?xml version="1.0"?><robot name="t"><link name="base"/>'
+            f'<joint name="shoulder" type="{shoulder_type}"><parent link="base"/><child link="arm"/>'
+            f'<axis xyz="0 -1 0"/>{limit}</joint>' + link("arm", 10.0, "0.5 0 0")
+            + '<joint name="swing" type="revolute"><parent link="arm"/><child link="load"/><origin xyz="1 0 0"/>'
+            '<axis xyz="0 -1 0"/><limit lower="-1" upper="1" effort="0" velocity="2"/></joint>'
+            + link("load", 2.0, "0 0 -0.5")
+            + '<joint name="hj" type="fixed"><parent link="arm"/><child link="handle"/><origin xyz="1 0 0"/></joint>'
+            '<link name="handle"/></robot>')
+
+
+PI = math.pi
+RANGE_CASES = {  # shoulder joint → its usable range (lower, upper, from_urdf)
+    "finite limits": ("revolute", '<limit lower="-0.5" upper="1.5" effort="100" velocity="2"/>', (-0.5, 1.5, True)),
+    "zero limits": ("revolute", '<limit lower="0" upper="0" effort="100" velocity="2"/>', (-PI, PI, False)),
+    "missing limits": ("revolute", '<limit effort="100" velocity="2"/>', (-PI, PI, False)),
+    "continuous": ("continuous", '<limit effort="100" velocity="2"/>', (-PI, PI, False)),
+    "wider than 4π": ("revolute", '<limit lower="-10" upper="10" effort="100" velocity="2"/>', (-PI, PI, False)),
+}
+
+
+@pytest.mark.parametrize("case", RANGE_CASES)
+def test_usable_range_of_a_joint(case):
+    from comanip.defaults import schedule_range
+    from comanip.robot import usable_range
+    from comanip.scenario import parse_scenario
+    from comanip.sim.simulate import initial_configuration
+
+    kind, limit, expected = RANGE_CASES[case]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        arm = PlanarArm.from_xml(_range_arm(kind, limit), source=case)
+    assert arm.usable_range(0) == pytest.approx(expected)
+    assert arm.usable_range(0) == usable_range(arm.lower_limit[0], arm.upper_limit[0])
+    # the users of the rule agree: the schedule's (and comanip check's) range, the default start (its middle)
+    lower, upper, from_urdf = schedule_range(arm)
+    assert (lower[0], upper[0], from_urdf[0]) == pytest.approx(expected)
+    q = initial_configuration(parse_scenario({}), arm)
+    assert q[0] == pytest.approx(0.5 if expected[2] else 0.0, abs=1e-15)
+
+
+def test_usable_range_edges():
+    from comanip.robot import usable_range
+
+    assert usable_range(-2 * PI, 2 * PI) == (-2 * PI, 2 * PI, True)  # exactly 4π: still a range
+    assert usable_range(1.0, -1.0) == (-PI, PI, False)  # upper below lower
+    assert usable_range(-math.inf, 1.0) == (-PI, PI, False)
+    assert usable_range(math.nan, 1.0) == (-PI, PI, False)

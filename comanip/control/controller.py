@@ -348,10 +348,8 @@ class Controller:
         n, na = arm.n, arm.n - 1
         act = list(arm.active_indices)
         if q0 is None:
-            lo, hi = np.asarray(arm.lower_limit)[act], np.asarray(arm.upper_limit)[act]
-            qa = np.zeros(na)
-            bounded = (hi > lo) & np.isfinite(lo) & np.isfinite(hi)
-            qa[bounded] = np.clip(qa[bounded], lo[bounded], hi[bounded])
+            qa = np.array([min(max(0.0, lo), hi) if ok else 0.0  # 0, within the joint's usable range
+                           for lo, hi, ok in (arm.usable_range(i) for i in act)])
             return np.array(arm.hanging_equilibrium(qa).q)
         q = np.atleast_1d(np.asarray(q0, dtype=float))
         if not np.all(np.isfinite(q)):

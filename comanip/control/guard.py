@@ -66,10 +66,9 @@ class WorkspaceGuard:
                  margin: float = 0.02, speed_fraction: float = 0.9, damping: float = 0.05,
                  schedule: GainSchedule | None = None, radius: float | None = None) -> None:
         act = list(arm.active_indices)
-        lo = [float(arm.lower_limit[i]) for i in act]
-        hi = [float(arm.upper_limit[i]) for i in act]
-        self._lo = [a + margin if math.isfinite(a) and a > -1e9 and b > a else -math.inf for a, b in zip(lo, hi)]
-        self._hi = [b - margin if math.isfinite(b) and b < 1e9 and b > a else math.inf for a, b in zip(lo, hi)]
+        ranges = [arm.usable_range(i) for i in act]  # a joint without a usable range is not limited
+        self._lo = [lo + margin if ok else -math.inf for lo, _, ok in ranges]
+        self._hi = [hi - margin if ok else math.inf for _, hi, ok in ranges]
         vl = [float(arm.velocity_limit[i]) for i in act]
         self._vmax = [speed_fraction * v if math.isfinite(v) and v > 0 else math.inf for v in vl]
         self._look = 0.75 * eps_f

@@ -52,12 +52,11 @@ from comanip.control.linearize import (
 )
 from comanip.control.lqr import lqr_gain, weight_matrix
 from comanip.exceptions import ComanipWarning, ControllabilityError, InvalidParameter
-from comanip.robot import PlanarArm
+from comanip.robot import DEFAULT_RANGE, PlanarArm
 
 __all__ = ["DEFAULT_RANGE", "GainSchedule", "ScheduleSpec", "default_points", "exact_gain"]
 
 #: Range [rad] used for an active joint whose URDF limits are missing, zero or unbounded.
-DEFAULT_RANGE = (-math.pi, math.pi)
 _MAX_GRID_DIM = 4  # beyond this, the default schedule is a single point
 
 
@@ -125,12 +124,9 @@ class ScheduleSpec:
 def _axis_ranges(arm: PlanarArm, spec: ScheduleSpec) -> tuple[list[float], list[float]]:
     act = list(arm.active_indices)
     na = len(act)
-    lo_urdf, hi_urdf = np.asarray(arm.lower_limit)[act], np.asarray(arm.upper_limit)[act]
     lower, upper = [], []
-    for k in range(na):
-        lo, hi = float(lo_urdf[k]), float(hi_urdf[k])
-        if not (math.isfinite(lo) and math.isfinite(hi)) or hi - lo <= 0.0 or hi - lo > 4 * math.pi:
-            lo, hi = DEFAULT_RANGE
+    for i in act:
+        lo, hi, _ = arm.usable_range(i)
         lower.append(lo)
         upper.append(hi)
     for name, given, dest in (("lower", spec.lower, lower), ("upper", spec.upper, upper)):

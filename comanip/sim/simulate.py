@@ -169,10 +169,8 @@ def initial_configuration(scenario: Scenario, arm: PlanarArm) -> np.ndarray:
     if r.q_active is not None:
         qa = np.asarray(r.q_active, dtype=float)
     else:
-        act = list(arm.active_indices)
-        lo, hi = arm.lower_limit[act], arm.upper_limit[act]
-        ok = np.isfinite(lo) & np.isfinite(hi) & (hi > lo) & (hi - lo < 1e9)
-        qa = np.where(ok, 0.5 * (lo + hi), 0.0)
+        ranges = [arm.usable_range(i) for i in arm.active_indices]
+        qa = np.array([0.5 * (lo + hi) if ok else 0.0 for lo, hi, ok in ranges])  # the middle, 0 where none
     if r.q_passive == "hanging":
         return np.array(arm.hanging_equilibrium(qa).q)
     return arm.configuration(qa, float(r.q_passive))
