@@ -122,3 +122,18 @@ def test_the_embedded_schemas_say_what_the_published_ones_say(name):
     assert viewer_rule_violations(ours, name) == []
     # the published schemas use what the viewer rules keep out of comanip's own (oneOf): the check sees it
     assert viewer_rule_violations(PUBLISHED[name], name) or name == "foxglove.FrameTransforms"
+
+
+def test_phase_and_state_codes_are_defined_once():
+    from comanip.log import plot
+    from comanip.otg.events import MotionState, Phase
+    from comanip.sim import metrics
+
+    # the codes the paper's automaton (Figures 2, 3) is recorded and logged with
+    assert {p.name: int(p) for p in Phase} == {"STOP": 0, "RISE": 1, "CRUISE": 2, "FALL": 3}
+    assert {m.name: int(m) for m in MotionState} == {"IMMOBILITY": 0, "MOTION": 1}
+    assert all(p.state is (MotionState.MOTION if p in (Phase.RISE, Phase.CRUISE) else MotionState.IMMOBILITY)
+               for p in Phase)
+    assert (metrics.STOP, metrics.RISE, metrics.CRUISE, metrics.FALL) == tuple(Phase)
+    assert (metrics.IMMOBILITY, metrics.MOTION) == tuple(MotionState)
+    assert plot._PHASES == ("STOP", "RISE", "CRUISE", "FALL")

@@ -26,11 +26,12 @@ import numpy as np
 
 from comanip.exceptions import ComanipError, InvalidParameter
 from comanip.log.reader import LogData, LogStream
+from comanip.otg.events import Phase
 
 __all__ = ["MinMaxBins", "plot_log"]
 
 _PHASE_COLORS = {"STOP": "#eeeeee", "RISE": "#d6f5d6", "CRUISE": "#cfe3ff", "FALL": "#ffe0c2"}
-_PHASES = ("STOP", "RISE", "CRUISE", "FALL")
+_PHASES = tuple(p.name for p in Phase)  # in code order: the log's phase codes index it
 FIG_WIDTH_IN = 11.0  # [in]
 DPI_RANGE = (10, 1200)
 

@@ -18,6 +18,8 @@ import copy
 from collections.abc import Iterator
 from typing import Any
 
+from comanip.otg.events import MotionState, Phase
+
 __all__ = [
     "ARROWS_TOPIC",
     "EVENTS_TOPIC",
@@ -249,6 +251,12 @@ LOG_SCHEMA = _obj(
 #: The fields of one state message, in the order they are written; (name, kind, description).
 #: kinds: "number", "joints" (n numbers, model order), "active" (active-joint numbers), "plane" (2 numbers in the
 #: plane's basis e1, e2), "bool", "int", "string".
+def _one_of(codes: type[Phase] | type[MotionState]) -> str:
+    """``A, B or C``: the names of an enum's members, in code order."""
+    names = [c.name for c in codes]
+    return ", ".join(names[:-1]) + " or " + names[-1]
+
+
 STATE_FIELDS: tuple[tuple[str, str, str], ...] = (
     ("t", "number", "time [s]"),
     ("q", "joints", "measured joint angles [rad], model order"),
@@ -271,10 +279,10 @@ STATE_FIELDS: tuple[tuple[str, str, str], ...] = (
      "component of force along the handle's motion when the first joint turns positively [N] "
      "(the signed F_h of the paper's Figure 7 for a one-active-joint arm)"),
     ("force_valid", "bool", "the sensor's sample was finite (false during a NaN fault: force_meas written as 0)"),
-    ("phase", "int", "OTG phase code: 0 STOP, 1 RISE, 2 CRUISE, 3 FALL"),
-    ("phase_name", "string", "OTG phase: STOP, RISE, CRUISE or FALL"),
-    ("state", "int", "motion state code: 0 IMMOBILITY, 1 MOTION"),
-    ("state_name", "string", "motion state: IMMOBILITY or MOTION"),
+    ("phase", "int", "OTG phase code: " + ", ".join(f"{int(p)} {p.name}" for p in Phase)),
+    ("phase_name", "string", "OTG phase: " + _one_of(Phase)),
+    ("state", "int", "motion state code: " + ", ".join(f"{int(m)} {m.name}" for m in MotionState)),
+    ("state_name", "string", "motion state: " + _one_of(MotionState)),
     ("saturated", "bool", "a torque was clipped"),
     ("fault", "bool", "the OTG's fault flag"),
     ("fresh", "bool", "a new force sample arrived this period"),

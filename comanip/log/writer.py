@@ -100,9 +100,10 @@ from comanip.log.schemas import (
     TOPICS,
     metrics_schema,
 )
+from comanip.otg.events import MotionState, Phase
 from comanip.robot import PlanarArm
 from comanip.sim.metrics import RowTotals
-from comanip.sim.recording import PHASES, STATES, Recording
+from comanip.sim.recording import Recording
 
 __all__ = [
     "LogError",
@@ -881,9 +882,9 @@ class McapLogger:
 
     def _make_suffix(self, code: int) -> bytes:
         phase, flags = code >> 8, code & 0xFF
-        pname = PHASES[phase] if 0 <= phase < len(PHASES) else "UNKNOWN"
+        pname = Phase(phase).name if 0 <= phase < len(Phase) else "UNKNOWN"
         state = flags & 0x3
-        sname = STATES[state] if state < len(STATES) else "UNKNOWN"
+        sname = MotionState(state).name if state < len(MotionState) else "UNKNOWN"
 
         def b(bit: int) -> str:
             return "true" if flags & bit else "false"

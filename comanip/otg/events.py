@@ -28,13 +28,13 @@ __all__ = [
 ]
 
 
-class Phase(Enum):
-    """Phase of the speed profile (paper Table 1)."""
+class Phase(IntEnum):
+    """Phase of the speed profile (paper Table 1); its value is the code a recording and a log store."""
 
-    STOP = "stop"
-    RISE = "rise"
-    CRUISE = "cruise"
-    FALL = "fall"
+    STOP = 0
+    RISE = 1
+    CRUISE = 2
+    FALL = 3
 
     @property
     def state(self) -> MotionState:
@@ -42,11 +42,11 @@ class Phase(Enum):
         return MotionState.MOTION if self in (Phase.RISE, Phase.CRUISE) else MotionState.IMMOBILITY
 
 
-class MotionState(Enum):
-    """The two states of the automaton of Figure 2."""
+class MotionState(IntEnum):
+    """The two states of the automaton of Figure 2; its value is the code a recording and a log store."""
 
-    IMMOBILITY = "immobility"
-    MOTION = "motion"
+    IMMOBILITY = 0
+    MOTION = 1
 
 
 #: Phase transitions the generator can make: the nominal cycle plus the two shortcuts.

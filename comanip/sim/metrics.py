@@ -20,13 +20,14 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from comanip.otg.events import MotionState, Phase
 from comanip.robot import PlanarArm
 
 __all__ = ["Metrics", "MetricsAccumulator", "RowTotals", "compute_metrics", "hanging_angles", "sample_strides"]
 
-# Phase and motion-state codes as recorded (the OTG's enums are mapped to these by the simulator).
-STOP, RISE, CRUISE, FALL = 0, 1, 2, 3
-IMMOBILITY, MOTION = 0, 1
+# the phase and motion-state codes as recorded: the OTG's enums' values
+STOP, RISE, CRUISE, FALL = (int(p) for p in (Phase.STOP, Phase.RISE, Phase.CRUISE, Phase.FALL))
+IMMOBILITY, MOTION = int(MotionState.IMMOBILITY), int(MotionState.MOTION)
 
 
 @dataclass(frozen=True)

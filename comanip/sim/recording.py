@@ -11,10 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["PHASES", "STATES", "Event", "Recording"]
-
-PHASES = ("STOP", "RISE", "CRUISE", "FALL")  # recorded phase codes 0..3 (paper Figure 3)
-STATES = ("IMMOBILITY", "MOTION")  # recorded motion-state codes 0..1 (paper Figure 2)
+__all__ = ["Event", "Recording"]
 
 
 @dataclass(frozen=True)
@@ -45,7 +42,8 @@ class Recording:
         u_ff: feedforward torque [N·m]; tau_cmd: controller's command; tau: torque applied (after saturation).
         force: the operator's true force [N]; force_meas: what the sensor reported (NaN during a NaN fault).
         handle_pos, handle_vel: the handle's position [m] and velocity [m/s]; ref_speed: the OTG's speed [m/s].
-        phase, state: OTG phase and motion state codes (:data:`PHASES`, :data:`STATES`).
+        phase, state: OTG phase and motion state codes (:class:`~comanip.otg.events.Phase`,
+            :class:`~comanip.otg.events.MotionState` values).
         saturated: a torque was clipped; fault: the OTG's fault flag; fresh: a new force sample arrived.
     """
 

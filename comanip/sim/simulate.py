@@ -52,8 +52,6 @@ from comanip.sim.sensor import ForceSensor, SensorFault, SensorParams
 
 __all__ = ["SimulationResult", "build_controller", "build_operator", "simulate"]
 
-_PHASE_CODE = {"STOP": 0, "RISE": 1, "CRUISE": 2, "FALL": 3}
-_STATE_CODE = {"IMMOBILITY": 0, "MOTION": 1}
 _EVENT_LEVEL = {"RISING": 2, "FALLING": 2, "REVERSAL": 2, "PHASE": 1, "FAULT": 4}
 
 _log = logging.getLogger("comanip")
@@ -313,8 +311,8 @@ def simulate(
     from comanip.log import finish_on_signals
     from comanip.otg import MotionState, Phase
 
-    phase_code = {p: _PHASE_CODE[p.name] for p in Phase}
-    state_code = {m: _STATE_CODE[m.name] for m in MotionState}
+    phase_code = {p: int(p) for p in Phase}  # the recorded codes, as plain ints
+    state_code = {m: int(m) for m in MotionState}
     k = 0
     flushed = 0  # rows of the block handed to the log and the metrics
     base = 0  # the run's period of the block's row 0
