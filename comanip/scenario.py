@@ -343,9 +343,10 @@ class ControllerSection:
     (0: none); stale_timeout [s]; force_max [N] magnitude counted as a sensor fault; turn_rate [rad/s] the
     bounded turning rate of the 2-D direction; Q, R: diagonals of the LQR weights on
     (q_active…, q_passive, q̇_active…, q̇_passive) and the active torques; discrete: discrete-time LQR at the
-    control period; schedule_points: grid points per active joint of the gain schedule (1: the paper's single
-    design point at the initial configuration); schedule_tol: the grid is refined until the interpolated gain
-    is within this relative error of the exact one at every interval's midpoint; schedule_max_points: the
+    control period (default, as :class:`~comanip.control.controller.ControllerParams`); schedule_points: grid
+    points per active joint of the gain schedule (1: the paper's single design point at the initial configuration;
+    unset: :func:`~comanip.control.schedule.default_points`, as :class:`~comanip.control.schedule.ScheduleSpec`);
+    schedule_tol: the grid is refined until the interpolated gain is within this relative error of the exact one at every interval's midpoint; schedule_max_points: the
     refinement stops at this many grid points in all (with a warning); compensate_operator:
     subtract the measured operator torque
     Jᵀ F from the command (the paper's τ = C_m + C_h).
@@ -364,8 +365,8 @@ class ControllerSection:
     turn_rate: float | None = None
     Q: tuple[float, ...] | None = None
     R: tuple[float, ...] | None = None
-    discrete: bool = False
-    schedule_points: int = 15
+    discrete: bool = True
+    schedule_points: int | None = None
     schedule_tol: float = 2e-3
     schedule_max_points: int = 2000
     compensate_operator: bool = True
@@ -820,7 +821,7 @@ def check_fits_arm(scenario: Scenario, arm: Any) -> None:
             _check_in_limits(f"{key}[{k}]", float(x), arm, act[k], src)
     if not isinstance(r.q_passive, str):
         _check_in_limits("robot.q_passive", float(r.q_passive), arm, int(arm.passive_index), src)
-    if c.schedule_points > 1 and c.schedule_points**na > c.schedule_max_points:
+    if c.schedule_points is not None and c.schedule_points > 1 and c.schedule_points**na > c.schedule_max_points:
         raise ScenarioError(
             "controller.schedule_points", c.schedule_points,
             f"{c.schedule_points}^{na} = {c.schedule_points**na} grid points over the {na} active joints "

@@ -131,3 +131,19 @@ def test_a_start_on_the_limits_or_on_an_unbounded_joint_is_accepted():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         check_fits_arm(s, load_arm(s))
+
+
+def test_python_api_and_scenario_defaults_agree():
+    import dataclasses
+
+    from comanip.control.controller import ControllerParams
+    from comanip.control.schedule import ScheduleSpec
+    from comanip.scenario import ControllerSection
+
+    api = {f.name: f.default for f in dataclasses.fields(ControllerParams)}
+    section = parse_scenario({}).controller
+    assert section == ControllerSection()
+    assert api["discrete"] is section.discrete is True  # the zero-order-hold design at the control period
+    # schedule points unset on both sides: default_points(n_active) (33, 9, 5, 4 for 1-4 active joints)
+    assert ScheduleSpec().points is None and section.schedule_points is None
+    assert ScheduleSpec().tol == section.schedule_tol and ScheduleSpec().max_points == section.schedule_max_points

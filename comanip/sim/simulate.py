@@ -119,7 +119,7 @@ def build_operator(scenario: Scenario, arm: PlanarArm) -> Operator:
 def build_controller(scenario: Scenario, arm: PlanarArm, q0: np.ndarray):  # type: ignore[no-untyped-def]
     """The controller that ``[controller]`` describes, starting at ``q0`` (gains precomputed here)."""
     from comanip.control.controller import Controller, ControllerParams
-    from comanip.control.schedule import ScheduleSpec
+    from comanip.control.schedule import ScheduleSpec, default_points
     from comanip.defaults import default_weights
     from comanip.otg import OTGParams, Thresholds
 
@@ -141,10 +141,11 @@ def build_controller(scenario: Scenario, arm: PlanarArm, q0: np.ndarray):  # typ
     if c.R is not None:
         R = c.R
     act = list(arm.active_indices)
-    if c.schedule_points == 1:
+    points = c.schedule_points if c.schedule_points is not None else default_points(len(act))
+    if points == 1:
         schedule = ScheduleSpec.single(q0[act].tolist())
     else:
-        schedule = ScheduleSpec(points=c.schedule_points, tol=c.schedule_tol, max_points=c.schedule_max_points)
+        schedule = ScheduleSpec(points=points, tol=c.schedule_tol, max_points=c.schedule_max_points)
     params = ControllerParams(
         otg=otg, Q=list(Q), R=list(R), schedule=schedule, discrete=c.discrete,
         compensate_operator=c.compensate_operator,
