@@ -82,7 +82,12 @@ def test_truncation_anywhere_keeps_every_complete_chunk(finished, tmp_path):
     data = path.read_bytes()
     chunks = _chunk_ends_and_counts(path)
     all_msgs = _messages(path)
-    cuts = sorted({*np.linspace(40, len(data) - 1, 23).astype(int).tolist(), *(end for end, _ in chunks),
+    header_end = 8 + 9 + int.from_bytes(data[9:17], "little")  # magic, then the Header record (op, length)
+    broken = tmp_path / "broken.mcap"
+    broken.write_bytes(data[: header_end - 1])
+    with pytest.raises(LogError, match="ends before its header"):
+        recover(broken, tmp_path / "fixed.mcap")
+    cuts = sorted({*np.linspace(header_end, len(data) - 1, 23).astype(int).tolist(), *(end for end, _ in chunks),
                    *(end - 1 for end, _ in chunks), *(end + 5 for end, _ in chunks)})
     for cut in cuts:
         broken = tmp_path / "broken.mcap"

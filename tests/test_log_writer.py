@@ -319,14 +319,24 @@ def test_arrows_point_along_force_and_velocity(logged, arm):
         assert v["color"]["a"] <= 0.6 and f["color"]["a"] == 1
 
 
-def test_batched_and_plain_writes_are_byte_identical(tmp_path, arm):
+def test_the_same_run_writes_the_same_bytes(tmp_path, arm):
+    """Two logs of one recording at one start time are byte-identical (the writer compresses in one thread and
+    stamps nothing of its own), and each logger's channels stay in its own file although both are open at once."""
     rec = synthetic_recording(arm, duration=1.5)
-    a, b = tmp_path / "batch.mcap", tmp_path / "plain.mcap"
+    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
     t0 = 1_750_000_000_123_456_789
-    la = write_log(a, arm, rec, step=0.6, scenario=SCENARIO, metrics=METRICS, start_time_ns=t0)
-    lb = write_log(b, arm, rec, step=0.6, scenario=SCENARIO, metrics=METRICS, batch=False, start_time_ns=t0)
-    assert la._batch is not None and lb._batch is None
+    with McapLogger(a, arm, scenario=SCENARIO, start_time_ns=t0) as la, \
+            McapLogger(b, arm, scenario=SCENARIO, start_time_ns=t0) as lb:
+        for s in range(0, rec.count, 600):
+            la.write_rows(rec, s, min(s + 600, rec.count))
+            lb.write_rows(rec, s, min(s + 600, rec.count))
+        la.finish(METRICS)
+        lb.finish(METRICS)
     assert a.read_bytes() == b.read_bytes()
+    with open(a, "rb") as f:
+        stats = make_reader(f).get_summary().statistics
+    assert stats.message_count == sum(la.message_counts.values())
+    assert la.message_counts["/comanip/state"] == rec.count
 
 
 def test_compiled_and_python_state_formatting_are_byte_identical(tmp_path, arm, monkeypatch):
@@ -387,7 +397,8 @@ def test_flushed_at_least_every_simulated_second_and_renamed_at_the_end(tmp_path
     state_spans = [(a, b) for a, b in spans if b > 0]
     assert len(state_spans) >= 4
     assert all(b - a < 1e9 for a, b in state_spans)
-    assert summary.statistics.channel_message_counts[log._ch[STATE_TOPIC]] == rec.count
+    (state_id,) = [cid for cid, c in summary.channels.items() if c.topic == STATE_TOPIC]
+    assert summary.statistics.channel_message_counts[state_id] == rec.count
 
 
 def test_abort_on_exception_keeps_complete_rows(tmp_path, arm):

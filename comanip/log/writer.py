@@ -43,6 +43,11 @@ JSON never contains NaN or Infinity: a non-finite measured force (a sensor NaN f
 ``force_valid: false``; any other non-finite number of a row is written as 0 (NaN) or ±1e308
 (±∞) with ``finite: false``.
 
+The file is written by foxglove-sdk's MCAP writer (``foxglove.open_mcap`` on the locked file, zstd level 1,
+compressed in the calling thread, each chunk written whole) through one ``foxglove.Context`` per logger, so that two loggers in one
+process never share a channel; the SDK writes a channel's record with its first message, so a topic that got
+no message (no scenario, no event) is not in the file.
+
 One writer per file: :meth:`McapLogger.start` takes an exclusive ``flock`` on ``<path>.part`` (Linux, macOS) and
 refuses at once, naming the holder's PID, when another process is writing the same log; an existing ``path`` is
 replaced only when the new log is finished.
@@ -58,7 +63,6 @@ are reported and ignored until it is (SIGKILL still aborts).
 from __future__ import annotations
 
 import contextlib
-import io
 import itertools
 import json
 import logging
@@ -67,16 +71,16 @@ import os
 import signal
 import threading
 import time
+from collections import Counter
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import mcap.writer
+import foxglove
 import numpy as np
 import pinocchio as pin
-from mcap.opcode import Opcode
-from mcap.records import MessageIndex
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 try:
     import fcntl
@@ -121,39 +125,10 @@ _native = native_module()  # None when comanip was installed without its compile
 STATE_NUMBER_FORMAT = "%.10g"  # 10 significant digits: 5e-11 relative
 EXACT_NUMBER_FORMAT = "%.17g"  # round-trips every double exactly
 _HUGE = 1e308  # stands for ±inf: exact in 10 digits, unlike the largest double (which would round up to inf)
+# zstd level 1 rather than the library's default 3: twice as fast on the log's messages and smaller on them too
+# (measured on the paper run with mcap's Python writer: 6.5 ms against 12.7 ms per simulated second, 295 kB
+# against 334 kB)
 _ZSTD_LEVEL = 1
-_ZSTD_LOCK = threading.RLock()
-
-
-class _Zstd:
-    """What mcap's writer finds as ``zstandard`` while comanip's logger finalises a chunk: ``compress`` at
-    level 1 instead of the library's default 3, twice as fast on the log's messages and smaller on them too
-    (measured on the paper run: 6.5 ms against 12.7 ms per simulated second, 295 kB against 334 kB)."""
-
-    def __init__(self, module: Any) -> None:
-        self._module = module
-
-    def compress(self, data: bytes) -> bytes:
-        return self._module.ZstdCompressor(level=_ZSTD_LEVEL).compress(data)  # one compressor per chunk
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._module, name)
-
-
-@contextlib.contextmanager
-def _fast_chunk_compression() -> Iterator[None]:
-    """mcap has no setting for the zstd level: swap the module it calls for the time of one writer call
-    (under a lock, so that loggers in several threads restore it in order)."""
-    with _ZSTD_LOCK:
-        saved = getattr(mcap.writer, "zstandard", None)
-        if saved is None or isinstance(saved, _Zstd):
-            yield
-            return
-        mcap.writer.zstandard = _Zstd(saved)
-        try:
-            yield
-        finally:
-            mcap.writer.zstandard = saved
 
 
 _ROOT = "world"
@@ -484,128 +459,6 @@ def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.hstack([v, w])
 
 
-class _PackedMessageIndex(MessageIndex):
-    """A MessageIndex record written in one call (the same bytes). Its ``records`` hold ``(log time, offset)``
-    tuples, as mcap's own, or whole (m × 2) uint64 blocks of them, as :class:`_BatchMessages` adds them."""
-
-    def write(self, stream: Any) -> None:
-        pieces, run = [], []
-        for r in self.records:
-            if isinstance(r, tuple):
-                run.append(r)
-                continue
-            if run:
-                pieces.append(np.array(run, dtype=np.uint64).reshape(-1, 2))
-                run = []
-            pieces.append(r)
-        if run:
-            pieces.append(np.array(run, dtype=np.uint64).reshape(-1, 2))
-        entries = np.concatenate(pieces) if pieces else np.zeros((0, 2), dtype=np.uint64)
-        stream.start_record(Opcode.MESSAGE_INDEX)
-        stream.write2(self.channel_id)
-        stream.write4(entries.shape[0] * 16)
-        stream.write(entries.astype("<u8").tobytes())
-        stream.finish_record()
-
-
-class _BatchMessages:
-    """Adds many messages at once to the current chunk of an ``mcap.writer.Writer``.
-
-    ``Writer.add_message`` costs ~7–10 µs per message in Python (a record object, a dozen small writes, the
-    index and statistics updated one message at a time), more than formatting a state message. This does the
-    same updates for a whole batch: the Message records (opcode, length, channel id, sequence 0, log time,
-    publish time, data) are packed from one numpy structured array, the chunk's message index and time range, the
-    writer's statistics, then the writer's own check for a full chunk. It uses the writer's private state, so it
-    attaches only to a writer that has exactly the state it expects (mcap 1.x), and the logger falls back to
-    ``add_message`` otherwise; ``tests/test_log_writer.py`` checks that both produce byte-identical files.
-    """
-
-    # a Message record's header: opcode, record length, channel id, sequence, log time, publish time
-    # (packed: 31 bytes, struct "<BQHIQQ")
-    _HEADER_DTYPE = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
-                              ("log_time", "<u8"), ("publish_time", "<u8")])
-
-    def __init__(self, writer: Any, chunk: Any, stats: Any, finalize: Any) -> None:
-        self._writer, self._chunk, self._stats, self._finalize = writer, chunk, stats, finalize
-
-    @classmethod
-    def attach(cls, writer: Any) -> _BatchMessages | None:
-        try:
-            chunk = writer._Writer__chunk_builder
-            stats = writer._Writer__statistics
-            finalize = writer._Writer__maybe_finalize_chunk
-            rw = chunk.record_writer
-            ok = (
-                Opcode.MESSAGE == 5
-                and Opcode.MESSAGE_INDEX == 7
-                and isinstance(getattr(rw, "_buffer", None), io.BytesIO)
-                and isinstance(chunk.message_indices, dict)
-                and all(hasattr(chunk, a) for a in ("num_messages", "message_start_time", "message_end_time"))
-                and all(hasattr(stats, a) for a in ("message_count", "message_start_time", "message_end_time",
-                                                    "channel_message_counts"))
-                and callable(finalize)
-            )
-        except (AttributeError, ImportError):
-            return None
-        return cls(writer, chunk, stats, finalize) if ok else None
-
-    def add(self, out: list[tuple[int, int, bytes]]) -> dict[int, int]:
-        """Add the messages; returns how many went to each channel."""
-        chunk, stats = self._chunk, self._stats
-        buf = chunk.record_writer._buffer
-        indices = chunk.message_indices
-        counts = stats.channel_message_counts
-        k = len(out)
-        cids, times, datas = zip(*out)
-        # the Message records' headers for the whole batch in numpy (one packed 31-byte row per message)
-        lens = np.fromiter(map(len, datas), dtype=np.int64, count=k)
-        ns = np.array(times, dtype=np.uint64)
-        cid = np.array(cids, dtype=np.uint16)
-        hdr = np.empty(k, dtype=self._HEADER_DTYPE)
-        hdr["op"] = 5
-        hdr["length"] = 22 + lens
-        hdr["channel"] = cid
-        hdr["sequence"] = 0
-        hdr["log_time"] = ns
-        hdr["publish_time"] = ns
-        hb = hdr.tobytes()
-        offsets = np.empty(k, dtype=np.int64)
-        offsets[0] = buf.tell()
-        np.cumsum(31 + lens[:-1], out=offsets[1:])
-        offsets[1:] += offsets[0]
-        buf.write(b"".join(itertools.chain.from_iterable(zip([hb[i : i + 31] for i in range(0, 31 * k, 31)], datas))))
-        # the chunk's message index, per channel in the order the channels first appear (as one by one would)
-        entries = np.column_stack([ns, offsets.astype(np.uint64)])  # (log time, offset) per message
-        uniq, first = np.unique(cid, return_index=True)
-        added: dict[int, int] = {}
-        for c in uniq[np.argsort(first)].tolist():
-            block = entries[cid == c] if len(uniq) > 1 else entries
-            idx = indices.get(c)
-            if idx is None:
-                idx = indices[c] = _PackedMessageIndex(channel_id=c, records=[])
-            if isinstance(idx, _PackedMessageIndex):
-                idx.records.append(block)
-            else:  # mcap's own index (a message added one by one before): its tuples
-                idx.records.extend(map(tuple, block.tolist()))
-            counts[c] += len(block)
-            added[c] = len(block)
-        lo, hi = int(ns.min()), int(ns.max())
-        if chunk.num_messages == 0:
-            chunk.message_start_time, chunk.message_end_time = lo, hi
-        else:
-            chunk.message_start_time = min(chunk.message_start_time, lo)
-            chunk.message_end_time = max(chunk.message_end_time, hi)
-        chunk.num_messages += k
-        if stats.message_count == 0:
-            stats.message_start_time, stats.message_end_time = lo, hi
-        else:
-            stats.message_start_time = min(stats.message_start_time, lo)
-            stats.message_end_time = max(stats.message_end_time, hi)
-        stats.message_count += k
-        self._finalize()
-        return added
-
-
 class McapLogger:
     """Writes a run's MCAP log while it runs (see the module documentation for what is written).
 
@@ -619,9 +472,7 @@ class McapLogger:
         flush_every: at most this much simulated time [s] between two flushes.
         force_scale: arrow length per newton [m/N]; velocity_scale: arrow length per m/s [m·s/m].
         compression: ``"zstd"`` (default), ``"lz4"`` or ``"none"``.
-        chunk_size: bytes after which the writer closes a chunk by itself (between flushes).
-        batch: add each flush's messages to the chunk in one go (:class:`_BatchMessages`; the same bytes as
-            ``Writer.add_message``, 5–10× cheaper per message); False: one ``add_message`` call per message.
+        chunk_size: bytes (uncompressed) after which the writer closes a chunk by itself (between flushes).
         start_time_ns: the log time [ns since the Unix epoch] of simulated time 0 (default: the wall clock when
             :meth:`start` is called).
         metrics_rate: rate [Hz] of simulated time of the running metrics on ``/comanip/metrics`` (default 2).
@@ -640,7 +491,6 @@ class McapLogger:
         velocity_scale: float = 5.0,
         compression: str = "zstd",
         chunk_size: int = 16 * 1024 * 1024,
-        batch: bool = True,
         start_time_ns: int | None = None,
         metrics_rate: float = 2.0,
     ) -> None:
@@ -669,16 +519,15 @@ class McapLogger:
         self.metadata = {str(k): str(v) for k, v in (metadata or {}).items()}
         self.compression = compression
         self.chunk_size = int(chunk_size)
-        self.batch = bool(batch)
-        self._batch: _BatchMessages | None = None
-        self._topic_of: dict[int, str] = {}
+        self._topic_of: dict[foxglove.Channel, str] = {}
         self._pieces: dict[tuple[bytes, tuple[bytes, ...], tuple[bytes, ...]], list[str]] = {}  # see _fill
 
         self._state = "new"  # new -> open -> closed
         self._on_close: list[Any] = []  # called once the log is closed (finish_on_signals' handlers come back)
         self._file: Any = None
         self._writer: Any = None
-        self._ch: dict[str, int] = {}
+        self._context: foxglove.Context | None = None  # this log's channels, apart from any other logger's
+        self._ch: dict[str, foxglove.Channel] = {}
         self._rec: Recording | None = None
         self._next_row = 0
         self._next_event = 0
@@ -944,8 +793,6 @@ class McapLogger:
     def start(self) -> None:
         """Lock and create ``<path>.part`` (:class:`LogInUse` if another process is writing it), register the
         schemas and channels, write the URDF, the scenario and the ``comanip`` metadata record, and flush."""
-        from mcap.writer import CompressionType, IndexType, Writer
-
         if self._state != "new":
             raise LogError(f"the log {str(self.path)!r} was already started; make a new McapLogger for a new run")
         parent = self.path.parent
@@ -958,14 +805,25 @@ class McapLogger:
             raise LogError(f"cannot write the log {str(self.path)!r}: {e.strerror or e}") from e
         self._start_ns = self.start_time_ns if self.start_time_ns is not None else time.time_ns()
         self._last_ns = self._start_ns
-        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
-        self._writer = Writer(self._file, chunk_size=self.chunk_size, compression=comp[self.compression],
-                              index_types=IndexType.ALL)
-        w = self._writer
-        w.start(profile="", library=f"comanip {__version__}")
+        comp = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, "none": None}[self.compression]
+        options = MCAPWriteOptions(
+            compression=comp, compression_level=_ZSTD_LEVEL if self.compression == "zstd" else 0,
+            compression_threads=0,  # compressed in this thread: the same bytes every time, no extra threads
+            # each chunk built in memory and written whole when it is finished (a flush): the file only ever
+            # ends in complete chunks, and grows only at a flush (else the SDK streams a chunk into the file
+            # and seeks back to its header)
+            disable_seeking=True,
+            chunk_size=self.chunk_size, profile="",
+        )
+        self._context = ctx = foxglove.Context()
+        try:
+            self._writer = foxglove.open_mcap(self._file, context=ctx, writer_options=options)
+        except RuntimeError as e:  # foxglove's error for a file it cannot write
+            self._file.close()
+            raise LogError(f"cannot write the log {str(self.part)!r}: {e}") from e
         all_schemas = {**SCHEMAS, "comanip.Metrics": metrics_schema()}
-        schema_ids = {name: w.register_schema(name, "jsonschema", json_text(s).encode())
-                      for name, s in all_schemas.items()}
+        schemas = {name: foxglove.Schema(name=name, encoding="jsonschema", data=json_text(s).encode())
+                   for name, s in all_schemas.items()}
         arm = self.arm
         meshes, mesh_warnings = self._mesh_scene()
         names_meta = {"joint_names": json_text(list(arm.joint_names)),
@@ -974,10 +832,10 @@ class McapLogger:
             if (topic == ROBOT_DESCRIPTION_TOPIC and arm.urdf is None) or (topic == MESHES_TOPIC and meshes is None):
                 continue
             meta = names_meta if topic == STATE_TOPIC else {}
-            self._ch[topic] = w.register_channel(topic, "json", schema_ids[schema], meta)
+            self._ch[topic] = foxglove.Channel(topic, message_encoding="json", schema=schemas[schema], context=ctx,
+                                               metadata=meta)
         self._state_fmt = self._build_state_format()
-        self._topic_of = {cid: topic for topic, cid in self._ch.items()}
-        self._batch = _BatchMessages.attach(w) if self.batch else None
+        self._topic_of = {ch: topic for topic, ch in self._ch.items()}
         pl = arm.plane
         info = {
             "comanip_version": __version__,
@@ -1000,8 +858,8 @@ class McapLogger:
             "state_number_format": STATE_NUMBER_FORMAT,
         }
         info.update(self.metadata)
-        w.add_metadata("comanip", info)
         self._state = "open"
+        self._write_metadata("comanip", info)
         t0 = self._start_ns
         if arm.urdf is not None:
             self._add(ROBOT_DESCRIPTION_TOPIC, t0, json_text({"data": arm.urdf}))
@@ -1042,28 +900,22 @@ class McapLogger:
         return (scene.update if scene.count else None), list(scene.warnings)
 
     def _add(self, topic: str, ns: int, text: str) -> None:
-        self._writer.add_message(self._ch[topic], ns, text.encode(), ns)
+        self._ch[topic].log(text.encode(), log_time=ns)
         self.message_counts[topic] = self.message_counts.get(topic, 0) + 1
 
-    def _emit(self, out: list[tuple[int, int, bytes]]) -> None:
-        """Add (channel id, log time, data) messages to the writer, in order (publish time = log time)."""
+    def _emit(self, out: list[tuple[foxglove.Channel, int, bytes]]) -> None:
+        """Log (channel, log time, data) messages, in order (the writer sets publish time = log time)."""
         if not out:
             return
-        if self._batch is not None:
-            added = self._batch.add(out)
-        else:
-            add = self._writer.add_message
-            added = {}
-            for cid, ns, data in out:
-                add(cid, ns, data, ns)
-                added[cid] = added.get(cid, 0) + 1
+        for ch, ns, data in out:
+            ch.log(data, log_time=ns)
         counts = self.message_counts
-        for cid, c in added.items():
-            t = self._topic_of[cid]
+        for ch, c in Counter([m[0] for m in out]).items():
+            t = self._topic_of[ch]
             counts[t] = counts.get(t, 0) + c
 
     def _log_event(self, ns: int, name: str, message: str, level: int,
-                   out: list[tuple[int, int, bytes]] | None = None) -> None:
+                   out: list[tuple[foxglove.Channel, int, bytes]] | None = None) -> None:
         lvl = int(level) if isinstance(level, int | np.integer) and 0 <= int(level) <= 5 else 0
         self._last_ns = max(self._last_ns, ns)
         text = json_text({"timestamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}, "level": lvl,
@@ -1074,8 +926,35 @@ class McapLogger:
             out.append((self._ch[EVENTS_TOPIC], ns, text.encode()))
 
     def _flush(self) -> None:
-        with _fast_chunk_compression():
+        """Finish the current chunk (compressed, with its message index) and hand it to the OS."""
+        try:
             self._writer.flush()
+        except RuntimeError as e:  # foxglove's error when the file cannot be written (disk full, ...)
+            raise OSError(f"the MCAP writer failed: {e}") from e
+        self._file.flush()
+
+    def _write_metadata(self, name: str, info: Mapping[str, str]) -> None:
+        """An MCAP metadata record (the writer finishes the current chunk first)."""
+        try:
+            self._writer.write_metadata(name, dict(info))
+        except RuntimeError as e:
+            raise OSError(f"the MCAP writer failed: {e}") from e
+
+    def _close_channels(self) -> None:
+        """Unadvertise this log's channels (to any other sink of its context) and drop them."""
+        for ch in self._ch.values():
+            with contextlib.suppress(Exception):
+                ch.close()
+        self._ch, self._topic_of, self._context = {}, {}, None
+
+    def _release(self) -> None:
+        """Close the writer (as far as it still can write), the channels and the file, without raising."""
+        if self._writer is not None:
+            with contextlib.suppress(Exception):
+                self._writer.close()
+        self._close_channels()
+        with contextlib.suppress(Exception):
+            self._file.close()
 
     def _set_closed(self) -> None:
         """Mark the log closed and run what waited for it (:func:`finish_on_signals` restoring its handlers)."""
@@ -1168,7 +1047,7 @@ class McapLogger:
         datas = self._state_texts(block, codes)
         cid = self._ch[STATE_TOPIC]
         tf_cid, ar_cid, m_cid = self._ch[TF_TOPIC], self._ch[ARROWS_TOPIC], self._ch[METRICS_TOPIC]
-        out: list[tuple[int, int, bytes]] = []
+        out: list[tuple[foxglove.Channel, int, bytes]] = []
         cids = itertools.repeat(cid)
         done = 0  # state rows [0, done) are in `out`
         for i in sorted(events.keys() | tf_at.keys() | metrics_at.keys()):
@@ -1236,7 +1115,7 @@ class McapLogger:
         self._events_written += int(counts[-1]) if keys else 0
         return out
 
-    def _write_events(self, evs: list[Any], out: list[tuple[int, int, bytes]] | None = None) -> None:
+    def _write_events(self, evs: list[Any], out: list[tuple[foxglove.Channel, int, bytes]] | None = None) -> None:
         for ev in evs:
             t = float(ev.t)
             ns = self._start_ns + round(max(t, 0.0) * 1e9) if math.isfinite(t) else self._last_ns
@@ -1255,12 +1134,14 @@ class McapLogger:
         self._write_events(rest)
 
     def _close(self, status: str, extra: Mapping[str, str] | None = None) -> None:
-        w = self._writer
         info = {"status": str(status), "rows": str(self._rows), "t_end_ns": str(self._last_ns)}
         info.update(extra or {})
-        w.add_metadata("comanip.status", info)
-        with _fast_chunk_compression():
-            w.finish()
+        self._write_metadata("comanip.status", info)
+        try:
+            self._writer.close()  # the summary and indexes
+        except RuntimeError as e:
+            raise OSError(f"the MCAP writer failed: {e}") from e
+        self._close_channels()
         self._file.flush()
         # renamed while still locked: a run waiting for the lock then finds the name gone and makes a new file
         os.replace(self.part, self.path)
@@ -1282,8 +1163,7 @@ class McapLogger:
             self._close(status)
         except BaseException as e:
             if self._state != "closed":  # what was written stays in the .part; release it
-                with contextlib.suppress(Exception):
-                    self._file.close()
+                self._release()
                 self._set_closed()
             if isinstance(e, OSError):
                 raise LogError(f"cannot finish the log {str(self.part)!r}: {e.strerror or e}; what was written "
@@ -1299,8 +1179,7 @@ class McapLogger:
             return
         with contextlib.suppress(OSError):
             self.part.unlink()
-        with contextlib.suppress(Exception):
-            self._file.close()
+        self._release()
         self._set_closed()
 
     def abort(self, reason: str = "aborted") -> Path | None:
@@ -1323,7 +1202,6 @@ class McapLogger:
         except Exception as e:  # the exception that brought us here matters more
             _log.error("could not finish the log %s (%s); recover it with `comanip recover %s OUT`",
                        self.part, e, self.part)
-            with contextlib.suppress(Exception):
-                self._file.close()
+            self._release()
             self._set_closed()
             return None
