@@ -42,8 +42,8 @@ TARGET_RATIO = 4.0
 def measure(n_active: int, workdir: Path, seconds: float, batch: int) -> dict:
     import pinocchio as pin
 
-    from comanip.chains import planar_chain_urdf
     from comanip.build import load_arm
+    from comanip.chains import planar_chain_urdf
     from comanip.defaults import default_scenario
     from comanip.sim.plant import NonlinearPlant
     from comanip.sim.simulate import build_controller, initial_configuration, simulate

@@ -346,10 +346,10 @@ class ControllerSection:
     control period (default, as :class:`~comanip.control.controller.ControllerParams`); schedule_points: grid
     points per active joint of the gain schedule (1: the paper's single design point at the initial configuration;
     unset: :func:`~comanip.control.schedule.default_points`, as :class:`~comanip.control.schedule.ScheduleSpec`);
-    schedule_tol: the grid is refined until the interpolated gain is within this relative error of the exact one at every interval's midpoint; schedule_max_points: the
-    refinement stops at this many grid points in all (with a warning); compensate_operator:
-    subtract the measured operator torque
-    Jᵀ F from the command (the paper's τ = C_m + C_h).
+    schedule_tol: the grid is refined until the interpolated gain is within this relative error of the exact
+    one at every interval's midpoint; schedule_max_points: the refinement stops at this many grid points in
+    all (with a warning); compensate_operator: subtract the measured operator torque Jᵀ F from the command
+    (the paper's τ = C_m + C_h).
     """
 
     v0: float = 0.2

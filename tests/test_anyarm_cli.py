@@ -258,7 +258,7 @@ def test_the_max_points_advice_can_be_followed_on_the_command_line(capsys):
     lets the refinement finish (no warning) and the run complete."""
     import re
 
-    from comanip.cli import CommandParser, main
+    from comanip.cli import main
 
     assert main(["simulate", "--urdf", "crane_3dof", "--duration", "0.2", "-q"]) == 0
     err = capsys.readouterr().err
@@ -269,7 +269,7 @@ def test_the_max_points_advice_can_be_followed_on_the_command_line(capsys):
 
 
 def test_set_overrides_a_scenario_key_and_refuses_unknown_ones(capsys, tmp_path):
-    from comanip.cli import CommandParser, main
+    from comanip.cli import main
 
     out = tmp_path / "m.json"
     assert main(["simulate", "--duration", "2", "-q", "--set", "run.duration=1.0", "--set",

@@ -104,7 +104,8 @@ def test_negative_values_are_joined_to_their_option():
     assert cli.join_negative_values(["--at=-1", "-.5"], opts) == ["--at=-1", "-.5"]
 
 
-@pytest.mark.parametrize("at", [["--at", "-45deg"], ["--at=-45deg"], ["--a", "-45deg"], ["--at", "-0.7853981633974483"]])
+@pytest.mark.parametrize("at", [["--at", "-45deg"], ["--at=-45deg"], ["--a", "-45deg"],
+                                ["--at", "-0.7853981633974483"]])
 def test_negative_angles_in_every_form(capsys, at):
     rep = gains_json(capsys, PEND, *at, "--Q", Q1, "--R", R1)
     assert rep["equilibrium"]["q_deg"]["theta"] == pytest.approx(-45.0)

@@ -44,9 +44,9 @@ JSON never contains NaN or Infinity: a non-finite measured force (a sensor NaN f
 (±∞) with ``finite: false``.
 
 The file is written by foxglove-sdk's MCAP writer (``foxglove.open_mcap`` on the locked file, zstd level 1,
-compressed in the calling thread, each chunk written whole) through one ``foxglove.Context`` per logger, so that two loggers in one
-process never share a channel; the SDK writes a channel's record with its first message, so a topic that got
-no message (no scenario, no event) is not in the file.
+compressed in the calling thread, each chunk written whole) through one ``foxglove.Context`` per logger, so
+that two loggers in one process never share a channel; the SDK writes a channel's record with its first
+message, so a topic that got no message (no scenario, no event) is not in the file.
 
 One writer per file: :meth:`McapLogger.start` takes an exclusive ``flock`` on ``<path>.part`` (Linux, macOS) and
 refuses at once, naming the holder's PID, when another process is writing the same log; an existing ``path`` is
