@@ -259,8 +259,6 @@ def simulate(
     total = check_duration(duration if duration is not None else scenario.run.duration, dt, option="duration",
                            source=scenario.source)
     rows = round(total / dt)
-    if rows < 1:
-        raise InvalidParameter("duration", total, f"at least one control period (run.dt = {dt:g} s)")
     start_ns = time.time_ns() if start_time_ns is None else start_time_ns
     arm = load_arm(scenario)
     out_path = Path(out) if out is not None else (Path(scenario.output.mcap) if scenario.output.mcap else None)
