@@ -37,6 +37,7 @@ from comanip.robot import PlanarArm
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
+from processes import freeze  # noqa: E402
 from test_log_writer import synthetic_recording  # noqa: E402
 
 IGNORED = "still finishing the log"
@@ -220,8 +221,9 @@ def test_a_burst_of_signals_while_the_run_finishes_never_loses_the_log(tmp_path,
         # signals pending together are handled lowest number first: wait until this one was taken
         while f"{signal.Signals(first).name} received" not in (stderr[-1] if stderr else ""):
             stderr.append(err_lines.get(timeout=60))
-        # the burst while the run finishes (tens of ms): frozen, it gets them all before it can go on
-        proc.send_signal(signal.SIGSTOP)
+        # the burst while the run finishes (tens of ms): frozen (every thread stopped, not only SIGSTOP sent), it
+        # gets them all before it can go on
+        freeze(proc)
         for s in burst:
             proc.send_signal(s)
         proc.send_signal(signal.SIGCONT)

@@ -15,6 +15,9 @@ import pytest
 from comanip.log import STATE_TOPIC, LogError, part_path, read_log, recover
 from comanip.log.plot import plot_log
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from processes import freeze  # noqa: E402
+
 
 @pytest.fixture(scope="module")
 def simulator():
@@ -83,24 +86,28 @@ def _wait_for_rows(proc: subprocess.Popen, part: Path, rows: int, tmp: Path, tim
 def test_simulate_killed_with_sigkill_is_recovered_up_to_its_last_flush(simulator, tmp_path):
     out = tmp_path / "killed.mcap"
     part = part_path(out)
-    scenario = _sparse_flushes(tmp_path, 5.0)
-    for _attempt in range(5):
-        proc = _start(out, 120.0, scenario)
-        snapshot = _wait_for_rows(proc, part, 5000, tmp_path)
+    every, dt = 5.0, 0.001  # a flush every 5 simulated seconds: 5000 rows of the paper scenario (dt = 1 ms)
+    proc = _start(out, 120.0, _sparse_flushes(tmp_path, every))
+    try:
+        seen = _rows(_wait_for_rows(proc, part, 5000, tmp_path), tmp_path)
+        # frozen first, so that what is on disk when SIGKILL lands is known: it may be caught inside a flush
+        freeze(proc)
+        on_disk = part.read_bytes()
         proc.send_signal(signal.SIGKILL)
         proc.communicate(timeout=30)
-        if part.read_bytes() == snapshot:  # killed before the next flush: a clean measurement
-            break
-    else:
-        pytest.fail("could not kill the run between two flushes")
-    assert not out.exists()
-    at_flush = _rows(snapshot, tmp_path)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    assert part.read_bytes() == on_disk and not out.exists()
     report = recover(part, out)
-    # every row up to the last flush is back; the run was less than one flush period (5 s) past it
-    assert report.per_topic[STATE_TOPIC] == at_flush >= 5000
+    # every flushed row is back, in whole flushes: a flush caught half-written is dropped, never half-read
+    n = report.per_topic[STATE_TOPIC]
+    assert n >= seen >= 5000 and n % round(every / dt) == 0, (n, seen)
     log = read_log(out)
     t = log.state["t"]
-    assert len(t) == at_flush and np.all(np.diff(t) > 0) and t[0] == 0.0
+    assert len(t) == n and t[0] == 0.0 and np.allclose(np.diff(t), dt, rtol=0, atol=1e-9)
     assert log.scenario["name"] == "penducobot-paper" and log.robot_description
 
 
