@@ -60,7 +60,7 @@ class Status(IntFlag):
 MAX_EVENTS = 8
 
 #: One event of the trajectory generator, as a fixed-size record (the layout of ``comanip/native/cycle.hpp``'s
-#: ``Event``, 96 bytes). ``kind``, ``phase``/``previous`` (after/before), ``state`` and ``fault`` hold the values of
+#: ``Event``, 104 bytes). ``kind``, ``phase``/``previous`` (after/before), ``state`` and ``fault`` hold the values of
 #: :class:`comanip.otg.EventKind`, :class:`~comanip.otg.Phase`, :class:`~comanip.otg.MotionState` and
 #: :class:`~comanip.otg.Fault`; ``position``, ``velocity``, ``acceleration`` use their first entry only in 1-D.
 EVENT_DTYPE = np.dtype([

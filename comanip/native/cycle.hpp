@@ -21,7 +21,7 @@ enum Status : std::uint32_t {
 
 constexpr int MAX_EVENTS = 8;
 
-// One event of the trajectory generator: the layout of comanip.control.cycle.EVENT_DTYPE (96 bytes, no padding).
+// One event of the trajectory generator: the layout of comanip.control.cycle.EVENT_DTYPE (104 bytes, no padding).
 struct Event {
   double t;
   std::int32_t kind, phase, previous, state, sense, fault;
