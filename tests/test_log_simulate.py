@@ -16,7 +16,7 @@ from comanip.log import STATE_TOPIC, LogError, part_path, read_log, recover
 from comanip.log.plot import plot_log
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from processes import freeze  # noqa: E402
+from processes import freeze
 
 
 @pytest.fixture(scope="module")

@@ -342,9 +342,9 @@ def test_the_same_run_writes_the_same_bytes(tmp_path, arm):
 def test_compiled_and_python_state_formatting_are_byte_identical(tmp_path, arm, monkeypatch):
     """The compiled formatter (std::to_chars) writes the state messages printf's %.10g would, byte for byte;
     the recording's numbers span many magnitudes, zeros, and the ±1e308 that stand for infinities."""
-    from comanip.log import writer as writer_module
+    from comanip.log import texts as texts_module
 
-    if writer_module._native is None:
+    if texts_module._native is None:
         pytest.skip("comanip was installed without its compiled part")
     rec = synthetic_recording(arm, duration=1.5)
     rng = np.random.default_rng(5)
@@ -353,7 +353,7 @@ def test_compiled_and_python_state_formatting_are_byte_identical(tmp_path, arm, 
     rec.tau[3, 0] = np.inf
     a, b = tmp_path / "compiled.mcap", tmp_path / "python.mcap"
     write_log(a, arm, rec, step=0.6, scenario=SCENARIO, metrics=METRICS, start_time_ns=0)
-    monkeypatch.setattr(writer_module, "_native", None)
+    monkeypatch.setattr(texts_module, "_native", None)
     write_log(b, arm, rec, step=0.6, scenario=SCENARIO, metrics=METRICS, start_time_ns=0)
     assert a.read_bytes() == b.read_bytes()
 

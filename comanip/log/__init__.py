@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from comanip.log.files import LogError, LogInUse, part_path
 from comanip.log.layout import log_layout, robot_layout, write_layout
 from comanip.log.reader import LogData, LogSummary, read_log, summarize_log
 from comanip.log.recover import RecoveryReport, recover
@@ -28,15 +29,8 @@ from comanip.log.schemas import (
     TF_TOPIC,
     viewer_rule_violations,
 )
-from comanip.log.writer import (
-    LogError,
-    LogInUse,
-    McapLogger,
-    StopRequest,
-    finish_on_signals,
-    ignore_signals_after_stop,
-    part_path,
-)
+from comanip.log.signals import StopRequest, finish_on_signals, ignore_signals_after_stop
+from comanip.log.writer import McapLogger
 
 __all__ = [
     "ARROWS_TOPIC",

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from comanip.log.files import LogError
 from comanip.log.schemas import (
     ARROWS_TOPIC,
     EVENTS_TOPIC,
@@ -38,7 +39,6 @@ from comanip.log.schemas import (
     STATE_TOPIC,
     TF_TOPIC,
 )
-from comanip.log.writer import LogError
 
 __all__ = ["PENDUCOBOT_LAYOUT", "layout_text", "log_layout", "robot_layout", "write_layout"]
 

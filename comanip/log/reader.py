@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from comanip.log.files import LogError
 from comanip.log.schemas import (
     EVENTS_TOPIC,
     METRICS_TOPIC,
@@ -31,7 +32,6 @@ from comanip.log.schemas import (
     STATE_FIELDS,
     STATE_TOPIC,
 )
-from comanip.log.writer import LogError
 
 __all__ = [
     "LogData",

@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from comanip import __version__
+from comanip.log.files import LogError
 from comanip.log.reader import run_start_ns
-from comanip.log.writer import LogError
 
 __all__ = ["RecoveryReport", "recover"]
 
