@@ -3,20 +3,16 @@ and no traceback) and ``comanip simulate --urdf`` (the pendubot of example-robot
 
 from __future__ import annotations
 
-import contextlib
-import inspect
-import io
 import json
 import math
 import warnings
 
 import pytest
 
-import comanip.commands
 from comanip.analysis import check_report, workspace_controllability
-from comanip.anyarm_commands import add_simulate_arguments, format_report, simulate_urdf_scenario
 from comanip.chains import planar_chain_urdf
 from comanip.cli import CommandParser, main
+from comanip.cli.urdf import add_simulate_arguments, format_report, simulate_urdf_scenario
 from comanip.control.ik import UnsupportedKinematics
 from comanip.data import example_robot_data_urdf, shipped_urdf
 from comanip.exceptions import ComanipError, ComanipWarning
@@ -27,23 +23,6 @@ PENDUBOT = ["--passive", "joint2", "--handle", "link1", "--handle-offset", "0,0,
 
 def pendubot_path() -> str:
     return str(example_robot_data_urdf("double_pendulum_description", "double_pendulum_simple.urdf"))
-
-
-def _simulate_wired() -> bool:
-    from comanip.cli import build_parser
-
-    with contextlib.redirect_stderr(io.StringIO()):
-        try:
-            build_parser().parse_args(["simulate", "--urdf", "x", "--operator", "goal"])
-        except SystemExit:
-            return False
-    return True
-
-
-CHECK_WIRED = "anyarm_commands" in inspect.getsource(comanip.commands)
-SIMULATE_WIRED = _simulate_wired()
-needs_check = pytest.mark.skipif(not CHECK_WIRED, reason="comanip check does not print check_report yet")
-needs_simulate = pytest.mark.skipif(not SIMULATE_WIRED, reason="comanip simulate has no --urdf yet")
 
 
 # --------------------------------------------------------------------------- #
@@ -121,7 +100,6 @@ def test_handle_on_the_only_active_axis_is_refused_by_the_report(tmp_path):
         check_report(arm)
 
 
-@needs_check
 def test_check_refuses_a_handle_on_the_only_active_axis(tmp_path, capsys):
     path = tmp_path / "robot.urdf"
     path.write_text(_arm(handle_xyz="0 0 0"))
@@ -172,7 +150,6 @@ def test_report_finds_an_uncontrollable_workspace():
     assert "NOT controllable" in format_report(check_report(arm))
 
 
-@needs_check
 @pytest.mark.parametrize("robot", ["crane_2dof", "crane_3dof"])
 def test_check_prints_the_report_for_the_cranes(robot, capsys):
     assert main(["check", str(shipped_urdf(robot))]) == 0
@@ -183,7 +160,6 @@ def test_check_prints_the_report_for_the_cranes(robot, capsys):
     assert report["controllability"]["uncontrollable"] == 0 and report["passive_joint"] == "hook_joint"
 
 
-@needs_check
 def test_check_prints_the_pendubot_with_its_warning(capsys):
     assert main(["check", pendubot_path(), *PENDUBOT]) == 0
     out = capsys.readouterr()
@@ -223,31 +199,20 @@ def test_simulate_arguments_are_checked(argv, words):
 
 
 def test_pendubot_default_scenario_end_to_end(tmp_path, capsys):
-    """The pendubot of example-robot-data through the CLI when it is wired, through the functions otherwise."""
+    """The pendubot of example-robot-data through the CLI."""
     out_json = tmp_path / "metrics.json"
     robot = ["--urdf", pendubot_path(), *PENDUBOT, "--duration", "6"]
-    if SIMULATE_WIRED:
-        assert main(["simulate", *robot, "-q", "--json", str(out_json)]) == 0
-        captured = capsys.readouterr()
-        assert "completed" in captured.out and "Traceback" not in captured.err
-        payload = json.loads(out_json.read_text())
-        assert payload["status"] == "completed"
-        metrics = payload["metrics"]
-    else:
-        from comanip.sim.simulate import simulate
-
-        sc = simulate_urdf_scenario(_namespace(robot))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ComanipWarning)
-            res = simulate(sc, progress=False)
-        assert res.status == "completed", res.error
-        metrics = res.metrics.to_dict()
+    assert main(["simulate", *robot, "-q", "--json", str(out_json)]) == 0
+    captured = capsys.readouterr()
+    assert "completed" in captured.out and "Traceback" not in captured.err
+    payload = json.loads(out_json.read_text())
+    assert payload["status"] == "completed"
+    metrics = payload["metrics"]
     assert metrics["peak_speed"] == pytest.approx(0.05, rel=1e-3)  # the capped default V0
     assert metrics["collinearity_cruise_max_deg"] <= 1.0  # one joint: the velocity is along the tangent push
     assert max(metrics["tracking_rms_rad"]) < 1e-4 and metrics["saturation_time_s"] == 0.0
 
 
-@needs_simulate
 def test_simulate_urdf_goal_on_the_three_joint_crane(capsys):
     assert main(["simulate", "--urdf", "crane_3dof", "--operator", "goal", "--duration", "4", "-q"]) == 0
     assert "completed" in capsys.readouterr().out

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from comanip.cli import build_parser, main
-from comanip.commands import exit_code, parse_start_time
+from comanip.cli.run import exit_code, parse_start_time
 from comanip.exceptions import InvalidParameter
 
 REPO = Path(__file__).resolve().parent.parent
@@ -226,7 +226,7 @@ def test_the_import_probe_sees_a_heavy_module_when_one_is_loaded():
 
 
 def test_the_parsers_operator_choices_are_the_defaults():
-    from comanip.commands import OPERATORS
+    from comanip.cli.args import OPERATORS
     from comanip.defaults import OPERATORS as DEFAULT_OPERATORS
 
     assert OPERATORS == DEFAULT_OPERATORS

@@ -15,15 +15,9 @@ import comanip
 
 PACKAGE = Path(comanip.__file__).parent
 
-# the command line: argument parsing and printing only (``__main__`` modules are entry points too)
-CLI_MODULES = frozenset({
-    "comanip.cli",
-    "comanip.commands",
-    "comanip.anyarm_commands",
-    "comanip.control.commands",
-    "comanip.log.commands",
-    "comanip.sweep.commands",
-})
+# the command line: argument parsing and printing only, all of it in the ``comanip.cli`` package (``__main__``
+# modules are entry points too)
+CLI_PACKAGE = "comanip.cli"
 
 
 def _module_name(path: Path) -> str:
@@ -34,7 +28,7 @@ def _module_name(path: Path) -> str:
 
 
 def _is_cli(name: str) -> bool:
-    return name in CLI_MODULES or name.endswith(".__main__")
+    return name == CLI_PACKAGE or name.startswith(CLI_PACKAGE + ".") or name.endswith(".__main__")
 
 
 def imported_modules(source: str, name: str, *, is_package: bool = False) -> set[str]:
@@ -65,7 +59,7 @@ MODULES = sorted(PACKAGE.rglob("*.py"))
 
 def test_the_walk_finds_the_package():
     names = {_module_name(p) for p in MODULES}
-    assert CLI_MODULES <= names, CLI_MODULES - names  # a renamed CLI module must be renamed here too
+    assert {CLI_PACKAGE, "comanip.cli.run", "comanip.cli.logs"} <= names
     assert {"comanip.sim.simulate", "comanip.build", "comanip.analysis", "comanip.robot"} <= names
 
 
@@ -84,13 +78,90 @@ def test_argparse_only_in_cli_modules(path):
     if _is_cli(name):
         pytest.skip("a CLI module")
     assert not {m for m in _imports_of(path) if m == "argparse" or m.startswith("argparse.")}, \
-        f"{name} imports argparse: argument parsing belongs to the CLI modules {sorted(CLI_MODULES)}"
+        f"{name} imports argparse: argument parsing belongs to the CLI package {CLI_PACKAGE}"
 
 
 def test_the_checker_sees_local_and_relative_imports():
-    source = ("def f():\n    from comanip.commands import parse_floats\n"
-              "from .. import anyarm_commands\nfrom . import commands\nimport argparse as ap\n")
-    found = imported_modules(source, "comanip.control.x")
-    assert {"comanip.commands", "comanip.anyarm_commands", "comanip.control.commands", "argparse"} <= found
-    assert {m for m in found if _is_cli(m)} == {"comanip.commands", "comanip.anyarm_commands",
-                                                "comanip.control.commands"}
+    source = ("def f():\n    from comanip.cli.run import parse_floats\n"
+              "from ..cli import urdf\nfrom . import gains\nimport argparse as ap\n")
+    found = imported_modules(source, "comanip.cli.x")
+    assert {"comanip.cli.run", "comanip.cli.urdf", "comanip.cli.gains", "argparse"} <= found
+    assert {m for m in found if _is_cli(m)} >= {"comanip.cli.run", "comanip.cli.urdf", "comanip.cli.gains"}
+
+
+def _runtime_imports(path: Path) -> set[str]:
+    """The comanip modules that ``path`` imports when it runs (``if TYPE_CHECKING:`` blocks left out; imports
+    inside functions count: a cycle that a function-local import hides is still a cycle)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+
+    class _DropTypeChecking(ast.NodeTransformer):
+        def visit_If(self, node: ast.If) -> ast.AST | None:
+            test = node.test
+            if (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+                    isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"):
+                return None
+            return self.generic_visit(node)
+
+    name = _module_name(path)
+    source = ast.unparse(_DropTypeChecking().visit(tree))
+    known = {_module_name(p) for p in MODULES}
+    out = set()
+    for m in imported_modules(source, name, is_package=path.name == "__init__.py"):
+        while m and m not in known:  # `from comanip.log import read_log` is the module comanip.log
+            m = m.rpartition(".")[0]
+        if m and m != name:
+            out.add(m)
+    return out
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan's algorithm, iterative)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    cycles: list[list[str]] = []
+    for root in graph:
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            v, children = work[-1]
+            w = next(children, None)
+            if w is not None:
+                if w not in index:
+                    index[w] = low[w] = len(index)
+                    stack.append(w)
+                    on_stack.add(w)
+                    work.append((w, iter(sorted(graph.get(w, ())))))
+                elif w in on_stack:
+                    low[v] = min(low[v], index[w])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[v])
+            if low[v] == index[v]:
+                comp = []
+                while True:
+                    w = stack.pop()
+                    on_stack.discard(w)
+                    comp.append(w)
+                    if w == v:
+                        break
+                if len(comp) > 1:
+                    cycles.append(sorted(comp))
+    return cycles
+
+
+def test_the_cycle_finder_finds_cycles():
+    assert import_cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert import_cycles({"a": {"b"}, "b": set(), "c": {"b"}}) == []
+
+
+def test_no_import_cycle():
+    graph = {_module_name(p): _runtime_imports(p) for p in MODULES}
+    cycles = import_cycles(graph)
+    assert not cycles, f"import cycles (move what both need into a module of its own): {cycles}"

@@ -16,8 +16,8 @@ import pytest
 
 pytest.importorskip("pyarrow")
 
+from comanip.cli.sweep import main
 from comanip.sweep import load_sweep, read_results, run_sweep
-from comanip.sweep.commands import main
 from comanip.sweep.results import Journal
 from comanip.sweep.runner import SweepInterrupted, _need_dask
 

@@ -171,7 +171,7 @@ def test_scenario_path_is_relative_to_the_sweep_file(tmp_path):
 
 
 def test_importing_the_command_imports_no_dask():
-    code = ("import sys, comanip.sweep.commands, comanip.sweep; "
+    code = ("import sys, comanip.cli.sweep, comanip.sweep; "
             "bad = [m for m in ('dask', 'distributed', 'pyarrow') if m in sys.modules]; assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True)
 

@@ -17,10 +17,10 @@ import pytest
 
 pytest.importorskip("pyarrow")
 
+from comanip.cli.sweep import main
 from comanip.scenario import load_scenario, paper_scenario_path
 from comanip.sweep import load_sweep, read_results, run_one, run_sweep
 from comanip.sweep.child import RunProcess
-from comanip.sweep.commands import main
 from comanip.sweep.results import Journal
 
 # the row, as a sweep file writes it (1e6 is a TOML float), and the same number as an integer

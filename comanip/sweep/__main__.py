@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from comanip.sweep.commands import main
+from comanip.cli.sweep import main
 
 if __name__ == "__main__":
     sys.exit(main())

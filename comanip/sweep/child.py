@@ -99,7 +99,7 @@ def main() -> None:
     ppid = int(os.environ.get(_PARENT, os.getppid()))  # the driver's pid as it was at the start
     threading.Thread(target=_watch_parent, args=(ppid,), daemon=True, name="parent-watch").start()
     import comanip
-    from comanip.sweep.runner import run_one
+    from comanip.sweep.single import run_here
 
     for name in _WARM:
         with contextlib.suppress(ImportError):
@@ -112,10 +112,10 @@ def main() -> None:
             if request is _EOF:
                 break
             base, params, run_id = request
-            _write_frame(out, run_one(base, params, run_id))
+            _write_frame(out, run_here(base, params, run_id))
     except (BrokenPipeError, KeyboardInterrupt):  # the driver went away
         code = 0
-    except BaseException:  # a bug here (not in a run: run_one never raises): say what, end with an error
+    except BaseException:  # a bug here (not in a run: run_here never raises): say what, end with an error
         import traceback
 
         traceback.print_exc()
@@ -213,7 +213,7 @@ class RunProcess:
 
     def run(self, base: Any, params: dict[str, Any], run_id: str, limit: float) -> dict[str, Any]:
         """Run ``base`` with ``params`` in the child; at most ``limit`` [s] of wall time, set-up included."""
-        from comanip.sweep.runner import _record
+        from comanip.sweep.single import new_record
 
         if not self.alive:
             self.kill()
@@ -233,7 +233,7 @@ class RunProcess:
         elapsed = time.perf_counter() - t0
         if isinstance(reply, dict):
             return reply
-        record = _record(run_id, params)
+        record = new_record(run_id, params)
         record["wall_time_s"] = elapsed
         if reply is _TIMEOUT:
             self.kill()

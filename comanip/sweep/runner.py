@@ -45,7 +45,8 @@ import comanip
 from comanip.exceptions import ComanipError
 from comanip.scenario import Scenario
 from comanip.sweep.results import RETRY, RETRY_FAILED, TABLE, Journal, build_rows, write_parquet
-from comanip.sweep.spec import Run, SweepSpec, apply_values
+from comanip.sweep.single import new_record, run_here
+from comanip.sweep.spec import Run, SweepSpec
 
 __all__ = [
     "WORKER_CONFIG",
@@ -106,56 +107,6 @@ class SweepResult:
 # --------------------------------------------------------------------------- #
 # one run                                                                      #
 # --------------------------------------------------------------------------- #
-class _ThisThread(logging.Filter):
-    """Drops the log records of one thread (a run's own divergence message: its record says it already)."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.ident = threading.get_ident()
-
-    def filter(self, record: logging.LogRecord) -> bool:
-        return record.thread != self.ident
-
-
-@contextlib.contextmanager
-def _quiet_run() -> Iterator[list[str]]:
-    """One BLAS thread, the run's warnings collected, its log records kept off the console."""
-    from threadpoolctl import threadpool_limits
-
-    flt = _ThisThread()
-    _log.addFilter(flt)
-    try:
-        with threadpool_limits(limits=1), warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            messages: list[str] = []
-            yield messages
-            messages.extend(dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught))
-    finally:
-        _log.removeFilter(flt)
-
-
-def _flat_metrics(result: Any) -> dict[str, float | None]:
-    """The run's metrics with each per-joint list as one column per joint: ``tracking_rms_rad[phi]``."""
-    if result.metrics is None:
-        return {}
-    arm = result.arm
-    names = {len(arm.joint_names): list(arm.joint_names), len(arm.active_names): list(arm.active_names)}
-    out: dict[str, float | None] = {}
-    for key, value in result.metrics.to_dict().items():
-        if isinstance(value, list):
-            labels = names.get(len(value), [str(i) for i in range(len(value))])
-            for label, v in zip(labels, value):
-                out[f"{key}[{label}]"] = v
-        else:
-            out[key] = value
-    return out
-
-
-def _record(run_id: str, params: dict[str, Any]) -> dict[str, Any]:
-    return {"run_id": run_id, "params": params, "status": "failed", "error": None, "warnings": None,
-            "wall_time_s": None, "real_time_factor": None, "metrics": None, "version": comanip.__version__}
-
-
 def run_one(base: Scenario, params: dict[str, Any], run_id: str = "", *,
             timeout: float | None = None) -> dict[str, Any]:
     """Run the base scenario with ``params`` set; never raises (but on KeyboardInterrupt).
@@ -174,25 +125,7 @@ def run_one(base: Scenario, params: dict[str, Any], run_id: str = "", *,
         from comanip.sweep.child import thread_process
 
         return thread_process().run(base, params, run_id, timeout)
-    from comanip.sim.simulate import simulate
-
-    t0 = time.perf_counter()
-    record = _record(run_id, params)
-    with _quiet_run() as messages:
-        try:
-            scenario = apply_values(base, params)
-            result = simulate(scenario, progress=False, keep_recording=False)  # metrics online, no rows kept
-            record["status"], record["error"] = result.status, result.error
-            rtf = result.real_time_factor
-            record["real_time_factor"] = rtf if math.isfinite(rtf) else None
-            record["metrics"] = _flat_metrics(result)
-        except ComanipError as e:
-            record["error"] = str(e)
-        except Exception as e:  # a bug: still one failed row, not the end of the sweep
-            record["error"] = f"{type(e).__name__}: {e}"
-    record["warnings"] = "\n".join(messages) or None
-    record["wall_time_s"] = time.perf_counter() - t0
-    return record
+    return run_here(base, params, run_id)
 
 
 def worker_version() -> str:
@@ -312,7 +245,7 @@ def _distributed(client: Any, base: Scenario, todo: list[Run], limits: dict[str,
             record = fut.result()
         else:  # the worker died (KilledWorker) or the task could not run there
             exc = fut.exception()
-            record = _record(run.run_id, run.params)
+            record = new_record(run.run_id, run.params)
             record["error"] = f"{type(exc).__name__} on the Dask cluster: {exc}"
         fut.release()
         if record["status"] != "interrupted":  # a worker stopped by a signal: run it again on resume

@@ -25,25 +25,25 @@ import re
 import signal
 import sys
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Protocol
 
 from comanip import __version__
 from comanip.exceptions import ComanipError
 
-__all__ = ["COMMANDS", "CommandParser", "build_parser", "join_negative_values", "main"]
+__all__ = ["COMMANDS", "CommandParser", "Subcommands", "build_parser", "join_negative_values", "main"]
 
 # command → (module whose ``register(subparsers)`` adds it, its one-line help), in the order of the help text;
 # a new command goes here too (tests/test_cli_outputs.py checks this table against the modules' own parsers)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "check": ("comanip.commands", "describe a robot model, or say why it is refused"),
-    "simulate": ("comanip.commands", "run a co-manipulation scenario (default: the paper's)"),
-    "gains": ("comanip.control.commands",
+    "check": ("comanip.cli.run", "describe a robot model, or say why it is refused"),
+    "simulate": ("comanip.cli.run", "run a co-manipulation scenario (default: the paper's)"),
+    "gains": ("comanip.cli.gains",
               "linearise at an equilibrium and print A, B, the LQR gain K and the closed-loop poles"),
-    "inspect": ("comanip.log.commands", "topics, schemas, message counts, duration and metrics of a log"),
-    "plot": ("comanip.log.commands", "the paper's Figure 7-9 plots from a log alone (needs matplotlib)"),
-    "recover": ("comanip.log.commands", "rewrite a truncated or unfinished log into a valid indexed file"),
-    "layout": ("comanip.log.commands", "a Foxglove / Lichtblick layout for the robot of a log"),
-    "sweep": ("comanip.sweep.commands", "run a parameter sweep or a Monte-Carlo study (on Dask)"),
+    "inspect": ("comanip.cli.logs", "topics, schemas, message counts, duration and metrics of a log"),
+    "plot": ("comanip.cli.logs", "the paper's Figure 7-9 plots from a log alone (needs matplotlib)"),
+    "recover": ("comanip.cli.logs", "rewrite a truncated or unfinished log into a valid indexed file"),
+    "layout": ("comanip.cli.logs", "a Foxglove / Lichtblick layout for the robot of a log"),
+    "sweep": ("comanip.cli.sweep", "run a parameter sweep or a Monte-Carlo study (on Dask)"),
 }
 
 
@@ -88,6 +88,14 @@ class CommandParser(argparse.ArgumentParser):
                          namespace: argparse.Namespace | None = None) -> tuple[argparse.Namespace, list[str]]:
         argv = list(sys.argv[1:] if args is None else args)
         return super().parse_known_args(join_negative_values(argv, self.negative_value_options), namespace)
+
+
+class Subcommands(Protocol):
+    """What a command's ``register`` receives: the object ``ArgumentParser.add_subparsers()`` returns (argparse
+    does not name its type publicly); ``add_parser`` makes a :class:`CommandParser`."""
+
+    def add_parser(self, name: str, **kwargs: Any) -> CommandParser: ...
+
 
 
 def _command_in(argv: Sequence[str]) -> str | None:

@@ -9,7 +9,7 @@ raises the foundation's specific error, which the CLI prints in one line (exit c
 ``comanip simulate --urdf URDF [--passive NAME] [--handle FRAME] [--handle-offset X,Y,Z] [--lock …]
 [--operator sine|goal]`` runs :func:`comanip.defaults.default_scenario` on that robot
 (:func:`simulate_urdf_scenario` builds it from the parsed arguments; :func:`add_simulate_arguments`, defined in
-:mod:`comanip.commands` so that the parser is built without numpy, adds the options to the ``simulate`` parser).
+:mod:`comanip.cli.run` so that the parser is built without numpy, adds the options to the ``simulate`` parser).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import math
 import warnings
 from typing import Any
 
-from comanip.commands import SIMULATE_OPTIONS, add_simulate_arguments, parse_floats, urdf_options_given
+from comanip.cli.args import SIMULATE_OPTIONS, add_simulate_arguments, parse_floats, urdf_options_given
 from comanip.defaults import default_scenario
 from comanip.exceptions import ComanipError, ComanipWarning, InvalidParameter
 from comanip.scenario import Scenario

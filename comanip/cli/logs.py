@@ -6,10 +6,13 @@ import argparse
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from comanip.log.reader import summarize_log
 from comanip.log.recover import recover
+
+if TYPE_CHECKING:
+    from comanip.cli import Subcommands
 
 __all__ = ["register"]
 
@@ -106,7 +109,7 @@ def _recover(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: Subcommands) -> None:
     """Add ``inspect``, ``plot``, ``recover`` and ``layout`` to the ``comanip`` command line."""
     p = subparsers.add_parser("inspect", help="topics, schemas, message counts, duration and metrics of a log",
                               description="Show what an MCAP log holds: topics with their schemas and message "

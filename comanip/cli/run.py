@@ -1,7 +1,5 @@
-"""Subcommands about robot models and runs: ``comanip check`` and ``comanip simulate``.
-
-Also the robot options shared by every command that loads a URDF (``URDF``, ``--passive``, ``--handle``,
-``--handle-offset``, ``--lock``), and the checks of output paths that every command runs before its work.
+"""Subcommands about robot models and runs: ``comanip check`` and ``comanip simulate`` (the options they share
+with other commands are in :mod:`comanip.cli.args`).
 
 Importing this module imports neither Pinocchio nor numpy: ``comanip --help`` and ``comanip check --help`` stay
 quick; the robot's model is loaded when a command runs.
@@ -21,153 +19,25 @@ from datetime import datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from comanip.data import penducobot_urdf, resolve_urdf, shipped_urdfs
+from comanip.cli.args import (
+    add_robot_arguments,
+    add_simulate_arguments,
+    arm_from_args,
+    check_output_file,
+    path_of,
+    same_file,
+    urdf_options_given,
+)
 from comanip.exceptions import ComanipWarning, InvalidParameter, OutputPathError
-from comanip.scenario import Scenario, parse_angle
+from comanip.scenario import Scenario
 
 if TYPE_CHECKING:
-    from comanip.cli import CommandParser
-    from comanip.robot import PlanarArm
+    from comanip.cli import Subcommands
 
-__all__ = [
-    "OPERATORS",
-    "SIMULATE_OPTIONS",
-    "add_robot_arguments",
-    "add_simulate_arguments",
-    "arm_from_args",
-    "check_output_dir",
-    "check_output_file",
-    "exit_code",
-    "parse_angles",
-    "parse_floats",
-    "parse_start_time",
-    "register",
-    "urdf_options_given",
-]
-
-# the operators of a default scenario (comanip.defaults.OPERATORS; kept here so that --help imports no numpy)
-OPERATORS = ("sine", "goal")
-
-SIMULATE_OPTIONS = (("--urdf", "urdf"), ("--passive", "passive"), ("--handle", "handle"),
-                     ("--handle-offset", "handle_offset"), ("--lock", "lock"), ("--operator", "operator"))
-
-
-def parse_angles(text: str) -> list[float]:
-    """Comma-separated angles in radians, or in degrees with a ``deg`` suffix: ``"-45deg,0.3"``."""
-    return [parse_angle("angle", item) for item in text.split(",")]
-
-
-def parse_floats(text: str, what: str) -> list[float]:
-    try:
-        return [float(x) for x in text.split(",")]
-    except ValueError:
-        raise InvalidParameter(what, text, "comma-separated numbers, e.g. 0,0,0.1") from None
-
-
-def _shipped_names() -> str:
-    return ", ".join(shipped_urdfs())
-
-
-# --------------------------------------------------------------------------- #
-# output paths, checked before a run                                          #
-# --------------------------------------------------------------------------- #
-def _first_existing(path: Path) -> Path:
-    p = path
-    while not p.exists() and p != p.parent:
-        p = p.parent
-    return p
-
-
-def check_output_file(path: str | os.PathLike[str], option: str) -> Path:
-    """Refuse, before any work, an output file that could not be written at the end.
-
-    The file may exist (it is replaced); its directory must exist and be writable, and neither the file nor
-    its temporary ``<path>.part`` may be a directory. ``option`` names where the path came from (``--out``,
-    ``output.mcap (in my.toml)``).
-
-    Raises:
-        OutputPathError: what is wrong and what to do instead.
-    """
-    p = Path(path)
-    if p.is_dir():
-        raise OutputPathError(option, p, f"it is a directory; name a file, e.g. {str(p / 'run.mcap')!r}")
-    parent = p.parent
-    if not parent.is_dir():
-        existing = _first_existing(parent)
-        if existing.is_dir():
-            raise OutputPathError(option, p, f"directory {str(parent)!r} does not exist; create it first "
-                                  f"(mkdir -p {parent}) or choose another path")
-        raise OutputPathError(option, p, f"{str(existing)!r} is a file, not a directory")
-    if not os.access(parent, os.W_OK):
-        raise OutputPathError(option, p, f"directory {str(parent)!r} is not writable")
-    part = p.with_name(p.name + ".part")
-    if part.is_dir():
-        raise OutputPathError(option, p, f"its temporary file {str(part)!r} is a directory; remove it")
-    return p
-
-
-def check_output_dir(path: str | os.PathLike[str], option: str) -> Path:
-    """Refuse, before any work, an output directory that could not be created (or is a file).
-
-    Raises:
-        OutputPathError: what is wrong.
-    """
-    p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise OutputPathError(option, p, "it is a file, not a directory; name a directory (created if missing)")
-    existing = _first_existing(p)
-    if not existing.is_dir():
-        raise OutputPathError(option, p, f"{str(existing)!r} is a file, not a directory")
-    if not os.access(existing, os.W_OK):
-        raise OutputPathError(option, p, f"directory {str(existing)!r} is not writable")
-    return p
-
-
-def _same_file(a: Path, b: Path) -> bool:
-    return os.path.abspath(a) == os.path.abspath(b)
-
-
-# --------------------------------------------------------------------------- #
-# robots                                                                       #
-# --------------------------------------------------------------------------- #
-def add_robot_arguments(parser: CommandParser, *, urdf_required: bool = False) -> None:
-    """The options that say which robot to load."""
-    what = f"the robot's URDF file, or a shipped robot's name ({_shipped_names()})"
-    if urdf_required:
-        parser.add_argument("urdf", metavar="URDF", help=what)
-    else:
-        parser.add_argument("urdf", metavar="URDF", nargs="?", help=what + " (default: the penducobot)")
-    parser.add_argument("--passive", metavar="NAME", help="the passive (load) joint (default: the one with effort 0)")
-    parser.add_argument("--handle", metavar="FRAME", default="handle", help="the interaction frame (default: handle)")
-    parser.add_argument(
-        "--handle-offset", metavar="X,Y,Z", help="offset [m] of the interaction point in the handle frame"
-    )
-    parser.add_argument("--lock", metavar="NAME[,NAME…]", help="joints to lock at their neutral position")
-    parser.allow_negative_values("--passive", "--handle", "--handle-offset", "--lock")  # --handle-offset -0.1,0,0
-
-
-def arm_from_args(args: argparse.Namespace) -> PlanarArm:
-    """Build the arm that the robot options describe (``URDF``: a path or a shipped robot's name)."""
-    from comanip.robot import PlanarArm
-
-    path = resolve_urdf(args.urdf) if args.urdf else penducobot_urdf()
-    offset = parse_floats(args.handle_offset, "--handle-offset") if args.handle_offset else None
-    lock = [n for n in (args.lock or "").split(",") if n]
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", ComanipWarning)
-        arm = PlanarArm.from_urdf(path, passive=args.passive, handle=args.handle, handle_offset=offset, lock=lock)
-    for w in caught:
-        print(f"comanip: warning: {w.message}", file=sys.stderr)
-    return arm
-
-
-def path_of(args: argparse.Namespace) -> str:
-    return str(resolve_urdf(args.urdf) if args.urdf else penducobot_urdf())
-
-
+__all__ = ["exit_code", "parse_setting", "parse_start_time", "register"]
 def _check(args: argparse.Namespace) -> int:
     from comanip.analysis import check_report
-    from comanip.anyarm_commands import format_report
+    from comanip.cli.urdf import format_report
 
     arm = arm_from_args(args)
     report = check_report(arm, source=path_of(args))
@@ -238,7 +108,7 @@ def _outputs(args: argparse.Namespace, scenario: Scenario) -> tuple[Path | None,
     js, js_opt = (args.json, "--json") if args.json else (scenario.output.json, "output.json" + where)
     out_p = check_output_file(out, out_opt) if out else None
     js_p = check_output_file(js, js_opt) if js else None
-    if out_p is not None and js_p is not None and _same_file(out_p, js_p):
+    if out_p is not None and js_p is not None and same_file(out_p, js_p):
         raise OutputPathError(js_opt, js_p, f"it is also the log's path ({out_opt}); choose two files")
     return out_p, out_opt, js_p, js_opt
 
@@ -272,7 +142,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
     from comanip.scenario import check_duration, load_scenario, paper_scenario_path
 
     if urdf_options_given(args):
-        from comanip.anyarm_commands import simulate_urdf_scenario
+        from comanip.cli.urdf import simulate_urdf_scenario
 
         scenario = simulate_urdf_scenario(args)
     else:
@@ -314,27 +184,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
         _write_json(json_path, payload, json_opt)
     return exit_code(result.status, result.stop_signal)
 
-
-def add_simulate_arguments(parser: CommandParser) -> None:
-    """The ``simulate`` options for a default scenario on any URDF (``--urdf`` and the robot's names)."""
-    g = parser.add_argument_group("default scenario on any URDF (instead of SCENARIO)")
-    g.add_argument("--urdf", metavar="URDF", help=f"a URDF file or a shipped robot's name ({_shipped_names()})")
-    g.add_argument("--passive", metavar="NAME", help="the passive (load) joint (default: the one with effort 0)")
-    g.add_argument("--handle", metavar="FRAME", help="the interaction frame (default: handle)")
-    g.add_argument("--handle-offset", metavar="X,Y,Z", help="offset [m] of the interaction point in that frame")
-    g.add_argument("--lock", metavar="NAME[,NAME…]", help="joints to lock at their neutral position")
-    g.add_argument("--operator", choices=OPERATORS, help="sine (default) or goal (a virtual operator)")
-    # "--handle-offset -0.1,0,0" (and every other option of the parser that takes a value)
-    parser.allow_negative_values("--urdf", "--passive", "--handle", "--handle-offset", "--lock", "--operator")
-
-
-def urdf_options_given(args: argparse.Namespace) -> bool:
-    """Some option of :func:`add_simulate_arguments` was given (then
-    :func:`comanip.anyarm_commands.simulate_urdf_scenario` applies)."""
-    return any(getattr(args, attr, None) for _, attr in SIMULATE_OPTIONS)
-
-
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: Subcommands) -> None:
     p = sub.add_parser(
         "check",
         help="describe a robot model, or say why it is refused",

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 from comanip.exceptions import ComanipError
 
 if TYPE_CHECKING:
+    from comanip.cli import Subcommands
     from comanip.sweep.spec import SweepSpec
 
 __all__ = ["main", "register"]
@@ -41,7 +42,7 @@ def _seconds(text: str) -> float:
     return x
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: Subcommands) -> None:
     p = sub.add_parser(
         "sweep",
         help="run a parameter sweep or a Monte-Carlo study (on Dask)",
@@ -98,7 +99,7 @@ def _sweep(args: argparse.Namespace) -> int:
     except ImportError:
         raise ComanipError("comanip sweep needs the sweep extra (Dask and pyarrow): pip install 'comanip[sweep]'") \
             from None
-    from comanip.commands import check_output_dir
+    from comanip.cli.args import check_output_dir
     from comanip.sweep.results import plot_results, summary_table
     from comanip.sweep.runner import SweepInterrupted, run_sweep
 

@@ -17,9 +17,12 @@ import json
 import math
 import sys
 import warnings
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from comanip.exceptions import ComanipWarning, InvalidParameter
+
+if TYPE_CHECKING:
+    from comanip.cli import Subcommands
 
 __all__ = ["SIGN_CONVENTION", "gains_report", "register", "run_gains"]
 
@@ -29,9 +32,9 @@ SIGN_CONVENTION = (
 )
 
 
-def register(subparsers: Any) -> argparse.ArgumentParser:
+def register(subparsers: Subcommands) -> argparse.ArgumentParser:
     """Add the ``gains`` subcommand (``set_defaults(func=run_gains)``)."""
-    from comanip.commands import add_robot_arguments
+    from comanip.cli.args import add_robot_arguments
 
     p = subparsers.add_parser(
         "gains",
@@ -132,7 +135,7 @@ def _fmt_row(values: Any, width: int = 12) -> str:
 
 def run_gains(args: argparse.Namespace) -> int:
     """Run ``comanip gains``; returns the exit code (a :class:`ComanipError` propagates to the CLI)."""
-    from comanip.commands import arm_from_args, parse_angles
+    from comanip.cli.args import arm_from_args, parse_angles
 
     arm = arm_from_args(args)
     angles = parse_angles(args.at)
