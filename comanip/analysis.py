@@ -3,7 +3,7 @@
 :func:`check_report` gathers, as JSON-ready data, the joints, the plane, the interaction frame, the hanging
 equilibrium, the IK the controller would use, **controllability over the workspace**
 (:func:`workspace_controllability`: the model linearised at the hanging equilibrium on a grid over the active
-joints) and the defaults a run would take (:mod:`comanip.defaults`). The CLI (:mod:`comanip.anyarm_commands`)
+joints) and the defaults a run would take (:mod:`comanip.defaults`). The CLI (:mod:`comanip.cli.urdf`)
 prints it; this module holds no argument parsing or printing.
 """
 

@@ -1,7 +1,7 @@
 """Building a run's objects from a scenario: the arm its ``[robot]`` section names.
 
 Kept apart from :mod:`comanip.scenario` (the schema, which imports neither Pinocchio nor numpy, so that parsing
-and ``--help`` stay light) and from the CLI (:mod:`comanip.commands`), so that the simulation, the sweep and the
+and ``--help`` stay light) and from the CLI (:mod:`comanip.cli.run`), so that the simulation, the sweep and the
 benchmarks build the same arm the command line does without importing a CLI module.
 """
 
