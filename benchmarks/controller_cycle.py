@@ -2,7 +2,7 @@
 
     python benchmarks/controller_cycle.py [--json PATH] [--seconds S] [--batch B]
 
-For each robot (the penducobot, a 3-joint arm from ``comanip.chains``), the controller first runs in closed
+For each robot (the penducobot, a 3-joint arm from ``comanip.model.chains``), the controller first runs in closed
 loop with the simulator's RK4 plant and a sinusoidal operator force, so that the trajectory generator goes
 through all its phases and the arm and the load move; the measured states and forces are recorded. The
 controller is then reset and *replayed* on the recorded inputs, timing batches of ``B`` consecutive
@@ -28,10 +28,10 @@ TARGET_RATIO = 20.0
 
 
 def robots():
-    from comanip.chains import planar_chain_urdf
     from comanip.control import ScheduleSpec
     from comanip.data import penducobot_urdf
-    from comanip.robot import PlanarArm
+    from comanip.model import PlanarArm
+    from comanip.model.chains import planar_chain_urdf
 
     pend = PlanarArm.from_urdf(penducobot_urdf())
     arm3 = PlanarArm.from_xml(planar_chain_urdf(3))

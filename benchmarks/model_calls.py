@@ -22,7 +22,7 @@ import numpy as np
 import pinocchio as pin
 
 from comanip.data import example_robot_data_urdf, penducobot_urdf
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 

@@ -2,7 +2,7 @@
 
     python benchmarks/scaling.py [--json PATH] [--seconds S] [--batch B] [--sizes 1,2,4,8,16,31,32]
 
-Each chain is ``comanip.chains.planar_chain_urdf(n)``: ``n`` active links (1 m, 5 kg uniform rods, limits
+Each chain is ``comanip.model.chains.planar_chain_urdf(n)``: ``n`` active links (1 m, 5 kg uniform rods, limits
 ±90°) and the passive load joint (a 2 kg load on a 0.5 m bar), so the model has ``n + 1`` joints. For each,
 the default co-manipulation scenario of :func:`comanip.defaults.default_scenario` (the sine operator: along
 the tangent for one active joint, along a rotating direction for more) runs for ``--seconds`` with
@@ -43,8 +43,8 @@ def measure(n_active: int, workdir: Path, seconds: float, batch: int) -> dict:
     import pinocchio as pin
 
     from comanip.build import load_arm
-    from comanip.chains import planar_chain_urdf
     from comanip.defaults import default_scenario
+    from comanip.model.chains import planar_chain_urdf
     from comanip.sim.plant import NonlinearPlant
     from comanip.sim.simulate import build_controller, initial_configuration, simulate
 

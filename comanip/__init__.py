@@ -21,7 +21,7 @@ from comanip.exceptions import ComanipError
 __version__ = "0.1.0"
 
 _LAZY = {
-    "PlanarArm": "comanip.robot",
+    "PlanarArm": "comanip.model",
     "OTG1D": "comanip.otg",
     "OTG2D": "comanip.otg",
     "OTGParams": "comanip.otg",

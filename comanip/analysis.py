@@ -27,7 +27,7 @@ from comanip.defaults import (
     schedule_range,
     swing_frequency,
 )
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 
 __all__ = ["check_report", "workspace_controllability"]
 

@@ -13,7 +13,7 @@ from comanip.data import resolve_urdf
 from comanip.scenario import Scenario, check_fits_arm
 
 if TYPE_CHECKING:
-    from comanip.robot import PlanarArm
+    from comanip.model import PlanarArm
 
 __all__ = ["load_arm"]
 
@@ -26,7 +26,7 @@ def load_arm(scenario: Scenario, *, urdf: str | None = None, xml: str | None = N
     scenario's own robot (neither ``urdf`` nor ``xml`` given) is checked against the scenario with
     :func:`comanip.scenario.check_fits_arm` (lengths of the per-joint keys, the start within the URDF limits).
     """
-    from comanip.robot import PlanarArm  # Pinocchio loads on first use, not on import
+    from comanip.model import PlanarArm  # Pinocchio loads on first use, not on import
 
     r = scenario.robot
     kwargs = dict(passive=r.passive, handle=r.handle, handle_offset=r.handle_offset, lock=list(r.lock))

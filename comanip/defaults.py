@@ -1,6 +1,6 @@
 """Defaults derived from the robot model: what a user who has only a URDF and two names gets.
 
-Everything here is computed once, before a run, from the :class:`~comanip.robot.PlanarArm`:
+Everything here is computed once, before a run, from the :class:`~comanip.model.PlanarArm`:
 
 * **initial configuration** — the middle of each active joint's URDF range, or 0 where the URDF gives no
   usable range (missing, zero, or unbounded limits, as in many published URDFs), moved off a kinematic
@@ -50,7 +50,7 @@ import numpy as np
 
 from comanip.control.schedule import default_points
 from comanip.exceptions import ComanipWarning, InvalidParameter
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 from comanip.scenario import ControllerSection, OperatorSection, Scenario, parse_scenario
 
 __all__ = [
@@ -83,7 +83,7 @@ _ROTATION_RATE = 2.0 * math.pi / 40.0  # [rad/s] the default force direction's t
 def schedule_range(arm: PlanarArm) -> tuple[list[float], list[float], list[bool]]:
     """Per active joint, the schedule's range ``(lower, upper)`` [rad] and whether it came from the URDF.
 
-    :meth:`PlanarArm.usable_range <comanip.robot.PlanarArm.usable_range>` of each: the URDF's limits when they
+    :meth:`PlanarArm.usable_range <comanip.model.PlanarArm.usable_range>` of each: the URDF's limits when they
     form a usable range (finite, ``upper > lower``, at most 4π wide), else ``(−π, π)``.
     """
     lower, upper, from_urdf = [], [], []

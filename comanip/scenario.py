@@ -790,7 +790,7 @@ def _check_length(key: str, values: tuple[Any, ...] | None, n: int, what: str, s
 
 
 def check_fits_arm(scenario: Scenario, arm: Any) -> None:
-    """Check the scenario's per-joint values against the robot it runs on (a :class:`~comanip.robot.PlanarArm`),
+    """Check the scenario's per-joint values against the robot it runs on (a :class:`~comanip.model.PlanarArm`),
     before anything runs: the lengths of ``robot.q_active``, ``controller.Q`` / ``R``, ``plant.initial_error``
     and ``operator.goal_active``; the start (``robot.q_active``, ``robot.q_passive``) and ``goal_active`` within
     the URDF's position limits (where the URDF has some); ``Q ≥ 0`` and ``R > 0``; the gain schedule's first

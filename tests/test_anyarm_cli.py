@@ -10,13 +10,13 @@ import warnings
 import pytest
 
 from comanip.analysis import check_report, workspace_controllability
-from comanip.chains import planar_chain_urdf
 from comanip.cli import CommandParser, main
 from comanip.cli.urdf import add_simulate_arguments, format_report, simulate_urdf_scenario
 from comanip.control.ik import UnsupportedKinematics
 from comanip.data import example_robot_data_urdf, shipped_urdf
 from comanip.exceptions import ComanipError, ComanipWarning
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
+from comanip.model.chains import planar_chain_urdf
 
 PENDUBOT = ["--passive", "joint2", "--handle", "link1", "--handle-offset", "0,0,0.1"]
 

@@ -13,7 +13,7 @@ import pytest
 from comanip.control.ik import PlanarChain, PlanarIK2, RedundantIK
 from comanip.data import shipped_urdf, shipped_urdfs
 from comanip.defaults import default_scenario
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 from comanip.sim.metrics import CRUISE
 from comanip.sim.simulate import simulate
 

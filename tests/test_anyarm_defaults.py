@@ -8,7 +8,6 @@ import warnings
 import numpy as np
 import pytest
 
-from comanip.chains import planar_chain_urdf
 from comanip.control.linearize import linear_matrices
 from comanip.control.schedule import DEFAULT_RANGE, exact_gain
 from comanip.data import example_robot_data_urdf, shipped_urdf
@@ -24,7 +23,8 @@ from comanip.defaults import (
     swing_frequency,
 )
 from comanip.exceptions import ComanipWarning, InvalidParameter
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
+from comanip.model.chains import planar_chain_urdf
 from comanip.scenario import ControllerSection
 
 

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from comanip.chains import planar_chain_urdf
 from comanip.data import penducobot_urdf
 from comanip.exceptions import InvalidParameter
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
+from comanip.model.chains import planar_chain_urdf
 
 G = 9.81
 

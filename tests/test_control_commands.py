@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 import comanip.cli as cli
-from comanip.chains import planar_chain_urdf
 from comanip.control import linearize, lqr
 from comanip.data import penducobot_urdf
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
+from comanip.model.chains import planar_chain_urdf
 
 PEND = str(penducobot_urdf())
 Q1, R1 = "1,1e-11,1e-8,1e-1", "1e-9"

@@ -8,13 +8,13 @@ import warnings
 import numpy as np
 import pytest
 
-from comanip.chains import planar_chain_urdf
 from comanip.control import Controller, ControllerParams, GainSchedule, ScheduleSpec
 from comanip.control.ik import PlanarIK2, RedundantIK
 from comanip.data import penducobot_urdf
 from comanip.exceptions import ComanipWarning, InvalidParameter
+from comanip.model import PlanarArm
+from comanip.model.chains import planar_chain_urdf
 from comanip.otg import OTGParams, Phase
-from comanip.robot import PlanarArm
 from comanip.sim.plant import NonlinearPlant
 
 DT = 1e-3

@@ -15,14 +15,14 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from comanip.chains import planar_chain_urdf
 from comanip.control.feedforward import Feedforward
 from comanip.control.ik import ArcIK
 from comanip.control.linearize import linearize
 from comanip.data import penducobot_urdf
 from comanip.exceptions import InvalidParameter
+from comanip.model import PlanarArm
+from comanip.model.chains import planar_chain_urdf
 from comanip.otg import OTG1D, OTGParams
-from comanip.robot import PlanarArm
 from comanip.sim.plant import NonlinearPlant
 
 DT = 1e-3

@@ -8,11 +8,11 @@ import warnings
 import numpy as np
 import pytest
 
-from comanip.chains import planar_chain_urdf
 from comanip.control.ik import ArcIK, IKParams, PlanarChain, PlanarIK2, RedundantIK, UnsupportedKinematics, make_ik
 from comanip.data import example_robot_data_urdf, penducobot_urdf
 from comanip.exceptions import ComanipWarning, InvalidParameter
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
+from comanip.model.chains import planar_chain_urdf
 
 
 def pendubot() -> PlanarArm:

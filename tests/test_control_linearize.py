@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from comanip.chains import planar_chain_urdf
 from comanip.control import check_controllability, linearize
 from comanip.data import example_robot_data_urdf, penducobot_urdf
 from comanip.exceptions import ComanipWarning, InvalidParameter
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
+from comanip.model.chains import planar_chain_urdf
 
 # penducobot parameters (paper §4.5)
 m, mu, ell, L, h, g, fO, fA = 10.0, 2.0, 4.0, 5.0, 0.5, 9.81, 0.8, 0.8  # ell: the paper's l

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from comanip.chains import planar_chain_urdf
 from comanip.control import LQRDesignError, linearize, lqr
 from comanip.data import penducobot_urdf
 from comanip.exceptions import ControllabilityError, InvalidParameter
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
+from comanip.model.chains import planar_chain_urdf
 
 Q1, R1 = (1.0, 1e-11, 1e-8, 1e-1), 1e-9
 Q2, R2 = (1e4, 1e-6, 1e-3, 1e-3), 1e-9

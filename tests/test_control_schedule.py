@@ -8,12 +8,12 @@ import warnings
 import numpy as np
 import pytest
 
-from comanip.chains import planar_chain_urdf
 from comanip.control import GainSchedule, ScheduleSpec, linearize, lqr
 from comanip.control.schedule import DEFAULT_RANGE
 from comanip.data import example_robot_data_urdf, penducobot_urdf
 from comanip.exceptions import ComanipWarning, ControllabilityError, InvalidParameter
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
+from comanip.model.chains import planar_chain_urdf
 
 Q1, R1 = (1.0, 1e-11, 1e-8, 1e-1), 1e-9
 Q2, R2 = (1e4, 1e-6, 1e-3, 1e-3), 1e-9

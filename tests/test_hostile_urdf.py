@@ -21,11 +21,11 @@ import pinocchio as pin
 import pytest
 
 from comanip import exceptions as ex
-from comanip import urdf_checks
-from comanip.chains import planar_chain_urdf
+from comanip.model import urdf as urdf_checks
 from comanip.cli import main
 from comanip.data import example_robot_data_urdf, shipped_urdf
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
+from comanip.model.chains import planar_chain_urdf
 
 CRANE = shipped_urdf("crane_2dof").read_text()
 BOOM_IYY = 'iyy="8.533333333333333"'  # the boom's first iyy (its <inertia>)
@@ -259,7 +259,7 @@ def test_stderr_and_the_fault_handler_are_restored_after_a_parse(capfd):
 
 CRASH = """
 import os, signal
-from comanip.urdf_checks import _capture_stderr
+from comanip.model.urdf import _capture_stderr
 with _capture_stderr():
     os.kill(os.getpid(), signal.SIGSEGV)  # what a crash inside the parser does
 """

@@ -14,7 +14,7 @@ from comanip import cli
 from comanip.data import penducobot_urdf
 from comanip.log import TF_TOPIC, layout_path, part_path
 from comanip.log.schemas import MESHES_TOPIC, STATE_FIELDS, TOPICS
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_log_writer import synthetic_recording, write_log

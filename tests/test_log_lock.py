@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 
 from comanip.data import penducobot_urdf
 from comanip.log import STATE_TOPIC, LogInUse, McapLogger, part_path, read_log, recover, summarize_log
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
@@ -31,7 +31,7 @@ sys.path.insert(0, {tests!r})
 from test_log_writer import SCENARIO, synthetic_recording
 from comanip.data import penducobot_urdf
 from comanip.log import McapLogger
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 
 arm = PlanarArm.from_urdf(penducobot_urdf())
 rec = synthetic_recording(arm, duration=10.0)

@@ -30,7 +30,7 @@ from comanip.log import (
     read_log,
     recover,
 )
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
@@ -278,7 +278,7 @@ sys.path.insert(0, {tests!r})
 from test_log_writer import SCENARIO, synthetic_recording
 from comanip.data import penducobot_urdf
 from comanip.log import McapLogger, finish_on_signals
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 
 arm = PlanarArm.from_urdf(penducobot_urdf())
 rec = synthetic_recording(arm, duration=10.0)

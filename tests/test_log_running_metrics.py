@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 
 from comanip.data import penducobot_urdf
 from comanip.log import METRICS_TOPIC, read_log, summarize_log
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 from comanip.sim.metrics import compute_metrics
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

@@ -14,7 +14,7 @@ from mcap.reader import make_reader
 
 from comanip.data import penducobot_urdf
 from comanip.log.schemas import SCHEMAS, viewer_rule_violations
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))

@@ -33,7 +33,7 @@ from comanip.log import (
     read_log,
     recover,
 )
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))

@@ -29,7 +29,7 @@ from comanip.log import (
     recover,
     summarize_log,
 )
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_log_writer import SCENARIO, synthetic_recording, write_log

@@ -15,7 +15,6 @@ import pinocchio as pin
 import pytest
 from mcap.reader import make_reader
 
-from comanip.chains import planar_chain_urdf
 from comanip.data import penducobot_urdf
 from comanip.log import (
     ARROWS_TOPIC,
@@ -32,7 +31,8 @@ from comanip.log import (
     viewer_rule_violations,
 )
 from comanip.log.schemas import SCHEMAS, STATE_FIELDS, metrics_schema
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
+from comanip.model.chains import planar_chain_urdf
 from comanip.sim.recording import Event, Recording
 
 DT = 1e-3

@@ -66,7 +66,7 @@ def test_changelog_follows_keep_a_changelog():
 def test_every_public_name_resolves():
     for name in comanip.__all__:
         assert getattr(comanip, name) is not None, name
-    assert comanip.PlanarArm.__module__ == "comanip.robot"
+    assert comanip.PlanarArm.__module__ == "comanip.model.arm"
 
 
 def test_readme_layout_names_every_module_example_and_benchmark():

@@ -11,7 +11,7 @@ import pytest
 
 from comanip.data import example_robot_data_urdf, penducobot_urdf
 from comanip.exceptions import ComanipWarning
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 
 # Penducobot parameters (paper §4.5) and the closed form of §4.2, written from the paper.
 m, mu, l, L, h, g0 = 10.0, 2.0, 4.0, 5.0, 0.5, 9.81  # noqa: E741 (the paper's notation)
@@ -354,7 +354,7 @@ RANGE_CASES = {  # shoulder joint → its usable range (lower, upper, from_urdf)
 @pytest.mark.parametrize("case", RANGE_CASES)
 def test_usable_range_of_a_joint(case):
     from comanip.defaults import schedule_range
-    from comanip.robot import usable_range
+    from comanip.model import usable_range
     from comanip.scenario import parse_scenario
     from comanip.sim.simulate import initial_configuration
 
@@ -372,7 +372,7 @@ def test_usable_range_of_a_joint(case):
 
 
 def test_usable_range_edges():
-    from comanip.robot import usable_range
+    from comanip.model import usable_range
 
     assert usable_range(-2 * PI, 2 * PI) == (-2 * PI, 2 * PI, True)  # exactly 4π: still a range
     assert usable_range(1.0, -1.0) == (-PI, PI, False)  # upper below lower

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from comanip import exceptions as ex
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 
 
 def link(name, mass=1.0, com="0.5 0 0", inertia=(0.01, 0.1, 0.1)):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from comanip.data import penducobot_urdf
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 from comanip.sim.metrics import CRUISE, MOTION, STOP, compute_metrics
 
 mu, h, g0 = 2.0, 0.5, 9.81

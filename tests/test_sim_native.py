@@ -13,7 +13,7 @@ import pytest
 
 from comanip.data import example_robot_data_urdf, penducobot_urdf, shipped_urdf
 from comanip.exceptions import DivergenceError, InvalidParameter
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 from comanip.sim import NonlinearPlant
 from comanip.sim import plant as plant_module
 

@@ -8,7 +8,7 @@ from scipy.integrate import solve_ivp
 
 from comanip.data import penducobot_urdf
 from comanip.exceptions import DivergenceError, InvalidParameter
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 from comanip.sim import LinearPlant, NonlinearPlant
 
 # the paper's penducobot (§4.2, §4.5), written here independently of the library

@@ -18,7 +18,7 @@ from mcap.writer import Writer
 from comanip import cli
 from comanip.data import penducobot_urdf
 from comanip.log import METRICS_TOPIC, STATE_TOPIC
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 from comanip.scenario import load_scenario, paper_scenario_path
 from comanip.sim.metrics import MetricsAccumulator, compute_metrics
 from comanip.sim.simulate import simulate

@@ -20,7 +20,7 @@ from comanip.scenario import parse_angle
 
 if TYPE_CHECKING:
     from comanip.cli import CommandParser
-    from comanip.robot import PlanarArm
+    from comanip.model import PlanarArm
 
 __all__ = [
     "OPERATORS",
@@ -140,7 +140,7 @@ def add_robot_arguments(parser: CommandParser, *, urdf_required: bool = False) -
 
 def arm_from_args(args: argparse.Namespace) -> PlanarArm:
     """Build the arm that the robot options describe (``URDF``: a path or a shipped robot's name)."""
-    from comanip.robot import PlanarArm
+    from comanip.model import PlanarArm
 
     path = resolve_urdf(args.urdf) if args.urdf else penducobot_urdf()
     offset = parse_floats(args.handle_offset, "--handle-offset") if args.handle_offset else None

@@ -48,8 +48,8 @@ from comanip.control.linearize import control_order, state_names
 from comanip.control.lqr import weight_matrix
 from comanip.control.schedule import GainSchedule, ScheduleSpec, default_points
 from comanip.exceptions import ComanipWarning, InvalidParameter
+from comanip.model import PlanarArm
 from comanip.otg import OTG1D, OTG2D, Fault, MotionState, OTGParams, Phase
-from comanip.robot import PlanarArm
 
 __all__ = ["Controller", "ControllerOutput", "ControllerParams"]
 

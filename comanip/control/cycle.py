@@ -89,7 +89,7 @@ class _Record:
         body = ", ".join(f"{k}={getattr(self, k)!r}" for k in self.__slots__)
         return f"{type(self).__name__}({body})"
 
-    def copy(self):  # noqa: ANN201 - the same class
+    def copy(self):
         """An independent copy (an ``update`` overwrites its output every period)."""
         c = object.__new__(type(self))
         for k in self.__slots__:

@@ -50,7 +50,7 @@ import pinocchio as pin
 
 from comanip.compiled import NATIVE_AVAILABLE, arm_model, native_module
 from comanip.exceptions import InvalidParameter
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 
 __all__ = ["Feedforward"]
 

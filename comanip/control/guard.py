@@ -38,7 +38,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 from comanip.control.ik import PlanarChain
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 
 if TYPE_CHECKING:
     from comanip.control.schedule import GainSchedule

@@ -33,7 +33,7 @@ import numpy as np
 import pinocchio as pin
 
 from comanip.exceptions import ComanipError, InvalidParameter
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 
 __all__ = ["ArcIK", "IKParams", "PlanarChain", "PlanarIK2", "RedundantIK", "UnsupportedKinematics", "make_ik"]
 

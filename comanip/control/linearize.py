@@ -1,6 +1,6 @@
 """Linearisation of the damped, actuated arm at an equilibrium with the load hanging still (paper §4.4).
 
-The arm's dynamics (see :mod:`comanip.robot`) are ``q̈ = f(q, q̇, u) = M⁻¹(S u − h(q, q̇) − D q̇)``. At an
+The arm's dynamics (see :mod:`comanip.model`) are ``q̈ = f(q, q̇, u) = M⁻¹(S u − h(q, q̇) − D q̇)``. At an
 equilibrium ``(q₀, q̇ = 0, u₀)`` with ``u₀`` the holding torque (the active rows of ``g(q₀)``; the passive row
 of ``g`` is zero there), the first-order model of ``δx = x − x₀``, ``δu = u − u₀`` is
 
@@ -37,7 +37,7 @@ import pinocchio as pin
 import scipy.linalg
 
 from comanip.exceptions import ComanipWarning, InvalidParameter
-from comanip.robot import PlanarArm, as_vector
+from comanip.model import PlanarArm, as_vector
 
 __all__ = [
     "Controllability",

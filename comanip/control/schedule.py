@@ -52,7 +52,7 @@ from comanip.control.linearize import (
 )
 from comanip.control.lqr import lqr_gain, weight_matrix
 from comanip.exceptions import ComanipWarning, ControllabilityError, InvalidParameter
-from comanip.robot import DEFAULT_RANGE, PlanarArm
+from comanip.model import DEFAULT_RANGE, PlanarArm
 
 __all__ = ["DEFAULT_RANGE", "GainSchedule", "ScheduleSpec", "default_points", "exact_gain"]
 

@@ -18,8 +18,8 @@ import pinocchio as pin
 
 from comanip.compiled import native_module
 from comanip.log.schemas import STATE_FIELDS
+from comanip.model import PlanarArm
 from comanip.otg.events import MotionState, Phase
-from comanip.robot import PlanarArm
 from comanip.sim.recording import Recording
 
 __all__ = [

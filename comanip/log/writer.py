@@ -103,7 +103,7 @@ from comanip.log.texts import (
     json_text,
     metrics_message,
 )
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 from comanip.sim.recording import Recording
 
 __all__ = ["McapLogger"]

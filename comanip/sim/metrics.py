@@ -20,8 +20,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from comanip.model import PlanarArm
 from comanip.otg.events import MotionState, Phase
-from comanip.robot import PlanarArm
 
 __all__ = ["Metrics", "MetricsAccumulator", "RowTotals", "compute_metrics", "hanging_angles", "sample_strides"]
 

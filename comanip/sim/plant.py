@@ -24,7 +24,7 @@ import scipy.linalg
 
 from comanip.compiled import NATIVE_AVAILABLE, arm_model, native_module
 from comanip.exceptions import DivergenceError, InvalidParameter
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 
 __all__ = ["NATIVE_AVAILABLE", "DivergenceLimits", "LinearPlant", "NonlinearPlant"]
 

@@ -33,7 +33,7 @@ import numpy as np
 
 from comanip.build import load_arm
 from comanip.exceptions import ComanipError, DivergenceError, InvalidParameter
-from comanip.robot import PlanarArm
+from comanip.model import PlanarArm
 from comanip.scenario import Scenario, check_duration
 from comanip.sim.metrics import Metrics, MetricsAccumulator
 from comanip.sim.operators import (

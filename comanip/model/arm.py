@@ -19,13 +19,9 @@ matters (forward dynamics here, linearisation in :mod:`comanip.control`).
 
 from __future__ import annotations
 
-import math
 import os
-import re
 import warnings
-import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -34,171 +30,28 @@ from numpy.typing import ArrayLike
 
 from comanip.exceptions import (
     ComanipWarning,
-    FrameNotFound,
-    GravityOutOfPlane,
-    HandleMovesWithPassiveJoint,
-    InvalidInertia,
     InvalidParameter,
-    InvalidURDFValue,
-    JointNotFound,
     MalformedURDF,
-    NonParallelAxes,
-    NoPassiveJoint,
-    SeveralPassiveJoints,
-    UnsupportedJoint,
     URDFFileNotFound,
     URDFTooLarge,
 )
-from comanip.urdf_checks import MAX_URDF_BYTES, check_urdf_values, parse_urdf, screen_urdf
+from comanip.model.checks import (
+    check_handle_independent_of_passive,
+    check_inertias,
+    check_joint_kinds,
+    check_joint_values,
+    compute_plane,
+    find_handle,
+    find_passive,
+    prepare_urdf_xml,
+    reduce_model,
+)
+from comanip.model.plane import Equilibrium, Plane, as_vector, readonly, usable_range
+from comanip.model.urdf import MAX_URDF_BYTES, parse_urdf
 
-__all__ = ["DEFAULT_RANGE", "MAX_RANGE_WIDTH", "Equilibrium", "PlanarArm", "Plane", "as_vector", "usable_range"]
-
-DEFAULT_RANGE = (-math.pi, math.pi)  # [rad] a joint's range where its URDF limits give none
-MAX_RANGE_WIDTH = 4.0 * math.pi  # [rad] wider limits bound nothing usable (a continuous joint is written ±1e10)
+__all__ = ["PlanarArm"]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-_PARALLEL_TOL = 1e-9  # |sin| of the angle between a joint axis and the plane's normal
-_GRAVITY_TOL = 1e-9  # |sin| of the angle between gravity and the plane
-_HANDLE_TOL = 1e-9  # [m] motion of the handle allowed when only the passive joint moves
-
-_JOINT_KINDS = {
-    "P": "prismatic",
-    "PrismaticUnaligned": "prismatic",
-    "Planar": "planar",
-    "FreeFlyer": "floating",
-    "Spherical": "spherical",
-    "SphericalZYX": "spherical",
-    "Translation": "a translation joint",
-    "H": "helical",
-    "Helical": "helical",
-    "Mimic": "a mimic joint",
-    "Composite": "a composite joint",
-    "Universal": "a universal joint",
-    "Ellipsoid": "an ellipsoid joint",
-}
-
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float, copy=True)
-    a.setflags(write=False)
-    return a
-
-
-def as_vector(x: ArrayLike, n: int, name: str, what: str) -> np.ndarray:
-    """``x`` as a float64 vector of ``n`` numbers: a list, a tuple or an array (no copy when it already is one);
-    with ``n == 1`` a plain number too.
-
-    Raises:
-        InvalidParameter: ``x`` is not ``n`` numbers; the message names the argument ``name`` and says what
-            to pass (``what``: the quantity and its unit, e.g. "joint angles [rad], one per joint [...]").
-    """
-    try:
-        a = np.asarray(x, dtype=float)
-    except (TypeError, ValueError):
-        a = None
-    if a is not None and a.ndim == 0 and n == 1:
-        a = a.reshape(1)
-    if a is None or a.shape != (n,):
-        got = "" if a is None else f"; got shape {a.shape}"
-        raise InvalidParameter(name, x, f"needs {n} value{'s' if n != 1 else ''}: {what} (a list, tuple or "
-                               f"numpy array{got})")
-    return a
-
-
-@dataclass(frozen=True)
-class Plane:
-    """The motion plane: ``origin`` [m], in-plane orthonormal basis ``e1, e2`` and ``normal = e1 × e2``.
-
-    ``e2`` points up (against gravity) when there is gravity; ``e1 = e2 × normal``.
-    A world point ``p`` has in-plane coordinates ``(e1·(p − origin), e2·(p − origin))``.
-    """
-
-    origin: np.ndarray
-    e1: np.ndarray
-    e2: np.ndarray
-    normal: np.ndarray
-    basis: np.ndarray = field(repr=False)  # 3 × 2, columns e1, e2
-
-    def to_plane(self, p: np.ndarray) -> np.ndarray:
-        """In-plane coordinates [m] of the world point ``p`` (3,)."""
-        return self.basis.T @ (as_vector(p, 3, "p", "a world point [m]") - self.origin)
-
-    def vector_to_plane(self, v: np.ndarray) -> np.ndarray:
-        """In-plane components of the world vector ``v`` (3,)."""
-        return self.basis.T @ as_vector(v, 3, "v", "a world vector")
-
-    def vector_to_world(self, v2: Sequence[float]) -> np.ndarray:
-        """World vector (3,) of the in-plane vector ``v2`` (2,)."""
-        return self.basis @ as_vector(v2, 2, "v2", "an in-plane vector (components along e1, e2)")
-
-
-@dataclass(frozen=True)
-class Equilibrium:
-    """A static equilibrium with the load hanging still.
-
-    Attributes:
-        q: full configuration [rad].
-        active_torque: torque [N·m] the active joints must supply to hold it (``g`` of the active rows).
-        stiffness: ``∂²V/∂q_p²`` [N·m/rad] of the potential in the passive joint; > 0 means stable.
-        stable: the passive joint sits at a minimum of the potential (a "potential well").
-        passive_index: index of the passive joint in ``q``.
-    """
-
-    q: np.ndarray
-    active_torque: np.ndarray
-    stiffness: float
-    stable: bool
-    passive_index: int
-
-    @property
-    def q_passive(self) -> float:
-        return float(self.q[self.passive_index])
-
-
-def _prepare_urdf_xml(xml: str, source: str) -> tuple[str, ET.Element]:
-    """Screen and check the URDF text (:mod:`comanip.urdf_checks`) and turn continuous joints into unbounded
-    revolute ones (so that q is angles). Returns the text for Pinocchio and the XML tree as written."""
-    if not isinstance(xml, str):
-        raise MalformedURDF(source, f"the URDF must be text (str), not {type(xml).__name__}")
-    screen_urdf(xml, source)
-    try:
-        root = ET.fromstring(xml)
-    except ET.ParseError as e:
-        raise MalformedURDF(source, f"XML syntax error: {e}") from e
-    if root.tag != "robot":
-        raise MalformedURDF(source, f"the root element is <{root.tag}>, not <robot>")
-    check_urdf_values(root, source)
-    if not any(j.get("type") == "continuous" for j in root.iter("joint")):
-        return xml, root
-    prepared = ET.fromstring(xml)  # a copy to edit; root stays as written
-    for joint in prepared.iter("joint"):
-        if joint.get("type") == "continuous":
-            joint.set("type", "revolute")
-            lim = joint.find("limit")
-            if lim is None:
-                lim = ET.SubElement(joint, "limit")
-                lim.set("effort", "0")
-                lim.set("velocity", "0")
-            lim.set("lower", "-1e10")
-            lim.set("upper", "1e10")
-    return ET.tostring(prepared, encoding="unicode"), root
-
-
-def usable_range(lower: float, upper: float) -> tuple[float, float, bool]:
-    """A joint's usable range ``(lower, upper, from_urdf)`` [rad] from its URDF limits: the rule every part of
-    comanip applies (gain schedule, default start, workspace guard, ``comanip check``).
-
-    The limits when they bound the joint — finite, ``upper > lower`` and at most :data:`MAX_RANGE_WIDTH` apart —
-    with ``from_urdf`` True; else (zero or missing limits, a continuous joint) :data:`DEFAULT_RANGE` with
-    ``from_urdf`` False: then the joint is unlimited, and (−π, π) is where the parts that need a finite range
-    (the schedule's grid) place it.
-    """
-    lo, hi = float(lower), float(upper)
-    if math.isfinite(lo) and math.isfinite(hi) and 0.0 < hi - lo <= MAX_RANGE_WIDTH:
-        return lo, hi, True
-    return DEFAULT_RANGE[0], DEFAULT_RANGE[1], False
-
-
 class PlanarArm:
     """A planar arm with active revolute joints and exactly one passive joint carrying the load.
 
@@ -226,9 +79,9 @@ class PlanarArm:
         self.urdf = urdf
         #: the URDF file the arm was loaded from (:meth:`from_urdf`), for the files its visuals name
         self.urdf_path: Path | None = None
-        model = self._reduce(model, lock, q_lock)
-        self._check_joint_kinds(model)
-        self._check_joint_values(model, source)
+        model = reduce_model(model, lock, q_lock)
+        check_joint_kinds(model)
+        check_joint_values(model, source)
         self._model = model
         self._data = model.createData()
         n = model.nv
@@ -237,16 +90,16 @@ class PlanarArm:
                 "number of joints", n, "a co-manipulated arm needs at least one active and one passive joint"
             )
         self._joint_names: tuple[str, ...] = tuple(model.names[i] for i in range(1, model.njoints))
-        self._passive = self._find_passive(model, passive)
+        self._passive = find_passive(model, passive)
         self._active = tuple(i for i in range(n) if i != self._passive)
-        self._handle_id = self._find_handle(model, handle, handle_offset)
+        self._handle_id = find_handle(model, handle, handle_offset)
         self._data = model.createData()  # frames may have been added
         # the plane first: an axis off the plane can leave M(q) singular, which is not an inertia problem
-        self._plane = self._compute_plane()
-        self._check_inertias(model)
-        self._check_handle_independent_of_passive()
+        self._plane = compute_plane(model, self._data)
+        check_inertias(model, self._data)
+        check_handle_independent_of_passive(model, self._data, self._passive, self._handle_id)
 
-        self._damping = _readonly(model.damping)
+        self._damping = readonly(model.damping)
         self._D = np.array(model.damping, dtype=float)
         effort = np.array(model.effortLimit, dtype=float)
         for i in self._active:
@@ -260,10 +113,10 @@ class PlanarArm:
                     ComanipWarning,
                     stacklevel=3,
                 )
-        self._effort = _readonly(effort)
-        self._lower = _readonly(model.lowerPositionLimit)
-        self._upper = _readonly(model.upperPositionLimit)
-        self._vlim = _readonly(model.velocityLimit)
+        self._effort = readonly(effort)
+        self._lower = readonly(model.lowerPositionLimit)
+        self._upper = readonly(model.upperPositionLimit)
+        self._vlim = readonly(model.velocityLimit)
         self._active_arr = np.array(self._active, dtype=int)
         self._active_arr.setflags(write=False)
         self._tau = np.zeros(n)
@@ -282,8 +135,8 @@ class PlanarArm:
     def from_urdf(cls, path: str | os.PathLike[str], **kwargs: object) -> PlanarArm:
         """Load the arm from a URDF file (keyword arguments as in the constructor).
 
-        The file is screened, checked and cross-checked as :mod:`comanip.urdf_checks` describes (a file
-        larger than :data:`comanip.urdf_checks.MAX_URDF_BYTES` is refused before it is read).
+        The file is screened, checked and cross-checked as :mod:`comanip.model.urdf` describes (a file
+        larger than :data:`comanip.model.urdf.MAX_URDF_BYTES` is refused before it is read).
         """
         p = Path(path)
         if not p.is_file():
@@ -304,7 +157,7 @@ class PlanarArm:
         """Load the arm from URDF text (keyword arguments as in the constructor).
 
         Raises:
-            URDFTooLarge: beyond comanip's documented size (:mod:`comanip.urdf_checks`), refused before parsing.
+            URDFTooLarge: beyond comanip's documented size (:mod:`comanip.model.urdf`), refused before parsing.
             MalformedURDF: not XML, a DOCTYPE, or refused by urdfdom (with its reason).
             InvalidURDFValue: a number that is missing, does not parse or is out of its range, or a model
                 that differs from the XML as written (names the link or joint and the attribute).
@@ -312,181 +165,9 @@ class PlanarArm:
         Warns:
             ComanipWarning: what else urdfdom printed while reading it.
         """
-        prepared, root = _prepare_urdf_xml(xml, source)
+        prepared, root = prepare_urdf_xml(xml, source)
         model = parse_urdf(prepared, source, root)
         return cls(model, urdf=xml, source=source, **kwargs)  # type: ignore[arg-type]
-
-    @staticmethod
-    def _reduce(
-        model: pin.Model, lock: Sequence[str], q_lock: Mapping[str, float] | Sequence[float] | None
-    ) -> pin.Model:
-        if isinstance(lock, str):
-            lock = [n.strip() for n in lock.split(",") if n.strip()]
-        if not lock:
-            return model
-        names = [model.names[i] for i in range(1, model.njoints)]
-        ids = []
-        for name in lock:
-            if not model.existJointName(name):
-                raise JointNotFound(name, names, role="joint to lock")
-            ids.append(model.getJointId(name))
-        q_ref = pin.neutral(model)
-        if isinstance(q_lock, Mapping):
-            for name, value in q_lock.items():
-                if name not in lock:
-                    raise InvalidParameter(
-                        f"q_lock[{name!r}]", value, f"only locked joints take a value; locked are {list(lock)}"
-                    )
-                jid = model.getJointId(name)
-                j = model.joints[jid]
-                if j.nq != 1:
-                    raise InvalidParameter(
-                        f"q_lock[{name!r}]", value, "a value by name is only for one-coordinate joints; "
-                        "pass the whole configuration vector instead"
-                    )
-                q_ref[j.idx_q] = float(value)
-        elif q_lock is not None:
-            q_ref = np.asarray(q_lock, dtype=float)
-            if q_ref.shape != (model.nq,):
-                raise InvalidParameter("q_lock", q_lock, f"a configuration vector of size nq = {model.nq}")
-        return pin.buildReducedModel(model, ids, q_ref)
-
-    @staticmethod
-    def _check_joint_kinds(model: pin.Model) -> None:
-        for i in range(1, model.njoints):
-            short = model.joints[i].shortname()
-            kind = short.removeprefix("JointModel")
-            if re.fullmatch(r"R[XYZ]|RevoluteUnaligned", kind):
-                continue
-            if re.fullmatch(r"RUB[XYZ]|RevoluteUnboundedUnaligned", kind):
-                raise UnsupportedJoint(
-                    model.names[i], "continuous (two coordinates, cos and sin) in a model built outside "
-                    "comanip; load the URDF with PlanarArm.from_urdf, which treats it as unbounded revolute"
-                )
-            base = re.sub(r"[XYZ]$", "", kind)
-            desc = _JOINT_KINDS.get(base) or _JOINT_KINDS.get(kind) or f"of kind {kind}"
-            raise UnsupportedJoint(model.names[i], desc)
-
-    @staticmethod
-    def _check_joint_values(model: pin.Model, source: str) -> None:
-        # a URDF's values were checked as written (comanip.urdf_checks); these guard a model built elsewhere
-        for i in range(1, model.njoints):
-            j = model.joints[i]
-            for k in range(j.idx_v, j.idx_v + j.nv):
-                d = float(model.damping[k])
-                if not d >= 0.0 or not np.isfinite(d):
-                    raise InvalidURDFValue(source, f"joint {model.names[i]!r}", "<dynamics damping>", d,
-                                           "a finite viscous damping [N·m·s/rad] >= 0")
-            for k in range(j.idx_q, j.idx_q + j.nq):
-                lo, hi = float(model.lowerPositionLimit[k]), float(model.upperPositionLimit[k])
-                if lo > hi:
-                    raise InvalidURDFValue(source, f"joint {model.names[i]!r}", "<limit lower>", lo,
-                                           f"more than <limit upper> = {hi!r}: lower must be <= upper")
-
-    def _find_passive(self, model: pin.Model, passive: str | None) -> int:
-        names = self._joint_names
-        if passive is not None:
-            if not model.existJointName(passive) or passive == "universe":
-                raise JointNotFound(passive, names, role="passive joint")
-            return model.joints[model.getJointId(passive)].idx_v
-        zero = [names[i] for i in range(len(names)) if model.effortLimit[model.joints[i + 1].idx_v] == 0.0]
-        if not zero:
-            raise NoPassiveJoint(names)
-        if len(zero) > 1:
-            raise SeveralPassiveJoints(zero)
-        return model.joints[model.getJointId(zero[0])].idx_v
-
-    @staticmethod
-    def _find_handle(model: pin.Model, handle: str, offset: Sequence[float] | None) -> int:
-        if not model.existFrame(handle):
-            raise FrameNotFound(handle, [f.name for f in model.frames])
-        fid = model.getFrameId(handle)
-        if offset is None:
-            return fid
-        off = np.asarray(offset, dtype=float)
-        if off.shape != (3,) or not np.all(np.isfinite(off)):
-            raise InvalidParameter("handle_offset", offset, "three finite coordinates [m] in the handle frame")
-        parent = model.frames[fid]
-        placement = parent.placement * pin.SE3(np.eye(3), off)
-        name = f"{handle}_offset"
-        frame = pin.Frame(name, parent.parentJoint, fid, placement, pin.FrameType.OP_FRAME)
-        return model.addFrame(frame)
-
-    def _check_inertias(self, model: pin.Model) -> None:
-        # Pinocchio merges fixed links into their moving parent: check each moving body as loaded.
-        spectra = []
-        for i in range(1, model.njoints):
-            inertia = model.inertias[i]
-            rot = np.asarray(inertia.inertia)  # about the centre of mass
-            ev = np.linalg.eigvalsh(0.5 * (rot + rot.T))
-            spectra.append(ev)
-            # A point mass (zero rotational inertia) is allowed; the principal moments must be >= 0 and
-            # satisfy the triangle inequality to be physical.
-            tol = 1e-12 * max(1.0, float(np.max(np.abs(ev))))
-            if inertia.mass < 0.0 or ev[0] < -tol or ev[0] + ev[1] < ev[2] - tol:
-                raise InvalidInertia(self._body_name(model, i), inertia.mass, ev)
-        for i in range(1, model.njoints):
-            # a massless body is fine when mass moves beyond it; a joint that moves no mass at all is not
-            if sum(float(model.inertias[j].mass) for j in model.subtrees[i]) <= 0.0:
-                raise InvalidInertia(self._body_name(model, i), model.inertias[i].mass, spectra[i - 1])
-        m0 = pin.crba(model, self._data, pin.neutral(model))
-        try:
-            np.linalg.cholesky(0.5 * (m0 + m0.T))
-        except np.linalg.LinAlgError as e:
-            raise InvalidInertia("(whole arm: M(q) is singular)", pin.computeTotalMass(model),
-                                 np.linalg.eigvalsh(0.5 * (m0 + m0.T))) from e
-
-    @staticmethod
-    def _body_name(model: pin.Model, joint_id: int) -> str:
-        for f in model.frames:
-            if f.type == pin.FrameType.BODY and f.parentJoint == joint_id:
-                return f.name
-        return model.names[joint_id]
-
-    def _compute_plane(self) -> Plane:
-        model, data = self._model, self._data
-        q0 = pin.neutral(model)
-        pin.computeJointJacobians(model, data, q0)
-        axes = []
-        for i in range(1, model.njoints):
-            col = data.J[3:, model.joints[i].idx_v]
-            axes.append(col / np.linalg.norm(col))
-        normal = axes[0]
-        for i, axis in enumerate(axes[1:], start=2):
-            if np.linalg.norm(np.cross(axis, normal)) > _PARALLEL_TOL:
-                raise NonParallelAxes(model.names[i], axis, normal, reference=model.names[1])
-        g = np.asarray(model.gravity.linear, dtype=float)
-        gn = float(np.linalg.norm(g))
-        if gn > 0.0:
-            sin_out = abs(float(g @ normal)) / gn
-            if sin_out > _GRAVITY_TOL:
-                raise GravityOutOfPlane(g, normal, np.degrees(np.arcsin(min(1.0, sin_out))))
-            e2 = -g / gn
-        else:
-            # no gravity: any in-plane basis; take the world axis most orthogonal to the normal
-            k = int(np.argmin(np.abs(normal)))
-            e2 = np.eye(3)[k] - normal[k] * normal
-            e2 /= np.linalg.norm(e2)
-        e1 = np.cross(e2, normal)
-        pin.forwardKinematics(model, data, q0)
-        origin = np.array(data.oMi[1].translation, dtype=float)
-        basis = np.column_stack([e1, e2])
-        return Plane(_readonly(origin), _readonly(e1), _readonly(e2), _readonly(normal), _readonly(basis))
-
-    def _check_handle_independent_of_passive(self) -> None:
-        model, data = self._model, self._data
-        rng = np.random.default_rng(0)
-        for _ in range(3):
-            q = rng.uniform(-np.pi, np.pi, model.nq)
-            positions = []
-            for qp in (0.0, 1.0, 2.5):
-                q[self._passive] = qp
-                pin.framesForwardKinematics(model, data, q)
-                positions.append(np.array(data.oMf[self._handle_id].translation))
-            if max(np.linalg.norm(p - positions[0]) for p in positions) > _HANDLE_TOL:
-                raise HandleMovesWithPassiveJoint(
-                    model.frames[self._handle_id].name, self._joint_names[self._passive]
-                )
 
     # ------------------------------------------------------------------ #
     # description                                                         #
@@ -795,8 +476,8 @@ class PlanarArm:
         dg = pin.computeGeneralizedGravityDerivatives(self._model, self._data, q)
         stiffness = float(dg[p, p])
         return Equilibrium(
-            q=_readonly(q),
-            active_torque=_readonly(g[self._active_arr]),
+            q=readonly(q),
+            active_torque=readonly(g[self._active_arr]),
             stiffness=stiffness,
             stable=stiffness > 0.0,
             passive_index=p,

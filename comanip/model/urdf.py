@@ -25,7 +25,7 @@ number of joints (3,000 joints: ``MemoryError``). So comanip reads every URDF in
    or a :class:`~comanip.exceptions.ComanipWarning`.
 
 Unphysical inertias (a principal moment negative or more than the sum of the other two) and a joint that
-moves no mass are refused later, by :class:`comanip.robot.PlanarArm`, on the bodies as Pinocchio merged them.
+moves no mass are refused later, by :class:`comanip.model.PlanarArm`, on the bodies as Pinocchio merged them.
 """
 
 from __future__ import annotations
