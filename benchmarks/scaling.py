@@ -4,7 +4,7 @@
 
 Each chain is ``comanip.model.chains.planar_chain_urdf(n)``: ``n`` active links (1 m, 5 kg uniform rods, limits
 ±90°) and the passive load joint (a 2 kg load on a 0.5 m bar), so the model has ``n + 1`` joints. For each,
-the default co-manipulation scenario of :func:`comanip.defaults.default_scenario` (the sine operator: along
+the default co-manipulation scenario of :func:`comanip.scenario.defaults.default_scenario` (the sine operator: along
 the tangent for one active joint, along a rotating direction for more) runs for ``--seconds`` with
 :func:`comanip.sim.simulate.simulate`; its real-time factor is the run's own (loop only, the gain schedule's
 build excluded and reported apart). The controller is then built again from the same scenario and *replayed*
@@ -42,9 +42,9 @@ TARGET_RATIO = 4.0
 def measure(n_active: int, workdir: Path, seconds: float, batch: int) -> dict:
     import pinocchio as pin
 
-    from comanip.build import load_arm
-    from comanip.defaults import default_scenario
     from comanip.model.chains import planar_chain_urdf
+    from comanip.scenario.build import load_arm
+    from comanip.scenario.defaults import default_scenario
     from comanip.sim.plant import NonlinearPlant
     from comanip.sim.simulate import build_controller, initial_configuration, simulate
 

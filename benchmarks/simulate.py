@@ -41,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     per_period_us = statistics.median(walls) / steps * 1e6
 
     # the parts of one period, timed on their own (same machine, same run)
-    from comanip.build import load_arm
+    from comanip.scenario.build import load_arm
     from comanip.sim.plant import NonlinearPlant
     from comanip.sim.simulate import build_controller, initial_configuration
 

@@ -32,7 +32,7 @@ _LAZY = {
     "load_scenario": "comanip.scenario",
     "paper_scenario_path": "comanip.scenario",
     "simulate": "comanip.sim.simulate",
-    "default_scenario": "comanip.defaults",
+    "default_scenario": "comanip.scenario.defaults",
 }
 
 __all__ = ["ComanipError", "__version__", *sorted(_LAZY)]

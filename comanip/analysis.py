@@ -3,7 +3,7 @@
 :func:`check_report` gathers, as JSON-ready data, the joints, the plane, the interaction frame, the hanging
 equilibrium, the IK the controller would use, **controllability over the workspace**
 (:func:`workspace_controllability`: the model linearised at the hanging equilibrium on a grid over the active
-joints) and the defaults a run would take (:mod:`comanip.defaults`). The CLI (:mod:`comanip.cli.urdf`)
+joints) and the defaults a run would take (:mod:`comanip.scenario.defaults`). The CLI (:mod:`comanip.cli.urdf`)
 prints it; this module holds no argument parsing or printing.
 """
 
@@ -18,7 +18,8 @@ import numpy as np
 from comanip.control.ik import make_ik
 from comanip.control.linearize import WARN_BELOW, check_controllability, linear_matrices
 from comanip.control.schedule import default_points
-from comanip.defaults import (
+from comanip.model import PlanarArm
+from comanip.scenario.defaults import (
     default_bandwidth,
     default_q_active,
     default_speed,
@@ -27,7 +28,6 @@ from comanip.defaults import (
     schedule_range,
     swing_frequency,
 )
-from comanip.model import PlanarArm
 
 __all__ = ["check_report", "workspace_controllability"]
 
@@ -48,7 +48,7 @@ def _deg(x: float) -> float:
 def workspace_controllability(arm: PlanarArm, *, points: int | None = None, seed: int = 0) -> dict[str, Any]:
     """Linearise at the hanging equilibrium over the active joints' workspace and test controllability.
 
-    The workspace is :func:`comanip.defaults.schedule_range` (the URDF limits, or ``(−π, π)`` where they are
+    The workspace is :func:`comanip.scenario.defaults.schedule_range` (the URDF limits, or ``(−π, π)`` where they are
     missing or zero). With ``n_a ≤ 4`` active joints the configurations are a tensor grid of ``points`` per
     joint (default :func:`~comanip.control.schedule.default_points`, reduced to at most 256 configurations);
     beyond, 64 seeded uniform random configurations and the centre. At each, the PBH margin of

@@ -2,7 +2,7 @@
 
     python examples/03_crane_2d.py [OUT.png] [--rate W] [--duration S]
 
-Two runs of comanip's default scenario for that URDF (``comanip.defaults.default_scenario``: hanging
+Two runs of comanip's default scenario for that URDF (``comanip.scenario.defaults.default_scenario``: hanging
 equilibrium, gain schedule over the joint limits, LQR weights scaled to the crane's inertia, thresholds and
 speeds of the scenario defaults), each with a different operator:
 
@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from comanip.defaults import default_scenario
+from comanip.scenario.defaults import default_scenario
 from comanip.sim.metrics import CRUISE, MOTION
 from comanip.sim.simulate import SimulationResult, simulate
 

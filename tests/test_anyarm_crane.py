@@ -12,8 +12,8 @@ import pytest
 
 from comanip.control.ik import PlanarChain, PlanarIK2, RedundantIK
 from comanip.data import shipped_urdf, shipped_urdfs
-from comanip.defaults import default_scenario
 from comanip.model import PlanarArm
+from comanip.scenario.defaults import default_scenario
 from comanip.sim.metrics import CRUISE
 from comanip.sim.simulate import simulate
 

@@ -1,4 +1,5 @@
-"""Defaults derived from the model (comanip.defaults): the user gives a URDF and two names, comanip the rest."""
+"""Defaults derived from the model (comanip.scenario.defaults): the user gives a URDF and two names, comanip
+the rest."""
 
 from __future__ import annotations
 
@@ -11,7 +12,11 @@ import pytest
 from comanip.control.linearize import linear_matrices
 from comanip.control.schedule import DEFAULT_RANGE, exact_gain
 from comanip.data import example_robot_data_urdf, shipped_urdf
-from comanip.defaults import (
+from comanip.exceptions import ComanipWarning, InvalidParameter
+from comanip.model import PlanarArm
+from comanip.model.chains import planar_chain_urdf
+from comanip.scenario import ControllerSection
+from comanip.scenario.defaults import (
     default_bandwidth,
     default_goal,
     default_q_active,
@@ -22,10 +27,6 @@ from comanip.defaults import (
     schedule_range,
     swing_frequency,
 )
-from comanip.exceptions import ComanipWarning, InvalidParameter
-from comanip.model import PlanarArm
-from comanip.model.chains import planar_chain_urdf
-from comanip.scenario import ControllerSection
 
 
 def pendubot_path():

@@ -17,8 +17,8 @@ import pytest
 from comanip.cli import main
 from comanip.control.linearize import linear_matrices
 from comanip.data import example_robot_data_urdf
-from comanip.defaults import default_scenario
 from comanip.exceptions import ComanipWarning
+from comanip.scenario.defaults import default_scenario
 
 LOCK = ["shoulder_pan_joint", "wrist_2_joint", "wrist_3_joint"]
 ROBOT = ["--passive", "wrist_1_joint", "--handle", "forearm_link", "--handle-offset", "0,0,0.39225",
@@ -67,7 +67,7 @@ def ur5_scenario(duration=None):
 
 @pytest.fixture(scope="module")
 def ur5_controller():
-    from comanip.build import load_arm
+    from comanip.scenario.build import load_arm
     from comanip.sim.simulate import build_controller, initial_configuration
 
     s = ur5_scenario()

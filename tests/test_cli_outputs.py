@@ -227,6 +227,6 @@ def test_the_import_probe_sees_a_heavy_module_when_one_is_loaded():
 
 def test_the_parsers_operator_choices_are_the_defaults():
     from comanip.cli.args import OPERATORS
-    from comanip.defaults import OPERATORS as DEFAULT_OPERATORS
+    from comanip.scenario.defaults import OPERATORS as DEFAULT_OPERATORS
 
     assert OPERATORS == DEFAULT_OPERATORS

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from comanip.data import shipped_urdf
-from comanip.defaults import default_scenario
 from comanip.exceptions import ComanipWarning
+from comanip.scenario.defaults import default_scenario
 from comanip.sim.simulate import simulate
 
 
@@ -74,7 +74,7 @@ def frictionless_run(tmp_path_factory):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = simulate(s, progress=False)
-    from comanip.build import load_arm
+    from comanip.scenario.build import load_arm
     from comanip.sim.simulate import build_controller, initial_configuration
 
     arm = load_arm(s)

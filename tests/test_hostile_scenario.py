@@ -156,7 +156,7 @@ def _sections():
 
 def _numeric_fields():
     """(section, field, item type, container) of every numeric scenario key, from the dataclasses' types."""
-    from comanip.scenario import Angle
+    from comanip.scenario.ranges import Angle
 
     out = []
     for name, cls in _sections().items():
@@ -234,7 +234,7 @@ def test_too_many_faults_or_table_entries_are_refused():
 
 
 def test_the_gain_schedule_grid_is_bounded_against_the_robot():
-    from comanip.build import load_arm
+    from comanip.scenario.build import load_arm
 
     s = parse_scenario({"robot": {"urdf": "crane_3dof"}, "controller": {"schedule_points": 50}}, source="my.toml")
     with pytest.raises(ScenarioError, match=r"^invalid controller\.schedule_points = 50: 50\^3 = 125000 grid points "

@@ -21,10 +21,10 @@ import pinocchio as pin
 import pytest
 
 from comanip import exceptions as ex
-from comanip.model import urdf as urdf_checks
 from comanip.cli import main
 from comanip.data import example_robot_data_urdf, shipped_urdf
 from comanip.model import PlanarArm
+from comanip.model import urdf as urdf_checks
 from comanip.model.chains import planar_chain_urdf
 
 CRANE = shipped_urdf("crane_2dof").read_text()

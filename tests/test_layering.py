@@ -60,7 +60,7 @@ MODULES = sorted(PACKAGE.rglob("*.py"))
 def test_the_walk_finds_the_package():
     names = {_module_name(p) for p in MODULES}
     assert {CLI_PACKAGE, "comanip.cli.run", "comanip.cli.logs"} <= names
-    assert {"comanip.sim.simulate", "comanip.build", "comanip.analysis", "comanip.model.arm"} <= names
+    assert {"comanip.sim.simulate", "comanip.scenario.build", "comanip.analysis", "comanip.model.arm"} <= names
 
 
 @pytest.mark.parametrize("path", MODULES, ids=lambda p: _module_name(p))

@@ -22,7 +22,7 @@ from comanip.log.schemas import ARROWS_TOPIC, TOPICS
 
 @pytest.fixture(scope="module")
 def crane_log(tmp_path_factory):
-    from comanip.defaults import default_scenario
+    from comanip.scenario.defaults import default_scenario
     from comanip.sim.simulate import simulate
 
     scenario = default_scenario("crane_3dof", operator="goal", duration=1.5)

@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from comanip.build import load_arm
 from comanip.control.schedule import exact_gain
 from comanip.scenario import load_scenario, paper_scenario_path
+from comanip.scenario.build import load_arm
 from comanip.sim.simulate import build_controller, initial_configuration, simulate
 
 if sys.version_info >= (3, 11):

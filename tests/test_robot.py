@@ -353,9 +353,9 @@ RANGE_CASES = {  # shoulder joint → its usable range (lower, upper, from_urdf)
 
 @pytest.mark.parametrize("case", RANGE_CASES)
 def test_usable_range_of_a_joint(case):
-    from comanip.defaults import schedule_range
     from comanip.model import usable_range
     from comanip.scenario import parse_scenario
+    from comanip.scenario.defaults import schedule_range
     from comanip.sim.simulate import initial_configuration
 
     kind, limit, expected = RANGE_CASES[case]

@@ -110,7 +110,7 @@ FITS_BAD = [
 
 @pytest.mark.parametrize(("data", "key", "hint"), FITS_BAD, ids=[f"{b[1]}-{i}" for i, b in enumerate(FITS_BAD)])
 def test_scenario_that_does_not_fit_its_robot_is_refused_with_key_and_file(tmp_path, data, key, hint):
-    from comanip.build import load_arm
+    from comanip.scenario.build import load_arm
 
     scenario = parse_scenario(data, base_dir=tmp_path, source="my.toml")
     with pytest.raises(ScenarioError, match=rf"^invalid {key} = .*: .*{hint}.* \(in my\.toml\)\.$"):
@@ -118,9 +118,9 @@ def test_scenario_that_does_not_fit_its_robot_is_refused_with_key_and_file(tmp_p
 
 
 def test_a_start_on_the_limits_or_on_an_unbounded_joint_is_accepted():
-    from comanip.build import load_arm
     from comanip.data import example_robot_data_urdf
     from comanip.scenario import check_fits_arm
+    from comanip.scenario.build import load_arm
 
     load_arm(parse_scenario({"robot": {"q_active": ["-90deg"], "q_passive": "180deg"}}))
     load_arm(parse_scenario({"robot": {"q_active": ["90deg"]}, "controller": {"R": [1.0], "Q": [1, 0, 0, 0]}}))

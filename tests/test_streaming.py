@@ -54,7 +54,7 @@ def _assert_same(got, ref, rtol=1e-12):
 
 
 def _runs(paper):
-    from comanip.defaults import default_scenario
+    from comanip.scenario.defaults import default_scenario
 
     yield "paper", paper
     yield "crane", default_scenario("crane_2dof", operator="goal", duration=6.0)

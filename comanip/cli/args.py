@@ -37,7 +37,7 @@ __all__ = [
     "urdf_options_given",
 ]
 
-# the operators of a default scenario (comanip.defaults.OPERATORS; kept here so that --help imports no numpy)
+# the operators of a default scenario (comanip.scenario.defaults.OPERATORS; kept here so that --help imports no numpy)
 OPERATORS = ("sine", "goal")
 
 SIMULATE_OPTIONS = (("--urdf", "urdf"), ("--passive", "passive"), ("--handle", "handle"),

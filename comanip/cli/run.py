@@ -116,7 +116,7 @@ def _outputs(args: argparse.Namespace, scenario: Scenario) -> tuple[Path | None,
 def parse_setting(text: str) -> tuple[str, Any]:
     """``--set section.key=VALUE``: the key and its value read as TOML (``0.3``, ``true``, ``[1, 2]``, ``"a"``),
     or as plain text when it is not TOML (``--set robot.urdf=crane_3dof``)."""
-    from comanip.scenario import tomllib
+    from comanip.scenario.loading import tomllib
 
     key, sep, value = text.partition("=")
     if not sep or "." not in key.strip():

@@ -7,7 +7,7 @@ interaction frame, the hanging equilibrium, the IK the controller would use, con
 raises the foundation's specific error, which the CLI prints in one line (exit code 2).
 
 ``comanip simulate --urdf URDF [--passive NAME] [--handle FRAME] [--handle-offset X,Y,Z] [--lock …]
-[--operator sine|goal]`` runs :func:`comanip.defaults.default_scenario` on that robot
+[--operator sine|goal]`` runs :func:`comanip.scenario.defaults.default_scenario` on that robot
 (:func:`simulate_urdf_scenario` builds it from the parsed arguments; :func:`add_simulate_arguments`, defined in
 :mod:`comanip.cli.run` so that the parser is built without numpy, adds the options to the ``simulate`` parser).
 """
@@ -20,9 +20,9 @@ import warnings
 from typing import Any
 
 from comanip.cli.args import SIMULATE_OPTIONS, add_simulate_arguments, parse_floats, urdf_options_given
-from comanip.defaults import default_scenario
 from comanip.exceptions import ComanipError, ComanipWarning, InvalidParameter
 from comanip.scenario import Scenario
+from comanip.scenario.defaults import default_scenario
 
 __all__ = [
     "add_simulate_arguments",
@@ -76,7 +76,7 @@ def format_report(report: dict[str, Any], summary: str | None = None) -> str:
 
 
 def simulate_urdf_scenario(args: argparse.Namespace) -> Scenario:
-    """The default scenario the ``simulate`` options describe (:func:`comanip.defaults.default_scenario`).
+    """The default scenario the ``simulate`` options describe (:func:`comanip.scenario.defaults.default_scenario`).
 
     Raises:
         ComanipError: ``--urdf`` together with a SCENARIO file, robot options without ``--urdf``, or whatever

@@ -31,10 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
-from comanip.build import load_arm
 from comanip.exceptions import ComanipError, DivergenceError, InvalidParameter
 from comanip.model import PlanarArm
 from comanip.scenario import Scenario, check_duration
+from comanip.scenario.build import load_arm
 from comanip.sim.metrics import Metrics, MetricsAccumulator
 from comanip.sim.operators import (
     CSVForce,
@@ -120,8 +120,8 @@ def build_controller(scenario: Scenario, arm: PlanarArm, q0: np.ndarray):  # typ
     """The controller that ``[controller]`` describes, starting at ``q0`` (gains precomputed here)."""
     from comanip.control.controller import Controller, ControllerParams
     from comanip.control.schedule import ScheduleSpec, default_points
-    from comanip.defaults import default_weights
     from comanip.otg import OTGParams, Thresholds
+    from comanip.scenario.defaults import default_weights
 
     c = scenario.controller
     th_kwargs = {"on_pos": c.threshold_pos, "on_neg": c.threshold_neg}

@@ -43,7 +43,7 @@ START_LIMIT = 120.0  # [s] for a child to start and import comanip (≈ 1 s on t
 _HEADER = struct.Struct(">Q")
 _PARENT = "COMANIP_SWEEP_PARENT_PID"
 # what a run imports on first use (python-control pulls in matplotlib): loaded before the child says it is ready
-_WARM = ("comanip.sim.simulate", "comanip.build", "comanip.control.lqr", "comanip.log", "threadpoolctl")
+_WARM = ("comanip.sim.simulate", "comanip.scenario.build", "comanip.control.lqr", "comanip.log", "threadpoolctl")
 
 
 def _write_frame(stream: BinaryIO, obj: Any) -> None:
