@@ -12,9 +12,12 @@ max_acceleration = the OTG's bound 1.875·V_0/min(ε_r, ε_f) and max_jerk = the
 10/√3·V_0/min(ε_r, ε_f)². Both loops run over precomputed inputs, interleaved run by run; each time is
 the mean µs per cycle over the whole scenario, and the reported value the median over ``--repeat`` runs.
 An extra row (not in ``ratio``) turns the force at 0.5 rad/s, so Ruckig's target changes every cycle.
-Secondary figures (``*_read_us``, ``ratio_read``, not in ``ratio``): the same loops when the caller also
-reads the reference (position, velocity, acceleration), as a controller must: plain float attributes
-for the OTG, ``new_position``/``new_velocity``/``new_acceleration`` (lists built on access) for Ruckig.
+Both are driven through their per-cycle contract: the OTG's ``model.update(data, inp, out)`` with the
+sample written into ``inp`` (``inp.t``, ``inp.force``), Ruckig's ``update(inp, out)`` and
+``pass_to_input``. Secondary figures (``*_read_us``, ``ratio_read``, not in ``ratio``): the same loops
+when the caller also reads the reference (position, velocity, acceleration), as a controller must:
+``out.position[0]`` etc. (1-D), ``out.position.tolist()`` etc. (2-D) for the OTG,
+``new_position``/``new_velocity``/``new_acceleration`` (lists built on access) for Ruckig.
 
 Target: ``ratio`` = OTG / Ruckig ≤ 1.5 (both 1-D and 2-D: the larger is reported); stretch < 1.
 Ruckig is optional: ``pip install 'comanip[bench]'``.
@@ -31,6 +34,7 @@ import time
 
 from _common import write_json  # benchmarks/ is on sys.path when a script runs
 
+from comanip.control.cycle import TaskInput, TaskReference
 from comanip.otg import OTG1D, OTG2D, MotionState, OTGParams
 
 TARGET_RATIO = 1.5
@@ -53,48 +57,50 @@ def scenario(case: str, params: OTGParams, seconds: float):
     ts = [k * dt for k in range(n)]
     mag = [AMPLITUDE * math.sin(2 * math.pi * t / PERIOD) for t in ts]
     if case == "1d":
-        gen = OTG1D(params)
-        inputs = [(t, f) for t, f in zip(ts, mag, strict=True)]
-        outs = [gen.update(t, f).copy() for t, f in inputs]
-        target = [[o.sense * params.v0] if o.state is MotionState.MOTION else [0.0] for o in outs]
+        inputs = [(t, (f,)) for t, f in zip(ts, mag, strict=True)]
     else:
         rate = 0.5 if case == "2d_rotating" else 0.0
         ang = [DIRECTION + rate * t for t in ts]
-        inputs = [(t, m * math.cos(a), m * math.sin(a)) for t, m, a in zip(ts, mag, ang, strict=True)]
-        gen = OTG2D(params)
-        outs = [gen.update(*x).copy() for x in inputs]
-        target = [
-            [params.v0 * math.cos(o.heading), params.v0 * math.sin(o.heading)]
-            if o.state is MotionState.MOTION
-            else [0.0, 0.0]
-            for o in outs
-        ]
-    events = sum(len(o.events) for o in outs)
+        inputs = [(t, (m * math.cos(a), m * math.sin(a))) for t, m, a in zip(ts, mag, ang, strict=True)]
+    model = OTG1D(params) if case == "1d" else OTG2D(params)
+    data, inp, out = model.create_data(), TaskInput(model.dim), TaskReference(model.dim)
+    target, events = [], 0
+    for t, force in inputs:
+        inp.t = t
+        inp.force[:] = force
+        model.update(data, inp, out)
+        events += out.n_events
+        if out.state != MotionState.MOTION:
+            target.append([0.0] * model.dim)
+        elif case == "1d":
+            target.append([data.sense * params.v0])
+        else:
+            target.append([params.v0 * math.cos(data.heading), params.v0 * math.sin(data.heading)])
     schedule = [target[0]] + [b if b != a else None for a, b in itertools.pairwise(target)]
     return inputs, schedule, events
 
 
 def time_ours(case: str, params: OTGParams, inputs, read: bool = False) -> float:
-    if case == "1d":
-        upd = OTG1D(params).update
-        t0 = time.perf_counter()
-        if read:
-            for t, f in inputs:
-                o = upd(t, f)
-                _ = (o.s, o.v, o.a)
-        else:
-            for t, f in inputs:
-                upd(t, f)
+    model = OTG1D(params) if case == "1d" else OTG2D(params)
+    data, inp, out = model.create_data(), TaskInput(model.dim), TaskReference(model.dim)
+    upd = model.update
+    force = inp.force
+    t0 = time.perf_counter()
+    if model.dim == 1:
+        for t, (f,) in inputs:
+            inp.t = t
+            force[0] = f
+            upd(data, inp, out)
+            if read:
+                _ = (out.position[0], out.velocity[0], out.acceleration[0])
     else:
-        upd = OTG2D(params).update
-        t0 = time.perf_counter()
-        if read:
-            for t, fx, fy in inputs:
-                o = upd(t, fx, fy)
-                _ = (o.x, o.y, o.vx, o.vy, o.ax, o.ay)
-        else:
-            for t, fx, fy in inputs:
-                upd(t, fx, fy)
+        for t, (fx, fy) in inputs:
+            inp.t = t
+            force[0] = fx
+            force[1] = fy
+            upd(data, inp, out)
+            if read:
+                _ = (out.position.tolist(), out.velocity.tolist(), out.acceleration.tolist())
     return (time.perf_counter() - t0) / len(inputs) * 1e6
 
 

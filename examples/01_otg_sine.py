@@ -22,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from comanip.otg import OTG1D, EventKind, OTGParams, Phase, Thresholds
+from comanip.control.cycle import TaskInput, TaskReference
+from comanip.otg import OTG1D, EventKind, OTGParams, Phase, Thresholds, events_of
 
 AMPLITUDE = 10.0  # [N], chosen
 PERIOD = 10.0  # [s], chosen
@@ -34,7 +35,8 @@ def run(hysteresis: float, duration: float):
     params = OTGParams(
         v0=V0, eps_r=0.6, eps_f=0.3, dt=DT, thresholds=Thresholds(on_pos=4.475, on_neg=-4.45, hysteresis=hysteresis)
     )
-    gen = OTG1D(params)
+    model = OTG1D(params)
+    data, inp, out = model.create_data(), TaskInput(1), TaskReference(1)
     n = round(duration / DT) + 1
     t = np.arange(n) * DT
     f = AMPLITUDE * np.sin(2.0 * math.pi * t / PERIOD)
@@ -42,10 +44,11 @@ def run(hysteresis: float, duration: float):
     phase = []
     events = []
     for k in range(n):
-        out = gen.update(t[k], f[k])
-        v[k] = out.v
-        phase.append(out.phase)
-        events.extend(out.events)
+        inp.t, inp.force[0] = t[k], f[k]
+        model.update(data, inp, out)
+        v[k] = out.velocity[0]
+        phase.append(Phase(out.phase))
+        events.extend(events_of(out))
     return params, t, f, v, phase, events
 
 

@@ -23,14 +23,17 @@ from typing import Protocol
 
 import numpy as np
 
-from comanip.otg import ALLOWED_TRANSITIONS, OTG1D, OTG2D, EventKind, OTGParams, Phase, Thresholds
+from comanip.control.cycle import Status, TaskInput, TaskReference
+from comanip.otg import ALLOWED_TRANSITIONS, OTG1D, OTG2D, EventKind, Fault, OTGParams, Phase, Thresholds, events_of
 
 __all__ = [
     "INVARIANTS_1D",
+    "OTG_BACKENDS",
     "INVARIANTS_2D",
     "MAX_CYCLES",
     "Draw",
     "NumpyDraw",
+    "OTGRun",
     "draw_params",
     "draw_program_1d",
     "draw_program_2d",
@@ -43,6 +46,9 @@ __all__ = [
 ]
 
 MAX_CYCLES = 1500
+
+#: The implementations of the OTG contract the properties run on: name -> (1-D model class, 2-D model class).
+OTG_BACKENDS = {"python": (OTG1D, OTG2D)}
 SEGMENT_KINDS = ["level", "level", "noise", "noise", "ramp", "flip", "sine", "stale"]
 
 #: The invariants :func:`violations_1d` checks, by name.
@@ -77,6 +83,41 @@ class NumpyDraw:
 
     def integers(self, lo: int, hi: int) -> int:
         return int(self.rng.integers(lo, hi + 1))
+
+
+class OTGRun:
+    """One run of a generator model: its data, input and output, one ``update(t, force, fresh)`` per period.
+
+    ``force`` is the sample (a number in 1-D, (F_x, F_y) in 2-D); after each update ``out`` is the reference,
+    ``events`` this period's events (:class:`~comanip.otg.OTGEvent`), ``status`` the returned status.
+    """
+
+    def __init__(self, model, position=None, heading: float = 0.0) -> None:
+        self.model = model
+        self.data = model.create_data(position, heading)
+        self.inp = TaskInput(model.dim)
+        self.out = TaskReference(model.dim)
+        self.events: tuple = ()
+        self.status = Status.OK
+
+    def update(self, t: float, force, fresh: bool = True) -> TaskReference:
+        self.inp.t = t
+        self.inp.force[:] = force
+        self.inp.fresh = fresh
+        self.status = self.model.update(self.data, self.inp, self.out)
+        self.events = events_of(self.out)
+        return self.out
+
+    def reset(self, position=None, heading=None) -> None:
+        self.model.reset(self.data, position, heading)
+
+    @property
+    def phase(self) -> Phase:
+        return Phase(self.out.phase)
+
+    @property
+    def fault(self) -> Fault:
+        return Fault(self.out.fault)
 
 
 # --------------------------------------------------------------------------- generation
@@ -305,22 +346,23 @@ def _starts_and_stops(v: _Violations, events, cycles, req, speed, t, p: OTGParam
 
 
 # --------------------------------------------------------------------------- runs
-def violations_1d(p: OTGParams, f: Sequence[float], fresh: Sequence[bool]) -> list[str]:
-    """Run :class:`OTG1D` on the program and return the invariants it broke (see :data:`INVARIANTS_1D`)."""
+def violations_1d(p: OTGParams, f: Sequence[float], fresh: Sequence[bool], model_class=OTG1D) -> list[str]:
+    """Run a 1-D model (``model_class``) on the program; the invariants it broke (see :data:`INVARIANTS_1D`)."""
     dt = p.dt
-    gen = OTG1D(p)
+    run = OTGRun(model_class(p))
     n = len(f)
     rows = np.empty((n, 6))
     phases, events, cycles = [], [], []
     v = _Violations()
     flag_ok = True
     for k in range(n):
-        o = gen.update(k * dt, f[k], fresh[k])
-        rows[k] = (o.t, o.s, o.v, o.a, o.speed, o.sense)
-        phases.append(o.phase)
-        events.extend(o.events)
-        cycles.extend([k] * len(o.events))
+        o = run.update(k * dt, f[k], fresh[k])
+        rows[k] = (run.data.t, o.position[0], o.velocity[0], o.acceleration[0], o.speed, run.data.sense)
+        phases.append(run.phase)
+        events.extend(run.events)
+        cycles.extend([k] * len(run.events))
         flag_ok &= bool(o.fault) == any(e.kind is EventKind.FAULT for e in events)
+        flag_ok &= bool(run.status & Status.FAULT) == bool(o.fault)
     v.check("fault_flag", flag_ok, "the fault flag differs from the FAULT events")
     t, s, vel, a, speed, sense = rows.T
     b = p.bounds
@@ -344,19 +386,21 @@ def violations_1d(p: OTGParams, f: Sequence[float], fresh: Sequence[bool]) -> li
 
 
 def violations_2d(p: OTGParams, fx: Sequence[float], fy: Sequence[float], fresh: Sequence[bool],
-                  ang: Sequence[float]) -> list[str]:
-    """Run :class:`OTG2D` on the program and return the invariants it broke (see :data:`INVARIANTS_2D`)."""
+                  ang: Sequence[float], model_class=OTG2D) -> list[str]:
+    """Run a 2-D model (``model_class``) on the program; the invariants it broke (see :data:`INVARIANTS_2D`)."""
     dt = p.dt
-    gen = OTG2D(p)
+    run = OTGRun(model_class(p))
+    data = run.data
     n = len(fx)
     rows = np.empty((n, 11))
     phases, events, cycles = [], [], []
     for k in range(n):
-        o = gen.update(k * dt, fx[k], fy[k], fresh[k])
-        rows[k] = (o.t, o.x, o.y, o.vx, o.vy, o.ax, o.ay, o.speed, o.heading, o.turn_rate, o.s)
-        phases.append(o.phase)
-        events.extend(o.events)
-        cycles.extend([k] * len(o.events))
+        o = run.update(k * dt, (fx[k], fy[k]), fresh[k])
+        rows[k] = (data.t, *o.position, *o.velocity, *o.acceleration, o.speed, data.heading, data.turn_rate,
+                   data.path_length)
+        phases.append(run.phase)
+        events.extend(run.events)
+        cycles.extend([k] * len(run.events))
     t, x, y, vx, vy, ax, ay, speed, psi, om, s = rows.T
     b = p.bounds
     omega, omega_dot = p.turn_rate_max, p.turn_accel_max

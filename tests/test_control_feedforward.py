@@ -21,7 +21,8 @@ from comanip.control.ik import ArcIK
 from comanip.control.linearize import linearize
 from comanip.data import penducobot_urdf
 from comanip.exceptions import InvalidParameter
-from comanip.otg import OTG1D, OTGParams
+from comanip.control.cycle import TaskInput, TaskReference
+from comanip.otg import OTG1D, OTGParams, Phase
 from comanip.robot import PlanarArm
 from comanip.sim.plant import NonlinearPlant
 
@@ -38,14 +39,16 @@ def otg_reference(T: float = 10.0, v0: float = 0.25):
     """θ_d, θ̇_d, θ̈_d of the penducobot from the 1-D OTG (arc of the IP, r = 5 m) over T seconds."""
     arm = PlanarArm.from_urdf(penducobot_urdf())
     otg = OTG1D(OTGParams(v0=v0, dt=DT))
+    data, inp, out = otg.create_data(), TaskInput(1), TaskReference(1)
     ik = ArcIK(arm, THETA0)
     n = round(T / DT)
     ref = np.zeros((n + 1, 3))
     phases = set()
     for k in range(n + 1):
-        out = otg.update(k * DT, operator_force(k * DT))
-        ref[k] = ik.solve(out.s, out.v, out.a)
-        phases.add(out.phase.name)
+        inp.t, inp.force[0] = k * DT, operator_force(k * DT)
+        otg.update(data, inp, out)
+        ref[k] = ik.solve(out.position[0], out.velocity[0], out.acceleration[0])
+        phases.add(Phase(out.phase).name)
     return arm, ref, phases
 
 

@@ -1,5 +1,7 @@
 """OTG1D / OTG2D: contract, the paper's Figure 7 timeline, hysteresis, faults, direction.
 
+The models are driven through ``otg_programs.OTGRun`` (one data, input and output per run).
+
 Every expected value is computed here independently: crossing times of the sine analytically,
 the paper's quintic written out with numpy, the filter's step response in closed form.
 """
@@ -11,6 +13,9 @@ import math
 import numpy as np
 import pytest
 
+from otg_programs import OTGRun
+
+from comanip.control.cycle import Status, TaskInput, TaskReference
 from comanip.exceptions import ComanipError, InvalidParameter
 from comanip.otg import (
     ALLOWED_TRANSITIONS,
@@ -20,10 +25,10 @@ from comanip.otg import (
     Fault,
     MotionState,
     OTGEvent,
-    OTGOutput,
     OTGParams,
     Phase,
     Thresholds,
+    events_of,
     tangential_force,
 )
 
@@ -37,11 +42,13 @@ def quintic(tau):
 
 
 def run1(gen, forces, t0=0.0, fresh=None):
+    """Drive ``gen`` (a model or an :class:`OTGRun`) with the forces; rows (t, s, v, a, speed) and the events."""
+    run = gen if isinstance(gen, OTGRun) else OTGRun(gen)
     rows, events = [], []
     for k, f in enumerate(forces):
-        out = gen.update(t0 + k * DT, f, True if fresh is None else fresh[k])
-        rows.append((out.t, out.s, out.v, out.a, out.speed))
-        events.extend(out.events)
+        out = run.update(t0 + k * DT, f, True if fresh is None else fresh[k])
+        rows.append((run.data.t, out.position[0], out.velocity[0], out.acceleration[0], out.speed))
+        events.extend(run.events)
     return np.array(rows), events
 
 
@@ -143,9 +150,10 @@ def test_figure7_sine_gives_the_phase_timeline_of_its_crossings(hysteresis):
     f = amp * np.sin(2 * np.pi * t / period)
     rows, events = run1(OTG1D(p), f)
     phases = []
-    gen = OTG1D(p)
+    gen = OTGRun(OTG1D(p))
     for k in range(n):
-        phases.append(gen.update(t[k], f[k]).phase)
+        gen.update(t[k], f[k])
+        phases.append(gen.phase)
 
     # independent timeline: motion starts at the on-level crossings, stops at the off-level ones.
     # The f < off test is strict, the f ≥ on test inclusive: first sample at/after the crossing.
@@ -201,8 +209,7 @@ def test_noise_of_03N_around_a_level_never_chatters_with_the_default_hysteresis(
     noise = rng.uniform(-0.3, 0.3, 5000)
     # reach the side of the band where the level matters (push for an off level), then hover
     pre = np.full(800, 10.0 if center == "off_pos" else (-10.0 if center == "off_neg" else 0.0))
-    gen = OTG1D(p)
-    _, events = run1(gen, np.concatenate([pre, level + noise]))
+    _, events = run1(OTG1D(p), np.concatenate([pre, level + noise]))
     crossings = [e for e in events if e.kind in (EventKind.RISING, EventKind.FALLING) and e.t >= 0.8]
     assert len(crossings) <= 1  # one crossing at most when the hover starts, then nothing
     # the same noise around the same-named level without hysteresis does chatter (the test can fail)
@@ -264,20 +271,21 @@ def test_a_reversal_of_sense_goes_through_stop():
 def test_a_bad_sample_starts_a_smooth_stop_and_latches_a_fault(bad, fault):
     p = OTGParams()
     forces = np.concatenate([np.full(1000, 8.0), [bad], np.full(1000, 8.0)])
-    gen = OTG1D(p)
+    gen = OTGRun(OTG1D(p))
     rows, events = run1(gen, forces)
     assert np.all(np.isfinite(rows))
-    assert gen.output.fault is fault and gen.fault is fault and bool(gen.output.fault)
+    assert gen.fault is fault and gen.data.fault is fault and bool(gen.out.fault)
+    assert gen.status == Status.FAULT
     fe = [e for e in events if e.kind is EventKind.FAULT]
     assert len(fe) == 1 and fe[0].fault is fault and fe[0].t == pytest.approx(1.0)
     v = rows[:, 2]
     assert np.all(v[1000 + 300 + 1 :] == 0.0)  # stopped within eps_f and stays stopped
     assert np.max(np.abs(np.diff(rows[:, 3]))) <= p.bounds.jerk * DT * (1 + 1e-9)  # smoothly
     gen.reset()
-    assert not gen.output.fault and gen.output.phase is Phase.STOP
-    assert gen.output.s == pytest.approx(rows[-1, 1])  # reset() keeps the position by default
+    assert not gen.data.fault and gen.data.phase is Phase.STOP
     out = gen.update(0.0, 8.0)
-    assert out.phase is Phase.RISE  # a new rising crossing after the reset
+    assert out.position[0] == pytest.approx(rows[-1, 1])  # reset() keeps the position by default
+    assert gen.phase is Phase.RISE and gen.status == Status.OK  # a new rising crossing after the reset
 
 
 def test_missing_samples_are_held_then_stale_after_the_timeout():
@@ -293,7 +301,7 @@ def test_missing_samples_are_held_then_stale_after_the_timeout():
 
 
 def test_time_must_not_go_backwards():
-    gen = OTG1D(OTGParams())
+    gen = OTGRun(OTG1D(OTGParams()))
     gen.update(1.0, 0.0)
     with pytest.raises(InvalidParameter, match="previous update"):
         gen.update(0.5, 0.0)
@@ -304,26 +312,75 @@ def test_time_must_not_go_backwards():
 def test_the_filter_is_an_exact_first_order_lag():
     tau = 0.05
     p = OTGParams(filter_tau=tau)
-    gen = OTG1D(p)
+    gen = OTGRun(OTG1D(p))
     n = 400
     forces = np.full(n, 8.0)
-    got = np.array([gen.update(k * DT, f).force for k, f in enumerate(forces)])
+    got = []
+    for k, f in enumerate(forces):
+        gen.update(k * DT, f)
+        got.append(gen.data.force)
+    got = np.array(got)
     k = np.arange(n)
     ref = 8.0 * (1 - np.exp(-(k + 1) * DT / tau))  # the discretised lag, exact for a held input
     assert np.max(np.abs(got - ref)) <= 1e-12
     rising = np.argmax(got >= ON_POS)
-    assert gen.output.phase in (Phase.RISE, Phase.CRUISE)
+    assert gen.phase in (Phase.RISE, Phase.CRUISE)
     assert rising == np.argmax(ref >= ON_POS)  # events are detected on the filtered force
 
 
-def test_output_object_is_reused_and_copyable():
-    gen = OTG1D(OTGParams())
-    a = gen.update(0.0, 8.0)
-    snap = a.copy()
-    b = gen.update(DT, 8.0)
-    assert a is b and isinstance(b, OTGOutput)
-    assert snap.t == 0.0 and b.t == DT and snap.events and not b.events
-    assert "OTGOutput(" in repr(b)
+def test_output_is_written_in_place_and_copyable():
+    model = OTG1D(OTGParams())
+    data, inp, out = model.create_data(), TaskInput(1), TaskReference(1)
+    position = out.position  # update writes into the arrays, never rebinds them
+    inp.force[0] = 8.0
+    assert model.update(data, inp, out) == Status.OK
+    snap = out.copy()
+    inp.t = DT
+    model.update(data, inp, out)
+    assert out.position is position and snap.n_events and not out.n_events
+    assert data.t == DT and snap.speed == 0.0 < out.speed
+    assert "TaskReference(" in repr(out)
+
+
+def test_one_model_serves_independent_runs():
+    """A model holds no per-run state: two datas on one model give what two models give."""
+    p = OTGParams(filter_tau=0.01)
+    forces = np.concatenate([np.full(700, 8.0), np.full(300, -8.0), np.zeros(400)])
+    model = OTG1D(p)
+    a, b = OTGRun(model), OTGRun(model, position=(0.5,))
+    ref_a, ref_b = OTGRun(OTG1D(p)), OTGRun(OTG1D(p), position=(0.5,))
+    for k, f in enumerate(forces):
+        a.update(k * DT, f)
+        b.update(k * DT, 0.5 * f)
+        ref_a.update(k * DT, f)
+        ref_b.update(k * DT, 0.5 * f)
+        for run, ref in ((a, ref_a), (b, ref_b)):
+            assert run.out.position[0] == ref.out.position[0] and run.out.speed == ref.out.speed
+            assert run.events == ref.events
+    assert a.out.position[0] != b.out.position[0]
+    snap = a.data.copy()  # a copy of a run's state goes on as the run itself
+    run = OTGRun(model)
+    run.data = snap
+    for k in range(len(forces), len(forces) + 200):
+        a.update(k * DT, 6.0)
+        run.update(k * DT, 6.0)
+        assert a.out.position[0] == run.out.position[0] and a.events == run.events
+
+
+def test_events_of_reads_the_event_records():
+    model = OTG1D(OTGParams())
+    data, inp, out = model.create_data(), TaskInput(1), TaskReference(1)
+    inp.force[0] = -8.0
+    model.update(data, inp, out)
+    assert out.n_events == 2
+    rec = out.events[0]
+    assert (rec["kind"], rec["phase"], rec["previous"], rec["sense"]) == (EventKind.RISING, Phase.STOP, Phase.STOP, -1)
+    rising, phase = events_of(out)
+    assert rising.kind is EventKind.RISING and rising.sense == -1 and rising.position == (0.0,)
+    assert phase.kind is EventKind.PHASE and phase.phase is Phase.RISE and phase.state is MotionState.MOTION
+    inp.t = DT
+    model.update(data, inp, out)
+    assert events_of(out) == ()
 
 
 def test_tangential_projection_is_the_sense_of_motion():
@@ -336,11 +393,15 @@ def test_tangential_projection_is_the_sense_of_motion():
 
 # --------------------------------------------------------------------------- 2-D
 def run2(gen, fx, fy):
+    """Drive ``gen`` (a model or an :class:`OTGRun`); rows (t, x, y, vx, vy, ax, ay, speed, ψ, ψ̇, s), events."""
+    run = gen if isinstance(gen, OTGRun) else OTGRun(gen)
+    d = run.data
     rows, events = [], []
     for k in range(len(fx)):
-        o = gen.update(k * DT, fx[k], fy[k])
-        rows.append((o.t, o.x, o.y, o.vx, o.vy, o.ax, o.ay, o.speed, o.heading, o.turn_rate, o.s))
-        events.extend(o.events)
+        o = run.update(k * DT, (fx[k], fy[k]))
+        rows.append((d.t, *o.position, *o.velocity, *o.acceleration, o.speed, d.heading, d.turn_rate,
+                     d.path_length))
+        events.extend(run.events)
     return np.array(rows), events
 
 
@@ -397,14 +458,15 @@ def test_2d_nan_burst_stops_and_never_outputs_nan():
     fx = np.full(2000, 6.0)
     fy = np.full(2000, 2.0)
     fy[900:905] = np.nan
-    gen = OTG2D(p)
+    gen = OTGRun(OTG2D(p))
     rows, _events = run2(gen, fx, fy)
     assert np.all(np.isfinite(rows))
-    assert gen.output.fault is Fault.NONFINITE
+    assert gen.fault is Fault.NONFINITE and gen.status == Status.FAULT
     assert np.all(rows[900 + 301 :, 7] == 0.0)
-    assert gen.output.state is MotionState.IMMOBILITY
-    assert "OTGOutput2D(" in repr(gen.output) and gen.output.copy().t == gen.output.t
-    assert gen.output.force == pytest.approx(math.hypot(6.0, 2.0))
+    assert gen.out.state == MotionState.IMMOBILITY
+    assert np.hypot(*gen.data.force_xy) == pytest.approx(math.hypot(6.0, 2.0))
+    with pytest.raises(ValueError):
+        gen.data.force_xy[0] = 1.0  # read-only
 
 
 # programs of benchmarks/otg_fuzz.py (numpy seed [7, i]) on which the landing of a turn once set ψ̇ to 0 from
@@ -417,14 +479,24 @@ def test_2d_turning_acceleration_keeps_its_bound_when_a_turn_lands(index):
     from otg_programs import NumpyDraw, draw_program_2d
 
     p, fx, fy, fresh, _ = draw_program_2d(NumpyDraw(np.random.default_rng([7, index])))
-    gen = OTG2D(p)
+    gen = OTGRun(OTG2D(p))
     om, stop = [], []
     for k in range(len(fx)):
-        o = gen.update(k * p.dt, fx[k], fy[k], fresh[k])
-        om.append(o.turn_rate)
-        stop.append(o.phase is Phase.STOP or any(e.phase is Phase.STOP for e in o.events))
+        gen.update(k * p.dt, (fx[k], fy[k]), fresh[k])
+        om.append(gen.data.turn_rate)
+        stop.append(gen.phase is Phase.STOP or any(e.phase is Phase.STOP for e in gen.events))
     moving = ~np.array(stop[1:]) & ~np.array(stop[:-1])  # at a standstill ψ̇ resets to 0 (allowed)
     d = p.turn_accel_max * p.dt
     # one rounding of ψ̇ + dt·ψ̈ and one of the difference, both on numbers of at most Ω + Ω̇·dt
     tol = d + 4 * np.finfo(float).eps * (p.turn_rate_max + d)
     assert np.max(np.abs(np.diff(om))[moving]) <= tol
+
+
+def test_the_arc_length_is_the_integral_of_the_papers_quintic():
+    """From STOP, s = s0 ∓ V_0 ε_r P(t/ε_r) in the rise, then ∓ V_0 (t − ε_r): P = ∫Q in closed form (eq. 4)."""
+    p = OTGParams(v0=0.2, eps_r=0.6, eps_f=0.3, dt=DT, thresholds=Thresholds(hysteresis=0.0))
+    rows, _ = run1(OTGRun(OTG1D(p), position=(0.25,)), np.full(1500, -8.0))
+    t, s = rows[:, 0], rows[:, 1]
+    x = np.clip(t / 0.6, 0.0, 1.0)
+    ref = 0.25 - 0.2 * 0.6 * (2.5 * x**4 - 3 * x**5 + x**6) - 0.2 * np.maximum(t - 0.6, 0.0)
+    assert np.max(np.abs(s - ref)) <= 1e-13

@@ -102,7 +102,7 @@ commands_st = st.lists(
 def test_random_commands_respect_the_stated_bounds(commands, eps_r, eps_f, v0, sw):
     dt = 1e-3
     prof = SpeedProfile(v0, eps_r, eps_f, eps_switch=sw)
-    b = profile_bounds(v0, eps_r, eps_f, prof._tsw)
+    b = profile_bounds(v0, eps_r, eps_f, prof.eps_switch)
     _t, out = _run(prof, commands, 2.0 + max(eps_r, eps_f) + 0.1, dt)
     s, v, a = out.T
     assert np.all(np.isfinite(out))

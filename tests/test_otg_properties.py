@@ -8,15 +8,17 @@ missing samples, with random rise/fall times, speeds, hysteresis, filter and swi
 Every cycle is checked against the stated bounds (``OTGParams.bounds``), and the events against
 an independent reference: the documented filter, Schmitt trigger and fault rules.
 
-The suite runs these derandomised (the ``ci`` profile of ``tests/conftest.py``); ``--hypothesis-seed=N``
-runs them on the draws of seed N instead.
+The properties are parametrised over the backends of ``otg_programs.OTG_BACKENDS`` (every implementation of
+the OTG contract). The suite runs these derandomised (the ``ci`` profile of ``tests/conftest.py``);
+``--hypothesis-seed=N`` runs them on the draws of seed N instead.
 """
 
 from __future__ import annotations
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from otg_programs import draw_program_1d, draw_program_2d, violations_1d, violations_2d
+from otg_programs import OTG_BACKENDS, draw_program_1d, draw_program_2d, violations_1d, violations_2d
 
 SETTINGS = {"deadline": None, "suppress_health_check": [HealthCheck.too_slow, HealthCheck.data_too_large]}
 
@@ -47,13 +49,15 @@ def program_2d(draw):
     return draw_program_2d(HypothesisDraw(draw))
 
 
+@pytest.mark.parametrize("backend", sorted(OTG_BACKENDS))
 @settings(max_examples=1200, **SETTINGS)
-@given(program_1d())
-def test_1d_generator_properties(prog):
-    assert violations_1d(*prog) == []
+@given(prog=program_1d())
+def test_1d_generator_properties(backend, prog):
+    assert violations_1d(*prog, model_class=OTG_BACKENDS[backend][0]) == []
 
 
+@pytest.mark.parametrize("backend", sorted(OTG_BACKENDS))
 @settings(max_examples=800, **SETTINGS)
-@given(program_2d())
-def test_2d_generator_properties(prog):
-    assert violations_2d(*prog) == []
+@given(prog=program_2d())
+def test_2d_generator_properties(backend, prog):
+    assert violations_2d(*prog, model_class=OTG_BACKENDS[backend][1]) == []

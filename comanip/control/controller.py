@@ -48,7 +48,10 @@ from comanip.control.linearize import control_order, state_names
 from comanip.control.lqr import weight_matrix
 from comanip.control.schedule import GainSchedule, ScheduleSpec, default_points
 from comanip.exceptions import ComanipWarning, InvalidParameter
-from comanip.otg import OTG1D, OTG2D, Fault, MotionState, OTGParams, Phase
+import comanip.otg  # OTG1D, OTG2D, events_of (a module import: comanip.otg imports comanip.control.cycle)
+from comanip.control.cycle import TaskInput, TaskReference
+from comanip.otg.events import Fault, MotionState, Phase
+from comanip.otg.params import OTGParams
 from comanip.robot import PlanarArm
 
 __all__ = ["Controller", "ControllerOutput", "ControllerParams"]
@@ -156,7 +159,8 @@ class ControllerOutput:
             (2 n_active,) likewise: a recorder copies each with one call.
         error, v_error: ``q − q_ref`` (wrapped to (−π, π]) and ``q̇ − q̇_ref`` (n,), model order.
         phase, state, events, fault: the trajectory generator's (see :mod:`comanip.otg`).
-        otg: the trajectory generator's own output object (arc length ``s`` or position ``x, y`` of the IP…).
+        otg: the trajectory generator's data (:class:`~comanip.otg.OTG1DData`: filtered ``force``, ``sense``;
+            :class:`~comanip.otg.OTG2DData`: ``force_xy``, ``heading``, ...; both: ``speed``, ``phase``).
         ik_singular: the IK is near a singularity (damped least squares active) or the target is out of reach.
         schedule_clamped: the active reference is outside the gain schedule's grid (gains clamped to it).
         measurement_invalid: the measured state or force was not finite: the feedback and the compensation were
@@ -218,7 +222,7 @@ class ControllerOutput:
             if isinstance(value, np.ndarray):
                 value = value.copy()
             elif name == "otg" and value is not None:
-                value = value.copy()  # type: ignore[attr-defined]
+                value = value.copy()  # the generator's state at this cycle
             setattr(c, name, value)
         return c
 
@@ -290,10 +294,12 @@ class Controller:
         self.ff = Feedforward(arm, self.dt)
         self._one = na == 1
         if self._one:
-            self.otg: OTG1D | OTG2D = OTG1D(params.otg, s0=0.0)
+            self.otg: comanip.otg.OTGModel = comanip.otg.OTG1D(params.otg)
         else:
-            x0 = arm.handle_position(self._q0)
-            self.otg = OTG2D(params.otg, x0=float(x0[0]), y0=float(x0[1]))
+            self.otg = comanip.otg.OTG2D(params.otg)
+        self._otg_data = self.otg.create_data()  # placed at the start by reset()
+        self._task_in = TaskInput(self.otg.dim)
+        self._task = TaskReference(self.otg.dim)
         eff = np.asarray(arm.effort_limit, dtype=float)[self._act]
         self._eff = eff.copy()
         self._eff1 = float(eff[0])
@@ -375,14 +381,14 @@ class Controller:
         qa = q[self._act]
         if self._one:
             self.ik.reset(float(qa[0]))  # type: ignore[union-attr]
-            self.otg.reset(0.0)  # type: ignore[call-arg]
+            self.otg.reset(self._otg_data, (0.0,))
             self._ref1 = (float(qa[0]), 0.0)
             if self._guard1 is not None:
                 self._guard1.reset()
         else:
             self.ik.reset(qa)  # type: ignore[union-attr]
             x0 = self.arm.handle_position(q)
-            self.otg.reset(float(x0[0]), float(x0[1]))  # type: ignore[call-arg]
+            self.otg.reset(self._otg_data, (float(x0[0]), float(x0[1])))
             self._qa_prev = [float(x) for x in qa]
             self._va_prev = [0.0] * self.na
             if self._guard is not None:
@@ -397,8 +403,7 @@ class Controller:
         out.saturated = out.ik_singular = out.schedule_clamped = out.measurement_invalid = False
         out.workspace_limited = False
         out.phase, out.state, out.events, out.fault = Phase.STOP, MotionState.IMMOBILITY, (), Fault.NONE
-        out.otg = self.otg.output
-        self._otg_out = out.otg  # the generator's output object (the same object every cycle)
+        out.otg = self._otg_data  # the generator's state (filtered force, sense or heading, ...)
         self.saturation_count = 0
         self._k_at = None
 
@@ -457,12 +462,15 @@ class Controller:
         guard = self._guard1
         if guard is not None:  # the schedule left points out: keep the reference away from them
             ref = self._ref1
-            fg = guard.filter1(f, ref[0], ref[1], self._otg_out.phase is _STOP)  # f itself is compensated below
-            o = self.otg.update(t, fg, fresh)  # type: ignore[call-arg]
+            fg = guard.filter1(f, ref[0], ref[1], self._otg_data.phase is _STOP)  # f itself is compensated below
         else:
-            o = self.otg.update(t, f, fresh)  # type: ignore[call-arg]
-        thr = self.ik.theta0 + o.s / r  # type: ignore[union-attr]
-        thdr, thddr = o.v / r, o.a / r
+            fg = f
+        task_in, o = self._task_in, self._task
+        task_in.t, task_in.fresh = t, fresh
+        task_in.force[0] = fg
+        self.otg.update(self._otg_data, task_in, o)
+        thr = self.ik.theta0 + float(o.position[0]) / r  # type: ignore[union-attr]
+        thdr, thddr = float(o.velocity[0]) / r, float(o.acceleration[0]) / r
         if guard is not None:
             self._ref1 = (thr, thdr)
         ff = self.ff
@@ -515,10 +523,10 @@ class Controller:
         out.schedule_clamped = self._clamped
         if guard is not None:
             out.workspace_limited = guard.blocked
-        out.phase = o.phase
-        out.state = o.state
-        out.events = o.events
-        out.fault = o.fault
+        out.phase = Phase(o.phase)
+        out.state = MotionState(o.state)
+        out.events = comanip.otg.events_of(o) if o.n_events else ()
+        out.fault = Fault(o.fault)
         return out
 
     def _update_n(self, t: float, q: np.ndarray, v: np.ndarray, force: np.ndarray | None,
@@ -531,14 +539,18 @@ class Controller:
         else:
             fx, fy = float(force[0]), float(force[1])
         guard = self._guard
-        gx, gy = guard.filter(fx, fy, self._qa_prev, self._va_prev, self._otg_out.phase is _STOP)  # type: ignore[union-attr]
-        o = self.otg.update(t, gx, gy, fresh)  # type: ignore[call-arg]
+        gx, gy = guard.filter(fx, fy, self._qa_prev, self._va_prev, self._otg_data.phase is _STOP)  # type: ignore[union-attr]
+        task_in, o = self._task_in, self._task
+        task_in.t, task_in.fresh = t, fresh
+        task_in.force[0], task_in.force[1] = gx, gy
+        self.otg.update(self._otg_data, task_in, o)
+        (px, py), (pvx, pvy), (pax, pay) = o.position.tolist(), o.velocity.tolist(), o.acceleration.tolist()
         ik = self.ik
         if self._ik2:
-            q1, q2, v1, v2, a1, a2 = ik.solve(o.x, o.y, o.vx, o.vy, o.ax, o.ay)  # type: ignore[misc]
+            q1, q2, v1, v2, a1, a2 = ik.solve(px, py, pvx, pvy, pax, pay)  # type: ignore[misc]
             qa, va, aa = [q1, q2], [v1, v2], [a1, a2]
         else:
-            qa, va, aa = ik.solve(o.x, o.y, o.vx, o.vy, o.ax, o.ay)  # type: ignore[misc]
+            qa, va, aa = ik.solve(px, py, pvx, pvy, pax, pay)  # type: ignore[misc]
         self._qa_prev, self._va_prev = qa, va
         ff = self.ff
         out = self._out
@@ -613,8 +625,8 @@ class Controller:
         out.ik_singular = ik.singular
         out.workspace_limited = guard.blocked  # type: ignore[union-attr]
         out.schedule_clamped = self._clamped
-        out.phase = o.phase
-        out.state = o.state
-        out.events = o.events
-        out.fault = o.fault
+        out.phase = Phase(o.phase)
+        out.state = MotionState(o.state)
+        out.events = comanip.otg.events_of(o) if o.n_events else ()
+        out.fault = Fault(o.fault)
         return out

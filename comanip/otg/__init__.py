@@ -4,19 +4,28 @@ The operator's force is compared with thresholds (one per sense, with hysteresis
 and falling crossings switch an automaton between motion (RISE → CRUISE) and immobility
 (FALL → STOP); the speed follows the paper's quintic, continued from the current speed *and*
 acceleration at every event (:mod:`comanip.otg.profile`); the direction follows the force.
+:class:`OTG1D` works on the arc of the handle, :class:`OTG2D` in the plane; both follow the
+per-cycle contract of :mod:`comanip.control.cycle` (:mod:`comanip.otg.base`).
 
->>> from comanip.otg import OTGParams, OTG1D
->>> gen = OTG1D(OTGParams(v0=0.2, eps_r=0.6, eps_f=0.3, dt=1e-3))
->>> out = gen.update(0.0, 6.0)          # 6 N > f_th+ = 4.475 N: a rising crossing
->>> out.phase.name, [e.kind.name for e in out.events]
+>>> from comanip.control.cycle import TaskInput, TaskReference
+>>> from comanip.otg import OTG1D, OTGParams, events_of
+>>> model = OTG1D(OTGParams(v0=0.2, eps_r=0.6, eps_f=0.3, dt=1e-3))
+>>> data, inp, out = model.create_data(), TaskInput(1), TaskReference(1)
+>>> inp.t, inp.force[0] = 0.0, 6.0      # 6 N > f_th+ = 4.475 N: a rising crossing
+>>> model.update(data, inp, out)
+<Status.OK: 0>
+>>> out.phase.name, [e.kind.name for e in events_of(out)]
 ('RISE', ['RISING', 'PHASE'])
 """
 
+from comanip.otg.base import OTGData, OTGModel, events_of
 from comanip.otg.events import ALLOWED_TRANSITIONS, EventKind, Fault, MotionState, OTGEvent, Phase
-from comanip.otg.generator import OTG1D, OTG2D, OTGOutput, OTGOutput2D, tangential_force
+from comanip.otg.otg1d import OTG1D, OTG1DData, tangential_force
+from comanip.otg.otg2d import OTG2D, OTG2DData
 from comanip.otg.params import ISO_HAND_GUIDING_SPEED, OTGParams, Thresholds
 from comanip.otg.profile import (
     ProfileBounds,
+    ProgressProfile,
     SpeedProfile,
     profile_bounds,
     quintic_speed,
@@ -32,14 +41,18 @@ __all__ = [
     "EventKind",
     "Fault",
     "MotionState",
+    "OTG1DData",
+    "OTG2DData",
+    "OTGData",
     "OTGEvent",
-    "OTGOutput",
-    "OTGOutput2D",
+    "OTGModel",
     "OTGParams",
     "Phase",
     "ProfileBounds",
+    "ProgressProfile",
     "SpeedProfile",
     "Thresholds",
+    "events_of",
     "profile_bounds",
     "quintic_speed",
     "smoothstep",

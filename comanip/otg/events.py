@@ -16,7 +16,7 @@ never happens. A reversal of sense goes FALL → STOP → RISE (possibly within 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import Enum, IntEnum
+from enum import IntEnum
 
 __all__ = [
     "ALLOWED_TRANSITIONS",
@@ -62,19 +62,19 @@ ALLOWED_TRANSITIONS: frozenset[tuple[Phase, Phase]] = frozenset(
 )
 
 
-class EventKind(Enum):
-    """What happened at an :class:`OTGEvent`."""
+class EventKind(IntEnum):
+    """What happened at an :class:`OTGEvent`; its value is the code of an event record (``EVENT_DTYPE``)."""
 
     #: The (filtered) force crossed an on-level outwards: a request to move (the paper's h_r).
-    RISING = "rising"
+    RISING = 0
     #: The (filtered) force crossed an off-level back towards zero: a request to stop (h_f).
-    FALLING = "falling"
+    FALLING = 1
     #: 2-D only: the force points more than ``reverse_angle`` away from the motion: stop, then restart.
-    REVERSAL = "reversal"
+    REVERSAL = 2
     #: The phase changed (``previous`` → ``phase``), by an event or at the end of a transient.
-    PHASE = "phase"
+    PHASE = 3
     #: A fault was raised (see :class:`Fault`); a smooth stop follows.
-    FAULT = "fault"
+    FAULT = 4
 
 
 class Fault(IntEnum):

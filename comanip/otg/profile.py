@@ -68,11 +68,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import IntEnum
 
 from comanip.otg.events import Phase
 
 __all__ = [
     "ProfileBounds",
+    "ProgressProfile",
+    "Segment",
     "SpeedProfile",
     "profile_bounds",
     "quintic_speed",
@@ -81,7 +84,6 @@ __all__ = [
 ]
 
 _INF = math.inf
-_REST, _LIN, _RAMP = 0, 1, 2
 #: A switch shorter than this [s] is done at once: it only happens within ~1e-12 of rest,
 #: where Q' ≈ 30(1 − z)² makes the resulting jump in acceleration negligible.
 _MIN_SWITCH = 1e-12
@@ -172,221 +174,199 @@ def _switch_integral(z0: float, w0: float, k: float) -> tuple[float, ...]:
     return tuple(c / (i + 1) for i, c in enumerate(q))
 
 
-class _ProfileCore:
-    """State and rare-path logic of the progress profile, shared by the generators.
+class Segment(IntEnum):
+    """The kind of the current piece of the progress profile."""
 
-    Segments: ``_REST`` (z ∈ {0, 1}, w = 0), ``_LIN`` (w constant), ``_RAMP`` (switch, w linear).
-    Per segment, polynomial coefficients are precomputed so that one evaluation is ~20 float
-    operations: with ζ = z − z², speed = z²·z·(10V_0 − 15V_0 z + 6V_0 z²), rate = 30V_0 w ζ²,
-    and in ``_LIN`` s = s_A + z⁴(2.5c − 3c z + c z²) with c = σV_0/w (``_cs``); in ``_REST``
-    ``_cs`` is the signed velocity; in ``_RAMP`` ``_sp`` holds σV_0·(coefficients of ∫Q(z(u))du).
-    The hot path (evaluating the current segment at t) is inlined in the generators' ``update``.
+    #: z ∈ {0, 1}, w = 0: STOP or CRUISE.
+    REST = 0
+    #: w constant (±1/ε): the plain quintic.
+    LINEAR = 1
+    #: w moving linearly in time (a switch at an event in mid-transient).
+    SWITCH = 2
+
+
+class ProgressProfile:
+    """The state of the progress profile of one run: the current segment and its start.
+
+    ``state_at(t)`` evaluates the current segment (the only evaluation of the profile);
+    ``end_segment()`` moves on at the segment's end time ``t_end``; ``plan(t, rising)`` starts a
+    RISE or a FALL at an event from the current (z, w). With ζ = z − z²: speed = V_0 Q(z) =
+    z³ (10V_0 − 15V_0 z + 6V_0 z²) and rate = 30V_0 w ζ²; the path length is, in LINEAR,
+    s = s_anchor + c z⁴ (2.5 − 3z + z²) with c = σV_0/w (``scale``), in SWITCH
+    s = s_start + u·(``switch_poly`` in u), and at REST s = s_start + ``velocity``·u.
     """
 
     __slots__ = (
-        "_V0",
-        "_cs",
-        "_epsf",
-        "_epsr",
-        "_hk",
-        "_ka",
-        "_phase",
-        "_q30",
-        "_qa",
-        "_qb",
-        "_qc",
-        "_rterm",
-        "_s0",
-        "_s2",
-        "_s3",
-        "_sA",
-        "_seg",
-        "_sg",
-        "_sp",
-        "_t0",
-        "_t1",
-        "_tsw",
-        "_up",
-        "_w0",
-        "_wf",
-        "_wr",
-        "_wt",
-        "_z0",
+        "phase",
+        "rate_coeff",
+        "rising",
+        "s_anchor",
+        "s_start",
+        "scale",
+        "segment",
+        "sense",
+        "speed_coeffs",
+        "switch_ends_at_rest",
+        "switch_poly",
+        "t_end",
+        "t_start",
+        "v0",
+        "velocity",
+        "w_fall",
+        "w_half_slope",
+        "w_rise",
+        "w_start",
+        "eps_f",
+        "eps_r",
+        "eps_switch",
+        "z_start",
     )
-    _V0: float
-    _cs: float
-    _epsf: float
-    _epsr: float
-    _hk: float
-    _ka: float
-    _phase: Phase
-    _q30: float
-    _qa: float
-    _qb: float
-    _qc: float
-    _rterm: bool
-    _s0: float
-    _s2: float
-    _s3: float
-    _sA: float
-    _seg: int
-    _sg: int
-    _sp: tuple[float, ...]
-    _t0: float
-    _t1: float
-    _tsw: float
-    _up: bool
-    _w0: float
-    _wf: float
-    _wr: float
-    _wt: float
-    _z0: float
 
-    def _core_init(self, v0: float, eps_r: float, eps_f: float, eps_switch: float) -> None:
-        self._V0 = v0
-        self._epsr = eps_r
-        self._epsf = eps_f
-        self._wr = 1.0 / eps_r
-        self._wf = 1.0 / eps_f
-        self._tsw = eps_switch
-        self._qa = 10.0 * v0
-        self._qb = -15.0 * v0
-        self._qc = 6.0 * v0
-        self._q30 = 30.0 * v0
-        self._core_reset(0.0, 0.0)
+    def __init__(self, v0: float, eps_r: float, eps_f: float, eps_switch: float) -> None:
+        self.v0 = v0
+        self.eps_r = eps_r
+        self.eps_f = eps_f
+        self.w_rise = 1.0 / eps_r
+        self.w_fall = 1.0 / eps_f
+        self.eps_switch = eps_switch
+        self.speed_coeffs = (10.0 * v0, -15.0 * v0, 6.0 * v0)
+        self.rate_coeff = 30.0 * v0
+        self.reset(0.0, 0.0)
 
-    def _core_reset(self, t: float, s: float) -> None:
-        self._seg = _REST
-        self._t0 = t
-        self._t1 = _INF
-        self._z0 = 0.0
-        self._w0 = 0.0
-        self._hk = 0.0
-        self._rterm = False
-        self._ka = 0.0
-        self._wt = 0.0
-        self._s0 = s
-        self._sA = s
-        self._cs = 0.0
-        self._s2 = self._s3 = 0.0
-        self._sp = ()
-        self._sg = 1
-        self._up = False
-        self._phase = Phase.STOP
+    def reset(self, t: float, s: float) -> None:
+        """At STOP from t, at path length s, sense +1."""
+        self.segment = Segment.REST
+        self.t_start = t  # start of the current segment [s]
+        self.t_end = _INF  # its end [s]
+        self.z_start = 0.0  # progress z at t_start
+        self.w_start = 0.0  # progress rate w = dz/dt at t_start [1/s]
+        self.w_half_slope = 0.0  # SWITCH: ẇ/2 [1/s²]
+        self.switch_ends_at_rest = False  # SWITCH: it reaches z = 0 (FALL) or z = 1 (RISE) before it ends
+        self.s_start = s  # path length at t_start [m]
+        self.velocity = 0.0  # REST: the signed velocity σ V_0 z [m/s]
+        self.scale = 0.0  # LINEAR: σ V_0 / w [m]
+        self.s_anchor = s  # LINEAR: s − c P(z) at t_start [m]
+        self.switch_poly: tuple[float, ...] = ()  # SWITCH: σ V_0 · coefficients of ∫Q(z(u)) du / u
+        self.sense = 1  # σ: the sign of the velocity
+        self.rising = False  # the target of the current transient is z = 1
+        self.phase = Phase.STOP
 
-    # -- evaluation (reference implementation; the generators inline the same arithmetic) --
-    def _core_eval(self, t: float) -> tuple[float, float, float, float, float]:
-        """(z, w, speed, speed_rate, s) at t, which must lie in the current segment."""
-        u = t - self._t0
-        seg = self._seg
-        if seg == _REST:
-            z = self._z0
-            return z, 0.0, self._V0 * z, 0.0, self._s0 + self._cs * u
-        if seg == _LIN:
-            w = self._w0
-            z = self._z0 + w * u
-            z = 0.0 if z < 0.0 else (1.0 if z > 1.0 else z)
-            zz = z * z
-            zy = z - zz
-            speed = zz * z * (self._qa + z * (self._qb + self._qc * z))
-            s = self._sA + zz * zz * (self._s2 + z * (self._s3 + self._cs * z))
-            return z, w, speed, self._ka * zy * zy, s
-        w = self._w0 + 2.0 * self._hk * u
-        z = self._z0 + u * (self._w0 + self._hk * u)
+    def copy(self) -> ProgressProfile:
+        """An independent copy of this state."""
+        c = object.__new__(type(self))
+        for cls in type(self).__mro__:
+            for name in getattr(cls, "__slots__", ()):
+                setattr(c, name, getattr(self, name))
+        return c
+
+    def state_at(self, t: float) -> tuple[float, float, float, float, float]:
+        """(z, w, speed V_p [m/s], speed rate dV_p/dt [m/s²], path length s [m]) at t in the current segment."""
+        u = t - self.t_start
+        segment = self.segment
+        if segment is Segment.REST:
+            z = self.z_start
+            return z, 0.0, self.v0 * z, 0.0, self.s_start + self.velocity * u
+        if segment is Segment.LINEAR:
+            w = self.w_start
+            z = self.z_start + w * u
+        else:
+            w = self.w_start + 2.0 * self.w_half_slope * u
+            z = self.z_start + u * (self.w_start + self.w_half_slope * u)
         z = 0.0 if z < 0.0 else (1.0 if z > 1.0 else z)
         zz = z * z
-        zy = z - zz
-        acc = 0.0
-        for c in reversed(self._sp):
-            acc = acc * u + c
-        speed = zz * z * (self._qa + z * (self._qb + self._qc * z))
-        return z, w, speed, self._q30 * w * zy * zy, self._s0 + u * acc
+        zeta = z - zz
+        q10, q15, q6 = self.speed_coeffs
+        speed = zz * z * (q10 + z * (q15 + q6 * z))
+        rate = self.rate_coeff * w * zeta * zeta
+        if segment is Segment.LINEAR:
+            c = self.scale
+            s = self.s_anchor + zz * zz * (2.5 * c + z * (-3.0 * c + c * z))
+        else:
+            acc = 0.0
+            for coeff in reversed(self.switch_poly):
+                acc = acc * u + coeff
+            s = self.s_start + u * acc
+        return z, w, speed, rate, s
 
-    # -- rare path ---------------------------------------------------------------------------
-    def _core_step(self) -> tuple[float, Phase, Phase] | None:
-        """End the current segment at its end time ``_t1``; return (t, old, new) if the phase changed."""
-        t1 = self._t1
-        _, _, _, _, s = self._core_eval(t1)
-        if self._seg == _RAMP and not self._rterm:
-            z = self._z0 + (t1 - self._t0) * (self._w0 + self._hk * (t1 - self._t0))
-            self._start_lin(t1, 0.0 if z < 0.0 else (1.0 if z > 1.0 else z), s)
+    def end_segment(self) -> tuple[float, Phase, Phase] | None:
+        """End the current segment at ``t_end``; return (t_end, old phase, new phase) if the phase changed."""
+        t1 = self.t_end
+        z, _, _, _, s = self.state_at(t1)
+        if self.segment is Segment.SWITCH and not self.switch_ends_at_rest:
+            self._start_linear(t1, z, s)  # the switch is over: constant rate to the boundary
             return None
-        # _LIN (or a switch that reached its boundary) → _REST at the boundary
-        zb = 1.0 if self._up else 0.0
-        self._seg = _REST
-        self._t0 = t1
-        self._t1 = _INF
-        self._z0 = zb
-        self._w0 = 0.0
-        self._s0 = s
-        self._cs = self._sg * self._V0 * zb  # REST: the (signed) velocity
-        old = self._phase
-        self._phase = Phase.CRUISE if self._up else Phase.STOP
-        return t1, old, self._phase
+        # LINEAR (or a switch that reached its boundary) → REST at the boundary
+        z_rest = 1.0 if self.rising else 0.0
+        self.segment = Segment.REST
+        self.t_start = t1
+        self.t_end = _INF
+        self.z_start = z_rest
+        self.w_start = 0.0
+        self.s_start = s
+        self.velocity = self.sense * self.v0 * z_rest
+        old = self.phase
+        self.phase = Phase.CRUISE if self.rising else Phase.STOP
+        return t1, old, self.phase
 
-    def _start_lin(self, t: float, z: float, s: float) -> None:
-        if self._up:
-            w = self._wr
-            dur = (1.0 - z) * self._epsr
+    def _start_linear(self, t: float, z: float, s: float) -> None:
+        if self.rising:
+            w = self.w_rise
+            duration = (1.0 - z) * self.eps_r
         else:
-            w = -self._wf
-            dur = z * self._epsf
-        self._seg = _LIN
-        self._t0 = t
-        self._t1 = t + (dur if dur > 0.0 else 0.0)
-        self._z0 = z
-        self._w0 = w
-        self._s0 = s
-        self._ka = self._q30 * w
-        c = self._sg * self._V0 / w
-        self._cs = c
-        self._s2 = 2.5 * c
-        self._s3 = -3.0 * c
-        self._sA = s - c * smoothstep_integral(z)
+            w = -self.w_fall
+            duration = z * self.eps_f
+        self.segment = Segment.LINEAR
+        self.t_start = t
+        self.t_end = t + (duration if duration > 0.0 else 0.0)
+        self.z_start = z
+        self.w_start = w
+        self.s_start = s
+        c = self.sense * self.v0 / w
+        self.scale = c
+        self.s_anchor = s - c * smoothstep_integral(z)
 
-    def _core_plan(self, t: float, up: bool) -> Phase:
-        """Start a RISE (``up``) or a FALL at t from the current state; return the previous phase."""
-        z, w, _, _, s = self._core_eval(t)
-        old = self._phase
-        self._up = up
-        self._phase = Phase.RISE if up else Phase.FALL
-        if up:
-            wt = self._wr
-            dw = wt - w
-            lim = 2.0 * z / dw if dw > 0.0 else 0.0
+    def plan(self, t: float, rising: bool) -> Phase:
+        """Start a RISE (``rising``) or a FALL at t from the current (z, w); return the previous phase."""
+        z, w, _, _, s = self.state_at(t)
+        old = self.phase
+        self.rising = rising
+        self.phase = Phase.RISE if rising else Phase.FALL
+        if rising:
+            w_target = self.w_rise
+            dw = w_target - w
+            limit = 2.0 * z / dw if dw > 0.0 else 0.0
         else:
-            wt = -self._wf
-            dw = w - wt
-            lim = 2.0 * (1.0 - z) / dw if dw > 0.0 else 0.0
-        self._wt = wt
-        tau = self._tsw if self._tsw < lim else lim
+            w_target = -self.w_fall
+            dw = w - w_target
+            limit = 2.0 * (1.0 - z) / dw if dw > 0.0 else 0.0
+        tau = self.eps_switch if self.eps_switch < limit else limit
         if tau > _MIN_SWITCH:
-            k = (wt - w) / tau
+            k = (w_target - w) / tau
             hk = 0.5 * k
             # does the switch reach its own boundary (z = 1 rising, z = 0 falling) before it ends?
             # distance to it: c0 + c1 u − |hk| u² (c0 ≥ 0); its positive root, in a stable form
-            c0, c1 = (1.0 - z, -w) if up else (z, w)
+            c0, c1 = (1.0 - z, -w) if rising else (z, w)
             sq = math.sqrt(c1 * c1 + 4.0 * abs(hk) * c0)
             root = (c1 + sq) / (2.0 * abs(hk)) if c1 > 0.0 else 2.0 * c0 / (sq - c1) if sq > c1 else 0.0
-            self._rterm = root < tau
-            self._seg = _RAMP
-            self._t0 = t
-            self._t1 = t + (root if self._rterm else tau)
-            self._z0 = z
-            self._w0 = w
-            self._hk = hk
-            self._s0 = s
-            sv = self._sg * self._V0
-            self._sp = tuple(sv * c for c in _switch_integral(z, w, k))
+            self.switch_ends_at_rest = root < tau
+            self.segment = Segment.SWITCH
+            self.t_start = t
+            self.t_end = t + (root if self.switch_ends_at_rest else tau)
+            self.z_start = z
+            self.w_start = w
+            self.w_half_slope = hk
+            self.s_start = s
+            sv = self.sense * self.v0
+            self.switch_poly = tuple(sv * c for c in _switch_integral(z, w, k))
         else:
-            self._start_lin(t, z, s)
+            self._start_linear(t, z, s)
         return old
 
 
-class SpeedProfile(_ProfileCore):
+class SpeedProfile(ProgressProfile):
     """The speed profile alone, driven by explicit rise/fall commands (no force processing).
 
-    Useful to study the profile and its bounds; the generators embed the same machinery.
+    Useful to study the profile and its bounds; the generators run the same :class:`ProgressProfile`.
     Times are absolute [s] and must not decrease between calls.
 
     Args:
@@ -401,42 +381,37 @@ class SpeedProfile(_ProfileCore):
 
     def __init__(self, v0: float, eps_r: float, eps_f: float, eps_switch: float | None = None, sense: int = 1) -> None:
         sw = min(eps_r, eps_f) / 2.0 if eps_switch is None else eps_switch
-        self._core_init(float(v0), float(eps_r), float(eps_f), float(sw))
-        self._sg = 1 if sense >= 0 else -1
-
-    @property
-    def phase(self) -> Phase:
-        """Phase after the last ``advance``/``rise``/``fall``."""
-        return self._phase
+        super().__init__(float(v0), float(eps_r), float(eps_f), float(sw))
+        self.sense = 1 if sense >= 0 else -1
 
     def advance(self, t: float) -> list[tuple[float, Phase, Phase]]:
         """Process the ends of transients up to t; return the phase changes (time, old, new)."""
         changes = []
-        while t >= self._t1:
-            ch = self._core_step()
-            if ch is not None:
-                changes.append(ch)
+        while t >= self.t_end:
+            change = self.end_segment()
+            if change is not None:
+                changes.append(change)
         return changes
 
     def rise(self, t: float) -> None:
         """Start (or resume) a RISE at t, from the current state."""
         self.advance(t)
-        if self._phase in (Phase.STOP, Phase.FALL):
-            self._core_plan(t, True)
+        if self.phase in (Phase.STOP, Phase.FALL):
+            self.plan(t, True)
 
     def fall(self, t: float) -> None:
         """Start a FALL at t, from the current state."""
         self.advance(t)
-        if self._phase in (Phase.RISE, Phase.CRUISE):
-            self._core_plan(t, False)
+        if self.phase in (Phase.RISE, Phase.CRUISE):
+            self.plan(t, False)
 
     def evaluate(self, t: float) -> tuple[float, float, float]:
         """(position s [m], signed velocity [m/s], signed acceleration [m/s²]) at t."""
         self.advance(t)
-        _, _, speed, rate, s = self._core_eval(t)
-        return s, self._sg * speed, self._sg * rate
+        _, _, speed, rate, s = self.state_at(t)
+        return s, self.sense * speed, self.sense * rate
 
     @property
     def progress(self) -> float:
         """Progress z ∈ [0, 1] at the start of the current segment."""
-        return self._z0
+        return self.z_start
