@@ -340,6 +340,10 @@ def test_output_is_written_in_place_and_copyable():
     assert out.position is position and snap.n_events and not out.n_events
     assert data.t == DT and snap.speed == 0.0 < out.speed
     assert "TaskReference(" in repr(out)
+    wrong = TaskInput(2)
+    wrong.t = 2 * DT
+    with pytest.raises(InvalidParameter, match=r"TaskInput\(1\) and TaskReference\(1\)"):
+        model.update(data, wrong, out)  # the dimensions of the contract are checked
 
 
 def test_one_model_serves_independent_runs():

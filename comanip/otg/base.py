@@ -169,8 +169,13 @@ class OTGModel:
             raise InvalidParameter(
                 "t", t, f"must be finite and ≥ the previous update's t = {data._t!r} (call reset() to restart)"
             )
-        data._events.clear()
         sample = inp.force.tolist()
+        if len(sample) != self.dim or len(out.position) != self.dim:
+            raise InvalidParameter(
+                "(len(inp.force), len(out.position))", (len(sample), len(out.position)),
+                f"must both be the model's dim = {self.dim}: pass TaskInput({self.dim}) and TaskReference({self.dim})",
+            )
+        data._events.clear()
         if inp.fresh and data._live and self._in_range(sample):
             data._last_fresh = t
             self._filter(data, sample)

@@ -39,7 +39,7 @@ class Phase(IntEnum):
     @property
     def state(self) -> MotionState:
         """The motion state this phase belongs to (RISE, CRUISE → MOTION; FALL, STOP → IMMOBILITY)."""
-        return MotionState.MOTION if self in (Phase.RISE, Phase.CRUISE) else MotionState.IMMOBILITY
+        return MotionState.MOTION if self is Phase.RISE or self is Phase.CRUISE else MotionState.IMMOBILITY
 
 
 class MotionState(IntEnum):
