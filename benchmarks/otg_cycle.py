@@ -1,6 +1,6 @@
 """Cost of one OTG cycle, 1-D and 2-D, against Ruckig's velocity interface doing the same job.
 
-    python benchmarks/otg_cycle.py [--json PATH] [--repeat N] [--seconds S]
+    python benchmarks/otg_cycle.py [--backend NAME] [--json PATH] [--repeat N] [--seconds S]
 
 The job is the paper's Figure 7: a sine force (10 N, 10 s) at 1 kHz with the paper's thresholds
 and the default hysteresis; V_0 = 0.2 m/s, ε_r = 0.6 s, ε_f = 0.3 s. For 2-D the same sine acts
@@ -38,6 +38,8 @@ from comanip.control.cycle import TaskInput, TaskReference
 from comanip.otg import OTG1D, OTG2D, MotionState, OTGParams
 
 TARGET_RATIO = 1.5
+#: The implementations of the OTG contract, by name: (1-D model class, 2-D model class).
+BACKENDS = {"python": (OTG1D, OTG2D)}
 AMPLITUDE, PERIOD, DIRECTION = 10.0, 10.0, math.radians(30.0)
 
 
@@ -48,6 +50,11 @@ def _ruckig():
         print("this benchmark compares with Ruckig: pip install 'comanip[bench]'", file=sys.stderr)
         raise SystemExit(2) from None
     return ruckig
+
+
+def make_model(backend: str, case: str, params: OTGParams):
+    model_1d, model_2d = BACKENDS[backend]
+    return model_1d(params) if case == "1d" else model_2d(params)
 
 
 def scenario(case: str, params: OTGParams, seconds: float):
@@ -62,7 +69,7 @@ def scenario(case: str, params: OTGParams, seconds: float):
         rate = 0.5 if case == "2d_rotating" else 0.0
         ang = [DIRECTION + rate * t for t in ts]
         inputs = [(t, (m * math.cos(a), m * math.sin(a))) for t, m, a in zip(ts, mag, ang, strict=True)]
-    model = OTG1D(params) if case == "1d" else OTG2D(params)
+    model = make_model("python", case, params)  # the reference implementation decides Ruckig's targets
     data, inp, out = model.create_data(), TaskInput(model.dim), TaskReference(model.dim)
     target, events = [], 0
     for t, force in inputs:
@@ -80,8 +87,8 @@ def scenario(case: str, params: OTGParams, seconds: float):
     return inputs, schedule, events
 
 
-def time_ours(case: str, params: OTGParams, inputs, read: bool = False) -> float:
-    model = OTG1D(params) if case == "1d" else OTG2D(params)
+def time_ours(backend: str, case: str, params: OTGParams, inputs, read: bool = False) -> float:
+    model = make_model(backend, case, params)
     data, inp, out = model.create_data(), TaskInput(model.dim), TaskReference(model.dim)
     upd = model.update
     force = inp.force
@@ -140,6 +147,7 @@ def time_ruckig(ruckig, dofs: int, params: OTGParams, schedule, read: bool = Fal
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--backend", choices=sorted(BACKENDS), default="python", help="the OTG implementation timed")
     ap.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     ap.add_argument("--repeat", type=int, default=15, help="interleaved runs per case (default 15)")
     ap.add_argument("--seconds", type=float, default=20.0, help="simulated time per run [s] (default 20)")
@@ -151,9 +159,9 @@ def main(argv: list[str] | None = None) -> int:
         inputs, schedule, events = scenario(case, params, args.seconds)
         ours, theirs, ours_rd, theirs_rd = [], [], [], []
         for _ in range(args.repeat):
-            ours.append(time_ours(case, params, inputs))
+            ours.append(time_ours(args.backend, case, params, inputs))
             theirs.append(time_ruckig(ruckig, dofs, params, schedule))
-            ours_rd.append(time_ours(case, params, inputs, read=True))
+            ours_rd.append(time_ours(args.backend, case, params, inputs, read=True))
             theirs_rd.append(time_ruckig(ruckig, dofs, params, schedule, read=True))
         mo, mr = statistics.median(ours), statistics.median(theirs)
         mo_rd, mr_rd = statistics.median(ours_rd), statistics.median(theirs_rd)
@@ -189,9 +197,10 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['ruckig_read_us']:>11.3f}{r['ratio_read']:>8.2f}{extra}"
         )
     verdict = "meets the target" if ratio <= TARGET_RATIO else "over the target"
-    print(f"ratio (worst of 1d, 2d) = {ratio:.2f}, target ≤ {TARGET_RATIO:g}: {verdict}")
+    print(f"ratio ({args.backend}, worst of 1d, 2d) = {ratio:.2f}, target ≤ {TARGET_RATIO:g}: {verdict}")
     report = {
         "benchmark": "otg_cycle",
+        "backend": args.backend,
         "dt": params.dt,
         "seconds": args.seconds,
         "repeat": args.repeat,

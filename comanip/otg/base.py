@@ -194,7 +194,10 @@ class OTGModel:
         self._evaluate(data, t)
         data._t = t
         self._write(data, out)
-        self._publish(data, out)
+        if data._events:
+            self._publish(data, out)
+        else:
+            out.n_events = 0
         return Status.FAULT if data._fault else Status.OK
 
     # ------------------------------------------------------------------ shared steps
