@@ -28,9 +28,9 @@ from comanip.otg import ALLOWED_TRANSITIONS, OTG1D, OTG2D, EventKind, Fault, OTG
 
 __all__ = [
     "INVARIANTS_1D",
-    "OTG_BACKENDS",
     "INVARIANTS_2D",
     "MAX_CYCLES",
+    "OTG_BACKENDS",
     "Draw",
     "NumpyDraw",
     "OTGRun",

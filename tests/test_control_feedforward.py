@@ -16,12 +16,12 @@ import pinocchio as pin
 import pytest
 
 from comanip.chains import planar_chain_urdf
+from comanip.control.cycle import TaskInput, TaskReference
 from comanip.control.feedforward import Feedforward
 from comanip.control.ik import ArcIK
 from comanip.control.linearize import linearize
 from comanip.data import penducobot_urdf
 from comanip.exceptions import InvalidParameter
-from comanip.control.cycle import TaskInput, TaskReference
 from comanip.otg import OTG1D, OTGParams, Phase
 from comanip.robot import PlanarArm
 from comanip.sim.plant import NonlinearPlant

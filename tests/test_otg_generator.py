@@ -12,7 +12,6 @@ import math
 
 import numpy as np
 import pytest
-
 from otg_programs import OTGRun
 
 from comanip.control.cycle import Status, TaskInput, TaskReference

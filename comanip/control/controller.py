@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+import comanip.otg  # OTG1D, OTG2D, events_of: a module import, as comanip.otg imports comanip.control.cycle
 from comanip.control.cycle import TaskInput, TaskReference
 from comanip.control.feedforward import Feedforward
 from comanip.control.guard import WorkspaceGuard
@@ -49,7 +50,8 @@ from comanip.control.linearize import control_order, state_names
 from comanip.control.lqr import weight_matrix
 from comanip.control.schedule import GainSchedule, ScheduleSpec, default_points
 from comanip.exceptions import ComanipWarning, InvalidParameter
-from comanip.otg import OTG1D, OTG2D, Fault, MotionState, OTGModel, OTGParams, Phase, events_of
+from comanip.otg.events import Fault, MotionState, Phase
+from comanip.otg.params import OTGParams
 from comanip.robot import PlanarArm
 
 __all__ = ["Controller", "ControllerOutput", "ControllerParams"]
@@ -292,9 +294,9 @@ class Controller:
         self.ff = Feedforward(arm, self.dt)
         self._one = na == 1
         if self._one:
-            self.otg: OTGModel = OTG1D(params.otg)
+            self.otg: comanip.otg.OTGModel = comanip.otg.OTG1D(params.otg)
         else:
-            self.otg = OTG2D(params.otg)
+            self.otg = comanip.otg.OTG2D(params.otg)
         self._otg_data = self.otg.create_data()  # placed at the start by reset()
         self._task_in = TaskInput(self.otg.dim)
         self._task = TaskReference(self.otg.dim)
@@ -523,7 +525,7 @@ class Controller:
             out.workspace_limited = guard.blocked
         out.phase = Phase(o.phase)
         out.state = MotionState(o.state)
-        out.events = events_of(o) if o.n_events else ()
+        out.events = comanip.otg.events_of(o) if o.n_events else ()
         out.fault = Fault(o.fault)
         return out
 
@@ -625,6 +627,6 @@ class Controller:
         out.schedule_clamped = self._clamped
         out.phase = Phase(o.phase)
         out.state = MotionState(o.state)
-        out.events = events_of(o) if o.n_events else ()
+        out.events = comanip.otg.events_of(o) if o.n_events else ()
         out.fault = Fault(o.fault)
         return out

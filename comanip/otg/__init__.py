@@ -18,10 +18,12 @@ per-cycle contract of :mod:`comanip.control.cycle` (:mod:`comanip.otg.base`).
 ('RISE', ['RISING', 'PHASE'])
 """
 
-from comanip.otg.base import OTGData, OTGModel, events_of
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
 from comanip.otg.events import ALLOWED_TRANSITIONS, EventKind, Fault, MotionState, OTGEvent, Phase
-from comanip.otg.otg1d import OTG1D, OTG1DData, tangential_force
-from comanip.otg.otg2d import OTG2D, OTG2DData
 from comanip.otg.params import ISO_HAND_GUIDING_SPEED, OTGParams, Thresholds
 from comanip.otg.profile import (
     ProfileBounds,
@@ -32,6 +34,19 @@ from comanip.otg.profile import (
     smoothstep,
     smoothstep_integral,
 )
+
+# The generators load on first use: they import the per-cycle contract (comanip.control.cycle), hence the
+# comanip.control package, whose controller imports this one; the parameters and the profile stay light.
+_LAZY = {
+    "OTGData": "comanip.otg.base",
+    "OTGModel": "comanip.otg.base",
+    "events_of": "comanip.otg.base",
+    "OTG1D": "comanip.otg.otg1d",
+    "OTG1DData": "comanip.otg.otg1d",
+    "tangential_force": "comanip.otg.otg1d",
+    "OTG2D": "comanip.otg.otg2d",
+    "OTG2DData": "comanip.otg.otg2d",
+}
 
 __all__ = [
     "ALLOWED_TRANSITIONS",
@@ -59,3 +74,16 @@ __all__ = [
     "smoothstep_integral",
     "tangential_force",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'comanip.otg' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))

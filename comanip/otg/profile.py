@@ -197,6 +197,9 @@ class ProgressProfile:
     """
 
     __slots__ = (
+        "eps_f",
+        "eps_r",
+        "eps_switch",
         "phase",
         "rate_coeff",
         "rising",
@@ -216,9 +219,6 @@ class ProgressProfile:
         "w_half_slope",
         "w_rise",
         "w_start",
-        "eps_f",
-        "eps_r",
-        "eps_switch",
         "z_start",
     )
 
