@@ -176,6 +176,8 @@ class OTGModel:
                 f"must both be the model's dim = {self.dim}: pass TaskInput({self.dim}) and TaskReference({self.dim})",
             )
         data._events.clear()
+        # (1) validate the sample, (2) filter it; (3)-(5) the automaton, when the trigger changes the request or
+        # a transient ends (else nothing but the sample changes); a bad sample, staleness or a latched fault stop
         if inp.fresh and data._live and self._in_range(sample):
             data._last_fresh = t
             self._filter(data, sample)
@@ -191,7 +193,7 @@ class OTGModel:
         else:  # no new sample: hold the last one
             self._filter(data, None)
             self._step_automaton(data, t, Fault.NONE)
-        self._evaluate(data, t)
+        self._evaluate(data, t)  # (6)
         data._t = t
         self._write(data, out)
         if data._events:
