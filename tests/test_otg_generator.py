@@ -503,3 +503,19 @@ def test_the_arc_length_is_the_integral_of_the_papers_quintic():
     x = np.clip(t / 0.6, 0.0, 1.0)
     ref = 0.25 - 0.2 * 0.6 * (2.5 * x**4 - 3 * x**5 + x**6) - 0.2 * np.maximum(t - 0.6, 0.0)
     assert np.max(np.abs(s - ref)) <= 1e-13
+
+
+def test_2d_straight_push_moves_along_the_force_by_the_closed_form_arc_length():
+    """A constant push: (x, y) = (x0, y0) + s(t)·(cos ψ, sin ψ), s the closed-form integral of eq. (4)."""
+    p = OTGParams(v0=0.2, eps_r=0.6, eps_f=0.3, dt=DT)
+    psi = 0.7
+    n = 1500
+    rows, _ = run2(OTGRun(OTG2D(p), position=(1.0, -2.0)), np.full(n, 8 * math.cos(psi)), np.full(n, 8 * math.sin(psi)))
+    t, x, y, vx, vy = rows[:, :5].T
+    u = np.clip(t / 0.6, 0.0, 1.0)
+    s = 0.2 * 0.6 * (2.5 * u**4 - 3 * u**5 + u**6) + 0.2 * np.maximum(t - 0.6, 0.0)
+    v = 0.2 * (10 * u**3 - 15 * u**4 + 6 * u**5)
+    assert np.max(np.abs(x - (1.0 + s * math.cos(psi)))) <= 1e-13
+    assert np.max(np.abs(y - (-2.0 + s * math.sin(psi)))) <= 1e-13
+    assert np.max(np.abs(vx - v * math.cos(psi))) <= 1e-13 and np.max(np.abs(vy - v * math.sin(psi))) <= 1e-13
+    assert np.max(np.abs(rows[:, 10] - s)) <= 1e-13  # the path length
