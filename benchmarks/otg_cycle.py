@@ -1,6 +1,6 @@
 """Cost of one OTG cycle, 1-D and 2-D, against Ruckig's velocity interface doing the same job.
 
-    python benchmarks/otg_cycle.py [--json PATH] [--repeat N] [--seconds S]
+    python benchmarks/otg_cycle.py [--backend NAME] [--json PATH] [--repeat N] [--seconds S]
 
 The job is the paper's Figure 7: a sine force (10 N, 10 s) at 1 kHz with the paper's thresholds
 and the default hysteresis; V_0 = 0.2 m/s, ε_r = 0.6 s, ε_f = 0.3 s. For 2-D the same sine acts
@@ -12,9 +12,12 @@ max_acceleration = the OTG's bound 1.875·V_0/min(ε_r, ε_f) and max_jerk = the
 10/√3·V_0/min(ε_r, ε_f)². Both loops run over precomputed inputs, interleaved run by run; each time is
 the mean µs per cycle over the whole scenario, and the reported value the median over ``--repeat`` runs.
 An extra row (not in ``ratio``) turns the force at 0.5 rad/s, so Ruckig's target changes every cycle.
-Secondary figures (``*_read_us``, ``ratio_read``, not in ``ratio``): the same loops when the caller also
-reads the reference (position, velocity, acceleration), as a controller must: plain float attributes
-for the OTG, ``new_position``/``new_velocity``/``new_acceleration`` (lists built on access) for Ruckig.
+Both are driven through their per-cycle contract: the OTG's ``model.update(data, inp, out)`` with the
+sample written into ``inp`` (``inp.t``, ``inp.force``), Ruckig's ``update(inp, out)`` and
+``pass_to_input``. Secondary figures (``*_read_us``, ``ratio_read``, not in ``ratio``): the same loops
+when the caller also reads the reference (position, velocity, acceleration), as a controller must:
+``out.position[0]`` etc. (1-D), ``out.position.tolist()`` etc. (2-D) for the OTG,
+``new_position``/``new_velocity``/``new_acceleration`` (lists built on access) for Ruckig.
 
 Target: ``ratio`` = OTG / Ruckig ≤ 1.5 (both 1-D and 2-D: the larger is reported); stretch < 1.
 Ruckig is optional: ``pip install 'comanip[bench]'``.
@@ -31,9 +34,12 @@ import time
 
 from _common import write_json  # benchmarks/ is on sys.path when a script runs
 
+from comanip.control.cycle import TaskInput, TaskReference
 from comanip.otg import OTG1D, OTG2D, MotionState, OTGParams
 
 TARGET_RATIO = 1.5
+#: The implementations of the OTG contract, by name: (1-D model class, 2-D model class).
+BACKENDS = {"python": (OTG1D, OTG2D)}
 AMPLITUDE, PERIOD, DIRECTION = 10.0, 10.0, math.radians(30.0)
 
 
@@ -46,6 +52,11 @@ def _ruckig():
     return ruckig
 
 
+def make_model(backend: str, case: str, params: OTGParams):
+    model_1d, model_2d = BACKENDS[backend]
+    return model_1d(params) if case == "1d" else model_2d(params)
+
+
 def scenario(case: str, params: OTGParams, seconds: float):
     """Inputs of every cycle and the target velocity Ruckig gets (None: unchanged this cycle)."""
     dt = params.dt
@@ -53,48 +64,50 @@ def scenario(case: str, params: OTGParams, seconds: float):
     ts = [k * dt for k in range(n)]
     mag = [AMPLITUDE * math.sin(2 * math.pi * t / PERIOD) for t in ts]
     if case == "1d":
-        gen = OTG1D(params)
-        inputs = [(t, f) for t, f in zip(ts, mag, strict=True)]
-        outs = [gen.update(t, f).copy() for t, f in inputs]
-        target = [[o.sense * params.v0] if o.state is MotionState.MOTION else [0.0] for o in outs]
+        inputs = [(t, (f,)) for t, f in zip(ts, mag, strict=True)]
     else:
         rate = 0.5 if case == "2d_rotating" else 0.0
         ang = [DIRECTION + rate * t for t in ts]
-        inputs = [(t, m * math.cos(a), m * math.sin(a)) for t, m, a in zip(ts, mag, ang, strict=True)]
-        gen = OTG2D(params)
-        outs = [gen.update(*x).copy() for x in inputs]
-        target = [
-            [params.v0 * math.cos(o.heading), params.v0 * math.sin(o.heading)]
-            if o.state is MotionState.MOTION
-            else [0.0, 0.0]
-            for o in outs
-        ]
-    events = sum(len(o.events) for o in outs)
+        inputs = [(t, (m * math.cos(a), m * math.sin(a))) for t, m, a in zip(ts, mag, ang, strict=True)]
+    model = make_model("python", case, params)  # the reference implementation decides Ruckig's targets
+    data, inp, out = model.create_data(), TaskInput(model.dim), TaskReference(model.dim)
+    target, events = [], 0
+    for t, force in inputs:
+        inp.t = t
+        inp.force[:] = force
+        model.update(data, inp, out)
+        events += out.n_events
+        if out.state != MotionState.MOTION:
+            target.append([0.0] * model.dim)
+        elif case == "1d":
+            target.append([data.sense * params.v0])
+        else:
+            target.append([params.v0 * math.cos(data.heading), params.v0 * math.sin(data.heading)])
     schedule = [target[0]] + [b if b != a else None for a, b in itertools.pairwise(target)]
     return inputs, schedule, events
 
 
-def time_ours(case: str, params: OTGParams, inputs, read: bool = False) -> float:
-    if case == "1d":
-        upd = OTG1D(params).update
-        t0 = time.perf_counter()
-        if read:
-            for t, f in inputs:
-                o = upd(t, f)
-                _ = (o.s, o.v, o.a)
-        else:
-            for t, f in inputs:
-                upd(t, f)
+def time_ours(backend: str, case: str, params: OTGParams, inputs, read: bool = False) -> float:
+    model = make_model(backend, case, params)
+    data, inp, out = model.create_data(), TaskInput(model.dim), TaskReference(model.dim)
+    upd = model.update
+    force = inp.force
+    t0 = time.perf_counter()
+    if model.dim == 1:
+        for t, (f,) in inputs:
+            inp.t = t
+            force[0] = f
+            upd(data, inp, out)
+            if read:
+                _ = (out.position[0], out.velocity[0], out.acceleration[0])
     else:
-        upd = OTG2D(params).update
-        t0 = time.perf_counter()
-        if read:
-            for t, fx, fy in inputs:
-                o = upd(t, fx, fy)
-                _ = (o.x, o.y, o.vx, o.vy, o.ax, o.ay)
-        else:
-            for t, fx, fy in inputs:
-                upd(t, fx, fy)
+        for t, (fx, fy) in inputs:
+            inp.t = t
+            force[0] = fx
+            force[1] = fy
+            upd(data, inp, out)
+            if read:
+                _ = (out.position.tolist(), out.velocity.tolist(), out.acceleration.tolist())
     return (time.perf_counter() - t0) / len(inputs) * 1e6
 
 
@@ -134,6 +147,7 @@ def time_ruckig(ruckig, dofs: int, params: OTGParams, schedule, read: bool = Fal
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--backend", choices=sorted(BACKENDS), default="python", help="the OTG implementation timed")
     ap.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     ap.add_argument("--repeat", type=int, default=15, help="interleaved runs per case (default 15)")
     ap.add_argument("--seconds", type=float, default=20.0, help="simulated time per run [s] (default 20)")
@@ -145,9 +159,9 @@ def main(argv: list[str] | None = None) -> int:
         inputs, schedule, events = scenario(case, params, args.seconds)
         ours, theirs, ours_rd, theirs_rd = [], [], [], []
         for _ in range(args.repeat):
-            ours.append(time_ours(case, params, inputs))
+            ours.append(time_ours(args.backend, case, params, inputs))
             theirs.append(time_ruckig(ruckig, dofs, params, schedule))
-            ours_rd.append(time_ours(case, params, inputs, read=True))
+            ours_rd.append(time_ours(args.backend, case, params, inputs, read=True))
             theirs_rd.append(time_ruckig(ruckig, dofs, params, schedule, read=True))
         mo, mr = statistics.median(ours), statistics.median(theirs)
         mo_rd, mr_rd = statistics.median(ours_rd), statistics.median(theirs_rd)
@@ -183,9 +197,10 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['ruckig_read_us']:>11.3f}{r['ratio_read']:>8.2f}{extra}"
         )
     verdict = "meets the target" if ratio <= TARGET_RATIO else "over the target"
-    print(f"ratio (worst of 1d, 2d) = {ratio:.2f}, target ≤ {TARGET_RATIO:g}: {verdict}")
+    print(f"ratio ({args.backend}, worst of 1d, 2d) = {ratio:.2f}, target ≤ {TARGET_RATIO:g}: {verdict}")
     report = {
         "benchmark": "otg_cycle",
+        "backend": args.backend,
         "dt": params.dt,
         "seconds": args.seconds,
         "repeat": args.repeat,

@@ -4,25 +4,49 @@ The operator's force is compared with thresholds (one per sense, with hysteresis
 and falling crossings switch an automaton between motion (RISE → CRUISE) and immobility
 (FALL → STOP); the speed follows the paper's quintic, continued from the current speed *and*
 acceleration at every event (:mod:`comanip.otg.profile`); the direction follows the force.
+:class:`OTG1D` works on the arc of the handle, :class:`OTG2D` in the plane; both follow the
+per-cycle contract of :mod:`comanip.control.cycle` (:mod:`comanip.otg.base`).
 
->>> from comanip.otg import OTGParams, OTG1D
->>> gen = OTG1D(OTGParams(v0=0.2, eps_r=0.6, eps_f=0.3, dt=1e-3))
->>> out = gen.update(0.0, 6.0)          # 6 N > f_th+ = 4.475 N: a rising crossing
->>> out.phase.name, [e.kind.name for e in out.events]
+>>> from comanip.control.cycle import TaskInput, TaskReference
+>>> from comanip.otg import OTG1D, OTGParams, events_of
+>>> model = OTG1D(OTGParams(v0=0.2, eps_r=0.6, eps_f=0.3, dt=1e-3))
+>>> data, inp, out = model.create_data(), TaskInput(1), TaskReference(1)
+>>> inp.t, inp.force[0] = 0.0, 6.0      # 6 N > f_th+ = 4.475 N: a rising crossing
+>>> model.update(data, inp, out)
+<Status.OK: 0>
+>>> out.phase.name, [e.kind.name for e in events_of(out)]
 ('RISE', ['RISING', 'PHASE'])
 """
 
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
 from comanip.otg.events import ALLOWED_TRANSITIONS, EventKind, Fault, MotionState, OTGEvent, Phase
-from comanip.otg.generator import OTG1D, OTG2D, OTGOutput, OTGOutput2D, tangential_force
 from comanip.otg.params import ISO_HAND_GUIDING_SPEED, OTGParams, Thresholds
 from comanip.otg.profile import (
     ProfileBounds,
+    ProgressProfile,
     SpeedProfile,
     profile_bounds,
     quintic_speed,
     smoothstep,
     smoothstep_integral,
 )
+
+# The generators load on first use: they import the per-cycle contract (comanip.control.cycle), hence the
+# comanip.control package, whose controller imports this one; the parameters and the profile stay light.
+_LAZY = {
+    "OTGData": "comanip.otg.base",
+    "OTGModel": "comanip.otg.base",
+    "events_of": "comanip.otg.base",
+    "OTG1D": "comanip.otg.otg1d",
+    "OTG1DData": "comanip.otg.otg1d",
+    "tangential_force": "comanip.otg.otg1d",
+    "OTG2D": "comanip.otg.otg2d",
+    "OTG2DData": "comanip.otg.otg2d",
+}
 
 __all__ = [
     "ALLOWED_TRANSITIONS",
@@ -32,17 +56,34 @@ __all__ = [
     "EventKind",
     "Fault",
     "MotionState",
+    "OTG1DData",
+    "OTG2DData",
+    "OTGData",
     "OTGEvent",
-    "OTGOutput",
-    "OTGOutput2D",
+    "OTGModel",
     "OTGParams",
     "Phase",
     "ProfileBounds",
+    "ProgressProfile",
     "SpeedProfile",
     "Thresholds",
+    "events_of",
     "profile_bounds",
     "quintic_speed",
     "smoothstep",
     "smoothstep_integral",
     "tangential_force",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'comanip.otg' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
