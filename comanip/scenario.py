@@ -349,7 +349,9 @@ class ControllerSection:
     schedule_tol: the grid is refined until the interpolated gain is within this relative error of the exact
     one at every interval's midpoint; schedule_max_points: the refinement stops at this many grid points in
     all (with a warning); compensate_operator: subtract the measured operator torque Jᵀ F from the command
-    (the paper's τ = C_m + C_h).
+    (the paper's τ = C_m + C_h); backend: the controller's implementation, ``"python"`` (plain numpy, the
+    specification), ``"native"`` (compiled; refused where it is not built) or ``"auto"`` (native when built,
+    else python); ``comanip simulate --backend`` overrides it.
     """
 
     v0: float = 0.2
@@ -370,6 +372,7 @@ class ControllerSection:
     schedule_tol: float = 2e-3
     schedule_max_points: int = 2000
     compensate_operator: bool = True
+    backend: str = "auto"
 
 
 @dataclass(frozen=True)
@@ -611,6 +614,7 @@ def _coerce(key: str, value: Any, tp: Any) -> Any:
 
 
 _CHOICES = {
+    "controller.backend": ("auto", "python", "native"),
     "plant.model": ("nonlinear", "linear"),
     "operator.kind": ("sine", "step", "ramp", "table", "csv", "goal"),
     "operator.direction": ("tangent", "fixed", "rotating"),

@@ -16,8 +16,8 @@ import pinocchio as pin
 import pytest
 
 from comanip.chains import planar_chain_urdf
+from comanip.control.cycle import FeedforwardOutput, JointReference
 from comanip.control.feedforward import Feedforward
-from comanip.control.ik import ArcIK
 from comanip.control.linearize import linearize
 from comanip.data import penducobot_urdf
 from comanip.exceptions import InvalidParameter
@@ -38,15 +38,29 @@ def otg_reference(T: float = 10.0, v0: float = 0.25):
     """θ_d, θ̇_d, θ̈_d of the penducobot from the 1-D OTG (arc of the IP, r = 5 m) over T seconds."""
     arm = PlanarArm.from_urdf(penducobot_urdf())
     otg = OTG1D(OTGParams(v0=v0, dt=DT))
-    ik = ArcIK(arm, THETA0)
+    r = 5.0  # the arc's radius (checked in tests/test_control_ik.py)
     n = round(T / DT)
     ref = np.zeros((n + 1, 3))
     phases = set()
     for k in range(n + 1):
         out = otg.update(k * DT, operator_force(k * DT))
-        ref[k] = ik.solve(out.s, out.v, out.a)
+        ref[k] = THETA0 + out.s / r, out.v / r, out.a / r
         phases.add(out.phase.name)
     return arm, ref, phases
+
+
+def feedforward(arm, q_passive, reference):
+    """U_d (len, n_active) and the reference (len, n) of the feedforward along rows of (q_a, q̇_a, q̈_a)."""
+    ff = Feedforward(arm, DT)
+    data = ff.create_data(q_passive)
+    na = arm.n - 1
+    joint, out = JointReference(na), FeedforwardOutput(arm.n)
+    u, q_ref = np.zeros((len(reference), na)), np.zeros((len(reference), arm.n))
+    for k, row in enumerate(reference):
+        joint.q[:], joint.v[:], joint.a[:] = row[:na], row[na : 2 * na], row[2 * na :]
+        ff.update(data, joint, out)
+        u[k], q_ref[k] = out.u, out.q_ref
+    return u, q_ref
 
 
 def drive(arm, q0, v0, commands):
@@ -62,12 +76,8 @@ def drive(arm, q0, v0, commands):
 def test_penducobot_follows_a_10s_otg_reference_on_feedforward_alone():
     arm, ref, phases = otg_reference()
     assert phases == {"STOP", "RISE", "CRUISE", "FALL"}
-    ff = Feedforward(arm, DT)
-    ff.reset(-THETA0)  # the load hangs straight down at φ = 45°
-    u, qp = np.zeros(len(ref)), np.zeros(len(ref))
-    for k, (th, dth, ddth) in enumerate(ref):
-        u[k] = ff.update1(th, dth, ddth)
-        qp[k] = ff.q_ref[1]
+    u, q_ref = feedforward(arm, -THETA0, ref)  # the load hangs straight down at φ = 45°
+    qp = q_ref[:, 1]
     assert np.ptp(qp) > 0.05  # the load does swing (rad)
     assert np.ptp(ref[:, 0]) > 0.04  # and the arm moves (rad): 0.2 m of arc each way
     q = drive(arm, np.array([THETA0, -THETA0]), np.zeros(2), u)
@@ -98,19 +108,6 @@ def test_holding_the_sample_point_torque_is_not_enough():
     assert np.max(np.abs(q[:, 1] - qps)) > 1e-5
 
 
-def test_one_joint_fast_path_equals_the_general_path():
-    arm, ref, _ = otg_reference(T=3.0)
-    a, b = Feedforward(arm, DT), Feedforward(arm, DT)
-    a.reset(0.8)
-    b.reset(0.8)
-    for th, dth, ddth in ref:
-        ua = a.update1(th, dth, ddth)
-        ub = b.update(np.array([th]), np.array([dth]), np.array([ddth]))
-        assert ua == pytest.approx(float(ub[0]), rel=1e-13, abs=1e-10)
-        np.testing.assert_allclose(a.q_ref, b.q_ref, rtol=0, atol=1e-14)
-        np.testing.assert_allclose(a.v_ref, b.v_ref, rtol=0, atol=1e-14)
-
-
 def test_three_joint_arm_follows_a_joint_space_reference_on_feedforward_alone():
     """Feedforward alone can only be checked where the open loop is stable (links below the horizontal):
     above it, with the torque held, any rounding error grows exponentially and only feedback helps."""
@@ -120,19 +117,11 @@ def test_three_joint_arm_follows_a_joint_space_reference_on_feedforward_alone():
         assert np.all(linearize(arm, qa).open_loop_poles.real < 0)
     amp, w = np.array([0.3, -0.2, 0.25]), np.array([0.8, 1.3, 1.1])
     n = 5000
-    ff = Feedforward(arm, DT)
     eq = arm.hanging_equilibrium(q0)
-    ff.reset(eq.q_passive)
-    u = np.zeros((n + 1, 3))
-    qref = np.zeros((n + 1, 4))
-    for k in range(n + 1):
-        t = k * DT
-        # q = q0 + amp (1 − cos ωt): starts at rest, smooth
-        qa = q0 + amp * (1 - np.cos(w * t))
-        va = amp * w * np.sin(w * t)
-        aa = amp * w * w * np.cos(w * t)
-        u[k] = ff.update(qa, va, aa)
-        qref[k] = ff.q_ref
+    t = np.arange(n + 1)[:, None] * DT
+    # q = q0 + amp (1 − cos ωt): starts at rest, smooth
+    reference = np.hstack([q0 + amp * (1 - np.cos(w * t)), amp * w * np.sin(w * t), amp * w * w * np.cos(w * t)])
+    u, qref = feedforward(arm, eq.q_passive, reference)
     q = drive(arm, np.array(eq.q), np.zeros(4), u)
     err = np.max(np.abs(q - qref), axis=0)
     assert np.ptp(qref[:, 3]) > 0.05
@@ -144,12 +133,14 @@ def test_holding_torque_at_rest():
     arm = PlanarArm.from_urdf(penducobot_urdf())
     ff = Feedforward(arm, DT)
     eq = arm.hanging_equilibrium([THETA0])
-    ff.reset(eq.q_passive)
+    data = ff.create_data(eq.q_passive)
+    joint, out = JointReference(1), FeedforwardOutput(2)
+    joint.q[0] = THETA0
     for _ in range(100):
-        u = ff.update1(THETA0, 0.0, 0.0)
-    assert u == pytest.approx(float(eq.active_torque[0]), rel=1e-12)
-    assert ff.q_ref[1] == pytest.approx(eq.q_passive, abs=1e-12)
-    assert ff.v_ref[1] == pytest.approx(0.0, abs=1e-12)
+        ff.update(data, joint, out)
+    assert out.u[0] == pytest.approx(float(eq.active_torque[0]), rel=1e-12)
+    assert out.q_ref[1] == pytest.approx(eq.q_passive, abs=1e-12)
+    assert out.v_ref[1] == pytest.approx(0.0, abs=1e-12)
 
 
 def test_invalid_period():

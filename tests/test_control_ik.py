@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from comanip.chains import planar_chain_urdf
+from comanip.control.cycle import JointReference, Status, TaskReference
 from comanip.control.ik import ArcIK, IKParams, PlanarChain, PlanarIK2, RedundantIK, UnsupportedKinematics, make_ik
 from comanip.data import example_robot_data_urdf, penducobot_urdf
 from comanip.exceptions import ComanipWarning, InvalidParameter
@@ -33,11 +34,22 @@ def full_q(arm: PlanarArm, qa) -> np.ndarray:
     return arm.configuration(np.atleast_1d(qa), 0.3)
 
 
+def solve(ik, data, *task):
+    """One IK period for the task reference (position, velocity, acceleration, each of ik.dim entries):
+    ``(q, q̇, q̈)`` concatenated, and the status."""
+    d = ik.dim
+    ref, out = TaskReference(d), JointReference(ik.na)
+    ref.position[:], ref.velocity[:], ref.acceleration[:] = task[:d], task[d : 2 * d], task[2 * d :]
+    status = ik.update(data, ref, out)
+    return np.concatenate([out.q, out.v, out.a]), status
+
+
 @pytest.mark.parametrize("make", [lambda: PlanarArm.from_urdf(penducobot_urdf()), pendubot],
                          ids=["penducobot", "pendubot"])
 def test_arc_ik_geometry_matches_the_model(make):
     arm = make()
-    ik = ArcIK(arm, theta0=0.2)
+    ik = ArcIK(arm)
+    data = ik.create_data([0.2])
     rng = np.random.default_rng(0)
     for th in rng.uniform(-3, 3, 10):
         q = full_q(arm, th)
@@ -46,7 +58,8 @@ def test_arc_ik_geometry_matches_the_model(make):
         np.testing.assert_allclose(np.array(ik.tangent(th)) * ik.r, col, atol=1e-12)
         assert math.hypot(*ik.tangent(th)) == pytest.approx(1.0, abs=1e-14)
     # θ = θ0 + s/r: moving along the arc by s turns the joint by s/r
-    th, dth, ddth = ik.solve(0.5, 0.2, -0.1)
+    (th, dth, ddth), status = solve(ik, data, 0.5, 0.2, -0.1)
+    assert status == Status.OK
     assert (th, dth, ddth) == pytest.approx((0.2 + 0.5 / ik.r, 0.2 / ik.r, -0.1 / ik.r), rel=1e-15)
     # chord between the two positions equals 2 r sin(Δθ/2)
     chord = np.subtract(ik.position(th), ik.position(0.2))
@@ -82,34 +95,36 @@ def test_two_link_ik_is_exact(offset):
         v[:2], a[:2] = va, aa
         x, xd, xdd = arm.handle_position(q), arm.handle_velocity(q, v), arm.handle_acceleration(q, v, a)
         # start the IK near the solution: it returns the branch of the current configuration
-        ik = PlanarIK2(arm, qa + rng.uniform(-0.1, 0.1, 2))
-        sol = ik.solve(*x, *xd, *xdd)
+        ik = PlanarIK2(arm)
+        sol, status = solve(ik, ik.create_data(qa + rng.uniform(-0.1, 0.1, 2)), *x, *xd, *xdd)
         np.testing.assert_allclose(sol[:2], qa, atol=1e-10)
         np.testing.assert_allclose(sol[2:4], va, atol=1e-9)
         np.testing.assert_allclose(sol[4:], aa, atol=1e-8)
-        assert not ik.singular
+        assert status == Status.OK
 
 
 def test_two_link_ik_keeps_its_branch_and_its_turns():
     arm = two_link()
     for elbow in (0.6, -0.6):
-        ik = PlanarIK2(arm, [2 * math.pi + 0.1, elbow])  # one full turn on joint1: kept
+        ik = PlanarIK2(arm)
+        data = ik.create_data([2 * math.pi + 0.1, elbow])  # one full turn on joint1: kept
         for t in np.linspace(0, 1, 50):
             qa = np.array([2 * math.pi + 0.1 + 0.5 * t, elbow * (1 - 0.5 * t)])
             x = arm.handle_position(full_q(arm, qa))
-            sol = ik.solve(*x, 0, 0, 0, 0)
+            sol, _ = solve(ik, data, *x, 0, 0, 0, 0)
             np.testing.assert_allclose(sol[:2], qa, atol=1e-9)
 
 
 def test_two_link_ik_near_and_beyond_singularities_is_finite_and_flagged():
     arm = two_link()
-    ik = PlanarIK2(arm, [0.1, 0.3])
+    ik = PlanarIK2(arm)
+    data = ik.create_data([0.1, 0.3])
     for target in [(1.5, 0.0), (3.0, 1.0), (0.0, 0.0), (0.3, 0.0), (1.49999, 0.001)]:
-        sol = ik.solve(*target, 0.2, -0.3, 1.0, 2.0)
+        sol, status = solve(ik, data, *target, 0.2, -0.3, 1.0, 2.0)
         assert np.all(np.isfinite(sol)), target
-        assert ik.singular, target
+        assert status == Status.IK_SINGULAR, target
     # out of reach: the arm points at the target, stretched
-    sol = ik.solve(3.0, 3.0, 0, 0, 0, 0)
+    sol, _ = solve(ik, data, 3.0, 3.0, 0, 0, 0, 0)
     np.testing.assert_allclose(arm.handle_position(full_q(arm, sol[:2])), np.array([3.0, 3.0]) / math.hypot(3, 3)
                                * 1.5, atol=1e-9)
     # velocity commands through the singular direction stay bounded
@@ -131,12 +146,14 @@ def test_planar_chain_kinematics_match_pinocchio(make):
         q = rng.uniform(-2, 2, arm.n)
         v = rng.uniform(-1, 1, arm.n)
         v[arm.passive_index] = 0.0
-        x, y, jx, jy, ax0, ay0 = chain.evaluate(q[act], v[act])
-        np.testing.assert_allclose([x, y], arm.handle_position(q), atol=1e-12)
-        np.testing.assert_allclose(np.array([jx, jy]), arm.handle_jacobian(q)[:, act], atol=1e-12)
-        np.testing.assert_allclose([ax0, ay0], arm.handle_acceleration(q, v, np.zeros(arm.n)), atol=1e-12)
+        x, J, drift = chain.kinematics(q[act], v[act])
+        np.testing.assert_allclose(x, arm.handle_position(q), atol=1e-12)
+        np.testing.assert_allclose(chain.position(q[act]), x, atol=1e-15)
+        np.testing.assert_allclose(J, arm.handle_jacobian(q)[:, act], atol=1e-12)
+        np.testing.assert_allclose(chain.jacobian(q[act]), J, atol=1e-15)
+        np.testing.assert_allclose(drift, arm.handle_acceleration(q, v, np.zeros(arm.n)), atol=1e-12)
         f = rng.uniform(-5, 5, 2)
-        np.testing.assert_allclose(chain.joint_torque(q[act], *f), (arm.handle_jacobian(q).T @ f)[act],
+        np.testing.assert_allclose(chain.joint_torque(q[act], f), (arm.handle_jacobian(q).T @ f)[act],
                                    atol=1e-12)
 
 
@@ -156,22 +173,23 @@ def test_redundant_ik_tracks_a_circle_and_holds_the_posture():
     # circle's initial velocity (minimum-norm joint velocity from numpy's pseudo-inverse)
     c = (x0[0] - 0.25, x0[1])
     v0 = np.linalg.pinv(arm.handle_jacobian(full_q(arm, q0))[:, :3]) @ np.array(circle(0.0, c)[2:4])
-    ik = RedundantIK(arm, q0, dt)
-    ik.reset(q0, v0)
+    ik = RedundantIK(arm, dt)
+    data = ik.create_data(q0)
+    ik.reset(data, q0, v0)
     errs = []
     for k in range(4000):
         t = k * dt
         target = circle(t, c)
-        q, v, a = ik.solve(*target)
+        sol, status = solve(ik, data, *target)
+        q, v, a = sol[:3], sol[3:6], sol[6:]
         assert np.all(np.isfinite(q)) and np.all(np.isfinite(a))
         x = arm.handle_position(full_q(arm, q))
         errs.append(math.hypot(x[0] - target[0], x[1] - target[1]))
-        assert not ik.singular
+        assert status == Status.OK
     assert max(errs) < 1e-5  # m, second-order CLIK at 1 kHz with ω = 30 rad/s
     # the triple is consistent: the state advances with the returned acceleration
-    q, v, a = np.asarray(q), np.asarray(v), np.asarray(a)
-    np.testing.assert_allclose(ik.q, q + dt * v + 0.5 * dt * dt * a, atol=1e-15)
-    np.testing.assert_allclose(ik.v, v + dt * a, atol=1e-15)
+    np.testing.assert_allclose(data.q, q + dt * v + 0.5 * dt * dt * a, atol=1e-15)
+    np.testing.assert_allclose(data.v, v + dt * a, atol=1e-15)
 
 
 def test_redundant_ik_null_space_posture_converges_without_moving_the_ip():
@@ -179,9 +197,11 @@ def test_redundant_ik_null_space_posture_converges_without_moving_the_ip():
     q0 = np.array([-0.3, -0.6, 0.4])
     x0 = arm.handle_position(full_q(arm, q0))
     posture = np.array([-0.1, -1.0, 0.6])
-    ik = RedundantIK(arm, q0, 1e-3, IKParams(posture=posture))
+    ik = RedundantIK(arm, 1e-3, IKParams(posture=posture))
+    data = ik.create_data(q0)
     for _ in range(8000):
-        q, _, _ = ik.solve(*x0, 0, 0, 0, 0)
+        sol, _ = solve(ik, data, *x0, 0, 0, 0, 0)
+    q = sol[:3]
     x = arm.handle_position(full_q(arm, q))
     assert np.linalg.norm(x - x0) < 1e-6
     # the posture error has no component left in the Jacobian's null space
@@ -194,12 +214,14 @@ def test_redundant_ik_null_space_posture_converges_without_moving_the_ip():
 
 def test_redundant_ik_out_of_reach_is_finite_and_flagged():
     arm = PlanarArm.from_xml(planar_chain_urdf(3))
-    ik = RedundantIK(arm, [0.2, 0.3, -0.2], 1e-3)
+    ik = RedundantIK(arm, 1e-3)
+    data = ik.create_data([0.2, 0.3, -0.2])
     flagged = False
     for _ in range(3000):
-        q, v, a = ik.solve(5.0, 1.0, 0.3, 0.0, 0.0, 0.0)
-        assert np.all(np.isfinite(q)) and np.all(np.isfinite(v)) and np.all(np.isfinite(a))
-        flagged |= ik.singular
+        sol, status = solve(ik, data, 5.0, 1.0, 0.3, 0.0, 0.0, 0.0)
+        q, v = sol[:3], sol[3:6]
+        assert np.all(np.isfinite(sol))
+        flagged |= status == Status.IK_SINGULAR
     assert flagged
     x = arm.handle_position(full_q(arm, q))
     # stretched out (reach 3 m), roughly towards the target
@@ -216,4 +238,6 @@ def test_make_ik_picks_the_case():
     with pytest.raises(InvalidParameter):
         IKParams(threshold=0.0)
     with pytest.raises(InvalidParameter):
-        RedundantIK(PlanarArm.from_xml(planar_chain_urdf(3)), [0, 0], 1e-3)
+        RedundantIK(PlanarArm.from_xml(planar_chain_urdf(3)), 1e-3).create_data([0, 0])
+    with pytest.raises(InvalidParameter):
+        make_ik(PlanarArm.from_xml(planar_chain_urdf(3)), [0, 0], 1e-3)

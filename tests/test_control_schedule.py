@@ -10,6 +10,7 @@ import pytest
 
 from comanip.chains import planar_chain_urdf
 from comanip.control import GainSchedule, ScheduleSpec, linearize, lqr
+from comanip.control.cycle import Status
 from comanip.control.schedule import DEFAULT_RANGE
 from comanip.data import example_robot_data_urdf, penducobot_urdf
 from comanip.exceptions import ComanipWarning, ControllabilityError, InvalidParameter
@@ -48,9 +49,8 @@ def test_penducobot_schedule_off_grid_within_one_percent(penducobot, Q, R, discr
     worst = 0.0
     for th in rng.uniform(-math.pi / 2, math.pi / 2, 40):
         assert np.min(np.abs(grid - th)) > 0  # off-grid
-        K = np.array(sched.gain1(th))[None, :]
+        K = sched.gain([th])
         worst = max(worst, rel(K, exact(penducobot, [th], Q, R, discrete)))
-        np.testing.assert_allclose(K, sched.gain([th]), rtol=1e-14)  # both interpolation paths agree
     assert worst < 0.01, worst
 
 
@@ -73,10 +73,11 @@ def test_three_joint_arm_schedule_off_grid_within_one_percent():
     assert sched.gains.shape[-2:] == (3, 8)
     rng = np.random.default_rng(3)
     out = np.zeros((3, 8))
+    data = sched.create_data()
     worst = 0.0
     for qa in rng.uniform(centre - 0.3, centre + 0.3, (25, 3)):
-        worst = max(worst, rel(sched.gain_into(qa, out), exact(arm, qa, Q, R, False)))
-        assert not sched.clamped
+        assert sched.update(data, qa, out) == Status.OK
+        worst = max(worst, rel(out, exact(arm, qa, Q, R, False)))
     assert worst < 0.01, worst
 
 
@@ -86,16 +87,31 @@ def test_multilinear_interpolation_at_nodes_and_cell_centres():
     gains = rng.standard_normal((3, 2, 2, 6))
     sched = GainSchedule(axes, gains, state_names=tuple("abcdef"), discrete=False, dt=None)
     out = np.zeros((2, 6))
+    data = sched.create_data()  # no hold: interpolated every update
     for i, x in enumerate(axes[0]):
         for j, y in enumerate(axes[1]):
-            np.testing.assert_allclose(sched.gain_into([x, y], out), gains[i, j], atol=1e-15)
+            assert sched.update(data, np.array([x, y]), out) == Status.OK
+            np.testing.assert_allclose(out, gains[i, j], atol=1e-15)
     centre = gains[1:, :].mean(axis=(0, 1))  # cell [1, 3] × [−1, 1]
-    np.testing.assert_allclose(sched.gain_into([2.0, 0.0], out), centre, atol=1e-14)
+    sched.update(data, np.array([2.0, 0.0]), out)
+    np.testing.assert_allclose(out, centre, atol=1e-14)
+    np.testing.assert_allclose(sched.gain([2.0, 0.0]), centre, atol=1e-14)
+    # a point of the cell, against the bilinear formula
+    wx, wy = (2.5 - 1.0) / 2.0, (0.2 + 1.0) / 2.0
+    bilinear = ((1 - wx) * (1 - wy) * gains[1, 0] + wx * (1 - wy) * gains[2, 0] + (1 - wx) * wy * gains[1, 1]
+                + wx * wy * gains[2, 1])
+    np.testing.assert_allclose(sched.gain([2.5, 0.2]), bilinear, atol=1e-14)
     # outside the grid: clamped to the boundary, and said so
-    np.testing.assert_allclose(sched.gain_into([5.0, -3.0], out), gains[2, 0], atol=1e-15)
-    assert sched.clamped
-    sched.gain_into([0.5, 0.5], out)
-    assert not sched.clamped
+    assert sched.update(data, np.array([5.0, -3.0]), out) == Status.SCHEDULE_CLAMPED
+    np.testing.assert_allclose(out, gains[2, 0], atol=1e-15)
+    assert sched.update(data, np.array([0.5, 0.5]), out) == Status.OK
+    # with a hold, the gain is kept until the point moves by more than it on some axis
+    held = sched.create_data(hold=[0.1, 0.1])
+    sched.update(held, np.array([0.5, 0.5]), out)
+    sched.update(held, np.array([0.55, 0.45]), out)
+    np.testing.assert_allclose(out, sched.gain([0.5, 0.5]), atol=1e-15)
+    sched.update(held, np.array([0.65, 0.5]), out)
+    np.testing.assert_allclose(out, sched.gain([0.65, 0.5]), atol=1e-15)
 
 
 def test_one_point_schedule_is_the_papers_single_design(penducobot):
@@ -103,7 +119,7 @@ def test_one_point_schedule_is_the_papers_single_design(penducobot):
     sched = GainSchedule.build(penducobot, Q2, R2, spec=ScheduleSpec.single([th0]))
     assert sched.shape == (1,)
     K = exact(penducobot, [th0], Q2, R2, False)
-    np.testing.assert_allclose(np.array(sched.gain1(0.7))[None, :], K, rtol=1e-12)  # the same everywhere
+    np.testing.assert_allclose(sched.gain([0.7]), K, rtol=1e-12)  # the same everywhere
     np.testing.assert_allclose(sched.gain([-1.2]), K, rtol=1e-12)
 
 

@@ -1,69 +1,70 @@
 """The co-manipulation controller: OTG → IK → inverse-dynamics feedforward → scheduled LQR (paper Fig. 5).
 
-One call of :meth:`Controller.update` per control period ``dt``:
+:meth:`ControllerModel.build` validates the parameters, designs the gain schedule and prepares the geometry,
+once; then, on the per-cycle contract of :mod:`comanip.control.cycle`, one
+``status = model.update(data, inp, out)`` per control period ``dt``:
 
 1. the operator's measured in-plane force ``F`` drives the online trajectory generator: with one active
-   joint, :class:`~comanip.otg.OTG1D` on the arc of the interaction point (IP) with the signed force
-   ``⟨F, t̂(θ)⟩`` (``t̂`` the unit tangent at the measured angle: the sense of ``⟨F, V_θ⟩``, paper §4.3);
-   with two or more, :class:`~comanip.otg.OTG2D` in the plane;
+   joint, the 1-D generator on the arc of the interaction point (IP) with the signed force ``⟨F, t̂(θ)⟩``
+   (``t̂`` the unit tangent at the measured angle: the sense of ``⟨F, V_θ⟩``, paper §4.3); with two or more,
+   the 2-D generator in the plane. The workspace guard (:mod:`comanip.control.guard`) may withhold the force
+   so that the reference stops before a joint limit, a singularity or a left-out cell of the schedule;
 2. the IK (:mod:`comanip.control.ik`) turns the IP reference into the active joints' ``(q, q̇, q̈)``;
 3. the feedforward (:mod:`comanip.control.feedforward`) integrates the passive joint's reference and
    gives ``U_d``;
-4. the feedback, with the gain interpolated from the schedule at the active reference,
+4. the feedback, with the gain interpolated from the schedule at the active reference (held while the
+   reference moves by less than ``schedule_hold`` of a grid cell),
 
        U = U_d + K (x − x_d),   x = (q_active…, q_passive, q̇_active…, q̇_passive)
 
    (paper eq. 7; ``K = −K_lqr`` of python-control, ``A + B K`` Hurwitz; position errors wrapped to
-   ``(−π, π]``); the gain is re-interpolated once the active reference has moved by more than
-   ``schedule_hold`` (1 %) of a grid cell since the last interpolation;
+   ``(−π, π]``);
 5. with ``compensate_operator`` the motor supplies what the operator does not: the motor command is
    ``τ = U − (Jᵀ F)_active`` with ``J`` at the measured configuration (paper: ``τ = C_m + C_h``);
-6. ``τ`` is clipped to the URDF's effort limits (``saturated`` says when).
+6. ``τ`` is clipped to the URDF's effort limits (``Status.SATURATED`` says when).
 
-The cycle calls Pinocchio twice (the feedforward's ``rnea`` and ``crba``), works on plain floats (one
-active joint) or short lists (several: numpy's per-call overhead dominates on vectors this small; the
-IK and ``Jᵀ F`` use :class:`~comanip.control.ik.PlanarChain`), and never solves a Riccati equation.
+A measured state or force that is not finite drops the feedback and the compensation (``τ = U_d``,
+``Status.MEASUREMENT_INVALID``); a non-finite force also makes the generator fault and stop.
 
-Its per-cycle code is written for the interpreter's costs on a handful of floats: index loops rather than
-``zip``/``map``/comprehensions, the state error computed by numpy straight into the output buffer (where the
-gain's product reads it), the other outputs written by one ``struct.pack_into`` call (a bit copy of the
-floats, half the cost of ``array[:] = values``). The arithmetic, and the order of every sum, is that of the
-formulas above: the outputs are those of the plain code bit for bit.
+This module is the ``"python"`` backend: plain numpy, the specification. ``backend="native"`` runs the same cycle
+compiled (:mod:`comanip.control.native_backend`), built from this model and tested against it.
 """
 
 from __future__ import annotations
 
 import math
-import struct
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from comanip.control._otg_adapter import OTG1D, OTG2D, events_of  # noqa: F401 - the OTG contract (events_of for the simulator), until comanip.otg has it
+from comanip.control.cycle import CycleInput, CycleOutput, FeedforwardOutput, JointReference, Status, TaskInput
 from comanip.control.feedforward import Feedforward
 from comanip.control.guard import WorkspaceGuard
-from comanip.control.ik import ArcIK, IKParams, PlanarChain, PlanarIK2, make_ik
+from comanip.control.ik import IKParams, make_ik
 from comanip.control.linearize import control_order, state_names
 from comanip.control.lqr import weight_matrix
 from comanip.control.schedule import GainSchedule, ScheduleSpec, default_points
-from comanip.exceptions import ComanipWarning, InvalidParameter
-from comanip.otg import OTG1D, OTG2D, Fault, MotionState, OTGParams, Phase
+from comanip.exceptions import ComanipError, ComanipWarning, InvalidParameter
+from comanip.otg import OTGParams, Phase
 from comanip.robot import PlanarArm
 
-__all__ = ["Controller", "ControllerOutput", "ControllerParams"]
+__all__ = ["BACKENDS", "BackendUnavailable", "Controller", "ControllerData", "ControllerModel", "ControllerParams"]
+
+#: The controller's backends: ``"auto"`` takes ``"native"`` when it is built, else ``"python"``.
+BACKENDS = ("auto", "python", "native")
 
 _TWO_PI = 2.0 * math.pi
-_INV_TWO_PI = 1.0 / _TWO_PI
-_isfinite = math.isfinite
-_PI = math.pi
-_STOP = Phase.STOP
-_subtract = np.subtract
 
 
-def _wrap(x: float) -> float:
-    """``x`` wrapped to (−π, π] (NaN and ±inf are returned as they are: the caller flags them)."""
-    return x - _TWO_PI * round(x * _INV_TWO_PI) if _isfinite(x) else x
+class BackendUnavailable(ComanipError):
+    """The requested controller backend cannot run here."""
+
+    def __init__(self, backend: str, why: str, fix: str) -> None:
+        self.backend = backend
+        super().__init__(f"the {backend!r} controller backend is not available: {why}; {fix}")
 
 
 def _is_weight(value: object) -> bool:
@@ -76,7 +77,7 @@ def _is_weight(value: object) -> bool:
 
 @dataclass(frozen=True)
 class ControllerParams:
-    """Parameters of :class:`Controller`, validated at construction (sizes against the arm in the controller).
+    """Parameters of :class:`ControllerModel`, validated at construction (sizes against the arm in its build).
 
     Attributes:
         otg: the trajectory generator's parameters (its ``dt`` is the control period).
@@ -140,109 +141,81 @@ class ControllerParams:
         return float(self.otg.dt if self.dt is None else self.dt)
 
 
-class ControllerOutput:
-    """What :meth:`Controller.update` returns; the same object is updated in place every cycle.
+
+
+class ControllerData:
+    """The state of one controller run: its components' data and the buffers between them.
 
     Attributes:
-        t: time of the cycle [s].
-        tau: motor torques of the active joints [N·m] (n_active,), after compensation and saturation.
-        u: the control law ``U = U_d + K (x − x_d)`` [N·m] (n_active,), before compensation and saturation.
-        u_ff: feedforward ``U_d`` [N·m] (n_active,).
-        u_fb: feedback ``K (x − x_d)`` [N·m] (n_active,).
-        operator_torque: the operator's joint torque ``(Jᵀ F)_active`` [N·m] at the measured configuration.
-        saturated: some torque was clipped to its effort limit this cycle.
-        q_ref, v_ref: the full joint reference [rad, rad/s] (n,), model order.
-        reference: ``(q_ref, v_ref)`` as one vector (2n,) (they are views of it); torques: ``(u_ff, tau)``
-            (2 n_active,) likewise: a recorder copies each with one call.
-        error, v_error: ``q − q_ref`` (wrapped to (−π, π]) and ``q̇ − q̇_ref`` (n,), model order.
-        phase, state, events, fault: the trajectory generator's (see :mod:`comanip.otg`).
-        otg: the trajectory generator's own output object (arc length ``s`` or position ``x, y`` of the IP…).
-        ik_singular: the IK is near a singularity (damped least squares active) or the target is out of reach.
-        schedule_clamped: the active reference is outside the gain schedule's grid (gains clamped to it).
-        measurement_invalid: the measured state or force was not finite: the feedback and the compensation were
-            dropped (``τ`` = ``U_d``; a non-finite force also makes the trajectory generator fault and stop).
+        q0: the configuration of the last reset [rad] (n,).
+        otg, ik, ff, schedule, guard: the components' data (``guard`` None without a guard).
+        K: the gain in use (n_active × 2n).
+        task_input: the generator's input; joint_ref: the IK's output; ff_out: the feedforward's output.
+        q_ref_prev, v_ref_prev: the previous period's active reference [rad, rad/s] (the guard's look-ahead).
+        stopped: the generator was at rest (STOP) after the previous period.
+        saturation_count: the periods whose command was clipped since the last reset.
     """
 
-    __slots__ = (
-        "error",
-        "events",
-        "fault",
-        "ik_singular",
-        "measurement_invalid",
-        "operator_torque",
-        "otg",
-        "phase",
-        "q_ref",
-        "reference",
-        "saturated",
-        "schedule_clamped",
-        "state",
-        "t",
-        "tau",
-        "torques",
-        "u",
-        "u_fb",
-        "u_ff",
-        "v_error",
-        "v_ref",
-        "workspace_limited",
-    )
-
-    def __init__(self, n: int, n_active: int) -> None:
-        self.t = 0.0
-        # the five torque vectors and then the two error vectors are views into one buffer, so that the
-        # controller can write them with one numpy call (numpy's per-call cost dominates on vectors this small)
-        na = n_active
-        buf = np.zeros(5 * na + 2 * n)
-        self.u_ff, self.tau, self.u, self.u_fb, self.operator_torque = (buf[k * na : (k + 1) * na] for k in range(5))
-        self.torques = buf[: 2 * na]  # (u_ff, tau): what a recorder copies, in one call
-        self.saturated = False
-        self.q_ref = np.zeros(n)
-        self.v_ref = np.zeros(n)
-        self.error, self.v_error = buf[5 * na : 5 * na + n], buf[5 * na + n :]
-        self.phase = Phase.STOP
-        self.state = MotionState.IMMOBILITY
-        self.events: tuple = ()
-        self.fault = Fault.NONE
-        self.otg: object = None
-        self.ik_singular = False
-        self.schedule_clamped = False
-        self.measurement_invalid = False
-        self.workspace_limited = False
-
-    def copy(self) -> ControllerOutput:
-        """An independent copy (the controller overwrites this object every cycle)."""
-        c = ControllerOutput.__new__(ControllerOutput)
-        for name in ControllerOutput.__slots__:
-            value = getattr(self, name)
-            if isinstance(value, np.ndarray):
-                value = value.copy()
-            elif name == "otg" and value is not None:
-                value = value.copy()  # type: ignore[attr-defined]
-            setattr(c, name, value)
-        return c
-
-    def __repr__(self) -> str:
-        return (
-            f"ControllerOutput(t={self.t:.6g}, tau={np.array2string(self.tau, precision=4)}, "
-            f"phase={self.phase.name}, saturated={self.saturated}, ik_singular={self.ik_singular})"
-        )
+    __slots__ = ("K", "ff", "ff_out", "guard", "ik", "joint_ref", "otg", "q0", "q_ref_prev", "saturation_count",
+                 "schedule", "state_error", "stopped", "task_input", "v_ref_prev")
 
 
-class Controller:
-    """The co-manipulation controller of one arm (see the module docstring).
+class ControllerModel:
+    """The co-manipulation controller of one arm, ``"python"`` backend (see the module docstring).
 
-    Args:
-        arm: the arm's model.
-        params: validated :class:`ControllerParams`.
-        q0: initial configuration [rad]: the full ``(n,)`` configuration, or the active angles
-            ``(n_active,)`` (the load then hangs still); ``None`` takes the active angles 0, clipped to the
-            URDF limits, with the load hanging.
+    Build it with :meth:`build`. Its components and constants are public, read by the native backend:
 
-    Raises:
-        InvalidParameter: weights of the wrong size, a bad ``q0``, a prebuilt schedule that does not fit.
-        ControllabilityError, LQRDesignError: no stabilising gain at some grid point of the schedule.
+    Attributes:
+        arm, params: the arm and the validated :class:`ControllerParams`; dt: the control period [s].
+        n, na: joints and active joints; active, passive: their indices (model order).
+        q0: the configuration given to :meth:`build` [rad] (n,) (read-only).
+        schedule: the :class:`GainSchedule`; ik, ff, otg: the IK, feedforward and trajectory-generator models.
+        guard: the :class:`WorkspaceGuard`, or None (one active joint and nothing left out of the schedule).
+        effort_limit: the active joints' effort limits [N·m] (n_active,).
+        hold: per active joint, the reference's move [rad] that makes the schedule interpolate again.
+        order: the control order (model indices of ``(q_active…, q_passive)``).
+        state_names: names of the control-order state.
     """
+
+    backend = "python"
+
+    @classmethod
+    def build(cls, arm: PlanarArm, params: ControllerParams, q0: Sequence[float] | None = None,
+              backend: str = "auto"):  # noqa: ANN206 - this class or the native backend's
+        """The controller of ``arm``.
+
+        Args:
+            arm: the arm's model.
+            params: validated :class:`ControllerParams`.
+            q0: initial configuration [rad]: the full ``(n,)`` configuration, or the active angles
+                ``(n_active,)`` (the load then hangs still); ``None`` takes the active angles 0, clipped to the
+                URDF limits, with the load hanging.
+            backend: ``"python"`` (this class), ``"native"`` (compiled, built from this one) or ``"auto"``
+                (native when it is built, else python).
+
+        Raises:
+            InvalidParameter: weights of the wrong size, a bad ``q0``, a prebuilt schedule that does not fit,
+                an unknown backend.
+            BackendUnavailable: ``backend="native"`` where the native backend is not built.
+            ControllabilityError, LQRDesignError: no stabilising gain at some grid point of the schedule.
+        """
+        if backend not in BACKENDS:
+            raise InvalidParameter("backend", backend, " or ".join(repr(b) for b in BACKENDS))
+        native = None
+        if backend != "python":
+            try:
+                from comanip.control.native_backend import NativeController
+            except ImportError as e:
+                if backend == "native":
+                    raise BackendUnavailable(
+                        "native", f"comanip.control.native_backend cannot be imported ({e})",
+                        "use backend='python' (scenario key controller.backend = \"python\"; comanip simulate "
+                        "--backend python), or reinstall comanip with its compiled module (pip install .)",
+                    ) from e
+            else:
+                native = NativeController
+        model = cls(arm, params, q0)
+        return model if native is None else native(model)
 
     def __init__(self, arm: PlanarArm, params: ControllerParams, q0: Sequence[float] | None = None) -> None:
         if not isinstance(params, ControllerParams):
@@ -255,101 +228,56 @@ class Controller:
         # sizes are checked before anything expensive
         Qm = weight_matrix("Q", params.Q, 2 * n, definite=False)
         Rm = weight_matrix("R", params.R, na, definite=True)
-        self._q0 = self._initial_configuration(q0)
-        self._act = np.asarray(arm.active_indices, dtype=int)
-        self._ia, self._ip = int(self._act[0]), arm.passive_index
-        self._order = control_order(arm)
+        self.active = np.asarray(arm.active_indices, dtype=int)
+        self.passive = arm.passive_index
+        self.q0 = self.initial_configuration(q0)
+        self.q0.setflags(write=False)
+        self.order = np.asarray(control_order(arm), dtype=int)
         self.state_names = state_names(arm)
+        qa0 = self.q0[self.active]
+        self.schedule = self._schedule(params, Qm, Rm, qa0)
+        self.hold = self.schedule.hold_steps(params.schedule_hold)
+        self.ik = make_ik(arm, qa0, self.dt, params.ik, exact=params.exact_ik)
+        self.ff = Feedforward(arm, self.dt)
+        self.otg = OTG1D(params.otg) if na == 1 else OTG2D(params.otg)
+        self.effort_limit = np.asarray(arm.effort_limit, dtype=float)[self.active]
+        # the guard: always with two or more active joints; with one, when the schedule left points out
+        excluded = self.schedule if self.schedule.excluded else None
+        self.guard = (WorkspaceGuard(arm, self.ik.chain, params.otg.v0, params.otg.eps_f, schedule=excluded,
+                                     dim=self.otg.dim) if na > 1 or excluded is not None else None)
+        for a in (self.active, self.order, self.hold, self.effort_limit):
+            a.setflags(write=False)
 
-        # gain schedule
+    def _schedule(self, params: ControllerParams, Qm: np.ndarray, Rm: np.ndarray, qa0: np.ndarray) -> GainSchedule:
+        n, na = self.n, self.na
         sched = params.schedule
-        qa0 = self._q0[self._act]
         if isinstance(sched, GainSchedule):
             if sched.gains.shape[-2:] != (na, 2 * n) or sched.na != na:
                 raise InvalidParameter("schedule", sched, f"a schedule of {na} × {2 * n} gains over {na} joints")
             if sched.discrete != params.discrete or (sched.discrete and abs(float(sched.dt) - self.dt) > 1e-12):
                 kind = f"discrete (dt = {self.dt:g} s)" if params.discrete else "continuous"
                 raise InvalidParameter("schedule", sched, f"a {kind} design, as params.discrete says")
-            self.schedule = sched
-        else:
-            if sched is None:
-                if default_points(na) == 1:
-                    warnings.warn(
-                        f"{na} active joints: even 3 grid points per joint would need 3**{na} = {3**na} Riccati "
-                        "solves; the default schedule is the single design point at q0. Pass "
-                        "schedule=ScheduleSpec(points=...) for a grid, or ScheduleSpec.single() to silence this.",
-                        ComanipWarning, stacklevel=2,
-                    )
-                    sched = ScheduleSpec.single(qa0)
-                else:
-                    sched = ScheduleSpec()
-            self.schedule = GainSchedule.build(arm, Qm, Rm, spec=sched, dt=self.dt, discrete=params.discrete,
-                                               at=qa0)
+            return sched
+        if sched is None:
+            if default_points(na) == 1:
+                warnings.warn(
+                    f"{na} active joints: even 3 grid points per joint would need 3**{na} = {3**na} Riccati "
+                    "solves; the default schedule is the single design point at q0. Pass "
+                    "schedule=ScheduleSpec(points=...) for a grid, or ScheduleSpec.single() to silence this.",
+                    ComanipWarning, stacklevel=4,
+                )
+                sched = ScheduleSpec.single(qa0)
+            else:
+                sched = ScheduleSpec()
+        return GainSchedule.build(self.arm, Qm, Rm, spec=sched, dt=self.dt, discrete=params.discrete, at=qa0)
 
-        self.ik = make_ik(arm, qa0, self.dt, params.ik, exact=params.exact_ik)
-        self.ff = Feedforward(arm, self.dt)
-        self._one = na == 1
-        if self._one:
-            self.otg: OTG1D | OTG2D = OTG1D(params.otg, s0=0.0)
-        else:
-            x0 = arm.handle_position(self._q0)
-            self.otg = OTG2D(params.otg, x0=float(x0[0]), y0=float(x0[1]))
-        eff = np.asarray(arm.effort_limit, dtype=float)[self._act]
-        self._eff = eff.copy()
-        self._eff1 = float(eff[0])
-        self._comp = params.compensate_operator
-        self._sat = params.saturate
-        self.saturation_count = 0
-        self._clamped = False
-        out = ControllerOutput(n, na)
-        out.q_ref = self.ff.q_ref  # shared: the feedforward writes the reference in place
-        out.reference = self.ff.reference  # (q_ref, v_ref), of which the two are views
-        out.v_ref = self.ff.v_ref
-        self._out = out
-        self._obuf = out.tau.base  # (u_ff, tau, u, u_fb, operator_torque, error, v_error): one buffer
-        self._ebuf = self._obuf[5 * na :]  # (error, v_error)
-        self._obuf_l = [0.0] * (5 * na + 2 * n)  # scratch of the one-joint path (other layouts)
-        self._std1 = (self._ia, self._ip) == (0, 1)  # one active joint, then the passive one
-        # Writers of Python floats into the output buffer (contiguous float64) in one C call: struct.pack_into
-        # copies the values' bits as `buf[:] = values` would, at half of numpy's per-call cost.
-        self._write_out = struct.Struct(f"{5 * na + 2 * n}d").pack_into  # torques and errors
-        self._write_tau = struct.Struct(f"{5 * na}d").pack_into  # the five torque vectors
-        self._hold = self.schedule.hold_steps(params.schedule_hold) if params.schedule_hold > 0 else [0.0] * na
-        self._hold1 = self._hold[0]
-        self._k_at: list[float] | None = None  # where the held gain was interpolated
-        self._k1: tuple[float, ...] = ()
-        # per-cycle scratch for the general path
-        self._K = np.zeros((na, 2 * n))
-        self._order_l = [int(i) for i in self._order]
-        self._order_identity = self._order_l == list(range(n))
-        self._act_l = [int(i) for i in self._act]
-        self._act_first = self._act_l == list(range(na))  # the active joints are the first na: q[:na]
-        self._eff_l = eff.tolist()
-        self._K_dot = self._K.dot  # K is interpolated in place: the bound method stays valid
-        self._ik2 = isinstance(self.ik, PlanarIK2)
-        if isinstance(self.ik, ArcIK):
-            self._arc = self.ik.geometry()
-        else:
-            self._chain = PlanarChain(arm)
-        sched_out = self.schedule if self.schedule.excluded else None  # points the reference must avoid
-        self._guard = None if self._one else WorkspaceGuard(arm, self._chain, params.otg.v0, params.otg.eps_f,
-                                                             schedule=sched_out)
-        # one active joint: a guard only when the schedule left points out (the paper's loop has none)
-        self._guard1 = (WorkspaceGuard(arm, None, params.otg.v0, params.otg.eps_f, schedule=sched_out,
-                                       radius=self._arc[3]) if self._one and sched_out is not None else None)
-        self._ref1 = (float(self._q0[self._ia]), 0.0)  # the previous cycle's (θ_ref, θ̇_ref), for the guard
-        self._qa_prev: list[float] = []
-        self._va_prev: list[float] = []
-        self.reset(self._q0)
-
-    # ------------------------------------------------------------------ setup
-    def _initial_configuration(self, q0: Sequence[float] | None) -> np.ndarray:
+    def initial_configuration(self, q0: Sequence[float] | None) -> np.ndarray:
+        """The full configuration [rad] (n,) that ``q0`` describes (see :meth:`build`)."""
         arm = self.arm
-        n, na = arm.n, arm.n - 1
-        act = list(arm.active_indices)
+        n, na = self.n, self.na
         if q0 is None:
             qa = np.array([min(max(0.0, lo), hi) if ok else 0.0  # 0, within the joint's usable range
-                           for lo, hi, ok in (arm.usable_range(i) for i in act)])
+                           for lo, hi, ok in (arm.usable_range(i) for i in arm.active_indices)])
             return np.array(arm.hanging_equilibrium(qa).q)
         q = np.atleast_1d(np.asarray(q0, dtype=float))
         if not np.all(np.isfinite(q)):
@@ -363,258 +291,113 @@ class Controller:
             f"{na} active angles {list(arm.active_names)} [rad]",
         )
 
-    def reset(self, q0: Sequence[float] | None = None) -> None:
-        """Start again at rest at ``q0`` (as in the constructor; ``None``: the configuration given there).
+    # ------------------------------------------------------------------ contract
+    def create_data(self) -> ControllerData:
+        """A new run's state, reset to :attr:`q0`."""
+        d = ControllerData()
+        qa0 = self.q0[self.active]
+        d.ik = self.ik.create_data(qa0)
+        d.ff = self.ff.create_data()
+        d.otg = self.otg.create_data()
+        d.schedule = self.schedule.create_data(self.hold)
+        d.guard = self.guard.create_data() if self.guard is not None else None
+        d.K = np.zeros((self.na, 2 * self.n))
+        d.task_input = TaskInput(self.otg.dim)
+        d.joint_ref = JointReference(self.na)
+        d.ff_out = FeedforwardOutput(self.n)
+        d.state_error = np.zeros(2 * self.n)
+        d.q_ref_prev = np.zeros(self.na)
+        d.v_ref_prev = np.zeros(self.na)
+        self.reset(d)
+        return d
 
-        The trajectory generator restarts at STOP at the IP of ``q0``; the IK and the passive reference
-        start at ``q0`` with zero velocity. The gain schedule is kept (a one-point schedule keeps its design
-        point).
+    def create_input(self) -> CycleInput:
+        return CycleInput(self.n)
+
+    def create_output(self) -> CycleOutput:
+        return CycleOutput(self.n, self.na, self.otg.dim)
+
+    def reset(self, data: ControllerData, q0: Sequence[float] | None = None) -> None:
+        """Start again at rest at ``q0`` (as in :meth:`build`; ``None``: :attr:`q0`).
+
+        The trajectory generator restarts at STOP at the IP of ``q0`` (arc length 0 in 1-D, heading 0 in 2-D); the
+        IK and the passive reference start at ``q0`` with zero velocity; the held gain is dropped.
         """
-        q = self._q0 if q0 is None else self._initial_configuration(q0)
-        self._q0 = q
-        qa = q[self._act]
-        if self._one:
-            self.ik.reset(float(qa[0]))  # type: ignore[union-attr]
-            self.otg.reset(0.0)  # type: ignore[call-arg]
-            self._ref1 = (float(qa[0]), 0.0)
-            if self._guard1 is not None:
-                self._guard1.reset()
-        else:
-            self.ik.reset(qa)  # type: ignore[union-attr]
-            x0 = self.arm.handle_position(q)
-            self.otg.reset(float(x0[0]), float(x0[1]))  # type: ignore[call-arg]
-            self._qa_prev = [float(x) for x in qa]
-            self._va_prev = [0.0] * self.na
-            if self._guard is not None:
-                self._guard.reset()
-        self.ff.reset(float(q[self._ip]))
-        out = self._out
-        for a in (out.tau, out.u, out.u_ff, out.u_fb, out.operator_torque, out.error, out.v_error):
-            a[:] = 0.0
-        out.q_ref[:] = q
-        out.v_ref[:] = 0.0
-        out.t = 0.0
-        out.saturated = out.ik_singular = out.schedule_clamped = out.measurement_invalid = False
-        out.workspace_limited = False
-        out.phase, out.state, out.events, out.fault = Phase.STOP, MotionState.IMMOBILITY, (), Fault.NONE
-        out.otg = self.otg.output
-        self._otg_out = out.otg  # the generator's output object (the same object every cycle)
-        self.saturation_count = 0
-        self._k_at = None
+        q = self.q0.copy() if q0 is None else self.initial_configuration(q0)
+        data.q0 = q
+        qa = q[self.active]
+        self.ik.reset(data.ik, qa)
+        start = np.zeros(1) if self.otg.dim == 1 else self.arm.handle_position(q)
+        self.otg.reset(data.otg, start, 0.0)
+        self.ff.reset(data.ff, float(q[self.passive]))
+        self.schedule.reset(data.schedule)
+        if self.guard is not None:
+            self.guard.reset(data.guard)
+        data.q_ref_prev[:] = qa
+        data.v_ref_prev[:] = 0.0
+        data.stopped = True
+        data.saturation_count = 0
 
-    @property
-    def output(self) -> ControllerOutput:
-        """The output object that :meth:`update` fills."""
-        return self._out
+    def update(self, data: ControllerData, inp: CycleInput, out: CycleOutput) -> Status:
+        """One control period (steps 1–6 of the module docstring): reads ``inp``, writes ``out``."""
+        q, v, force = inp.q, inp.v, inp.force
+        qa = q[self.active]
+        q_finite = bool(np.all(np.isfinite(q)))
+        valid = q_finite and bool(np.all(np.isfinite(v))) and bool(np.all(np.isfinite(force)))
+        # 1. the generator's force (the signed force along the arc in 1-D), possibly withheld by the guard
+        task_in = data.task_input
+        task_in.t, task_in.fresh = inp.t, inp.fresh
+        if self.otg.dim == 1:  # a measured angle of ±inf or NaN: the force along the tangent is unknown
+            task_in.force[0] = force @ self.ik.tangent(qa[0]) if q_finite else math.nan
+        else:
+            task_in.force[:] = force
+        status = Status.OK
+        if self.guard is not None:
+            status |= self.guard.update(data.guard, task_in.force, data.q_ref_prev, data.v_ref_prev, data.stopped)
+            if status & Status.WORKSPACE_LIMITED:
+                task_in.force[:] = 0.0
+        status |= self.otg.update(data.otg, task_in, out.task)
+        data.stopped = out.task.phase == Phase.STOP
+        # 2.-3. the active reference, the passive one and U_d
+        ref = data.joint_ref
+        status |= self.ik.update(data.ik, out.task, ref)
+        data.q_ref_prev[:] = ref.q
+        data.v_ref_prev[:] = ref.v
+        ff = data.ff_out
+        self.ff.update(data.ff, ref, ff)
+        out.q_ref[:] = ff.q_ref
+        out.v_ref[:] = ff.v_ref
+        out.u_ff[:] = ff.u
+        # 4. U = U_d + K (x − x_d), the state error in control order, positions wrapped to (−π, π]
+        status |= self.schedule.update(data.schedule, ref.q, data.K)
+        np.subtract(q, out.q_ref, out=out.error)
+        if q_finite:
+            out.error -= _TWO_PI * np.round(out.error / _TWO_PI)
+        np.subtract(v, out.v_ref, out=out.v_error)
+        if valid:
+            x = data.state_error
+            x[: self.n] = out.error[self.order]
+            x[self.n :] = out.v_error[self.order]
+            np.dot(data.K, x, out=out.u_fb)
+            out.operator_torque[:] = self.ik.chain.joint_torque(qa, force)
+        else:  # feedforward only
+            out.u_fb[:] = 0.0
+            out.operator_torque[:] = 0.0
+            status |= Status.MEASUREMENT_INVALID
+        np.add(out.u_ff, out.u_fb, out=out.u)
+        # 5.-6. the motor command, compensated and clipped
+        if self.params.compensate_operator:
+            np.subtract(out.u, out.operator_torque, out=out.tau)
+        else:
+            out.tau[:] = out.u
+        if self.params.saturate and np.any(np.abs(out.tau) > self.effort_limit):
+            np.clip(out.tau, -self.effort_limit, self.effort_limit, out=out.tau)
+            status |= Status.SATURATED
+            data.saturation_count += 1
+        out.t = inp.t
+        out.status = status
+        return status
 
-    @property
-    def q0(self) -> np.ndarray:
-        """The configuration of the last reset [rad]."""
-        return self._q0.copy()
 
-    # ------------------------------------------------------------------ cycle
-    def update(self, t: float, q: np.ndarray, v: np.ndarray, force: np.ndarray | None = None,
-               fresh: bool = True) -> ControllerOutput:
-        """One control cycle.
-
-        Args:
-            t: time [s] (non-decreasing, one call per period ``dt``).
-            q: measured joint angles [rad] (n,), model order.
-            v: measured joint velocities [rad/s] (n,).
-            force: measured operator force at the handle [N], in-plane components (2,) in the plane's basis
-                ``(e1, e2)``, or ``None`` for no force.
-            fresh: the force is a new sample; ``False`` tells the trajectory generator to hold the last one
-                (and to fault once samples are stale); the operator torque is still compensated with ``force``.
-
-        Returns:
-            The preallocated :class:`ControllerOutput` (overwritten by the next call).
-        """
-        if self._one:
-            return self._update1(t, q, v, force, fresh)
-        return self._update_n(t, q, v, force, fresh)
-
-    def _update1(self, t: float, q: np.ndarray, v: np.ndarray, force: np.ndarray | None,
-                 fresh: bool) -> ControllerOutput:
-        # Per-cycle code in plain floats (see _update_n); every output array is written by one numpy call.
-        ia, ip = self._ia, self._ip
-        if type(q) is np.ndarray and type(v) is np.ndarray:  # one conversion each instead of four scalars
-            ql, vl = q.tolist(), v.tolist()
-            th, ph, thd, phd = float(ql[ia]), float(ql[ip]), float(vl[ia]), float(vl[ip])
-        else:
-            th, ph, thd, phd = float(q[ia]), float(q[ip]), float(v[ia]), float(v[ip])
-        if force is None:
-            fx = fy = 0.0
-        else:
-            fx, fy = float(force[0]), float(force[1])
-        # signed force along the IP's tangent at the measured angle
-        sign, dx, dy, r = self._arc
-        psi = sign * th
-        if psi - psi == 0.0:
-            c, s = math.cos(psi), math.sin(psi)
-        else:  # a measured angle of ±inf or NaN: the force along the tangent is unknown (the OTG faults)
-            c = s = math.nan
-        f = sign * (fx * -(s * dx + c * dy) + fy * (c * dx - s * dy)) / r
-        guard = self._guard1
-        if guard is not None:  # the schedule left points out: keep the reference away from them
-            ref = self._ref1
-            fg = guard.filter1(f, ref[0], ref[1], self._otg_out.phase is _STOP)  # f itself is compensated below
-            o = self.otg.update(t, fg, fresh)  # type: ignore[call-arg]
-        else:
-            o = self.otg.update(t, f, fresh)  # type: ignore[call-arg]
-        thr = self.ik.theta0 + o.s / r  # type: ignore[union-attr]
-        thdr, thddr = o.v / r, o.a / r
-        if guard is not None:
-            self._ref1 = (thr, thdr)
-        ff = self.ff
-        phr, phdr = ff._qp, ff._vp  # the passive reference at this sample (before the feedforward's advance)
-        ud = ff.update1(thr, thdr, thddr)
-        at = self._k_at
-        if at is None or abs(thr - at[0]) > self._hold1:
-            self._k1 = self.schedule.gain1(thr)
-            self._k_at = [thr]
-            self._clamped = self.schedule.clamped
-        k0, k1, k2, k3 = self._k1
-        e0 = th - thr
-        if not -_PI < e0 < _PI:
-            e0 = _wrap(e0)
-        e1 = ph - phr
-        if not -_PI < e1 < _PI:
-            e1 = _wrap(e1)
-        e2, e3 = thd - thdr, phd - phdr
-        ufb = k0 * e0 + k1 * e1 + k2 * e2 + k3 * e3
-        out = self._out
-        op = r * f  # (Jᵀ F)_θ = ⟨F, ∂x/∂θ⟩
-        invalid = not (_isfinite(ufb) and _isfinite(op))
-        if invalid:  # a measurement is not finite: feedforward only (the OTG faults on a non-finite force)
-            ufb = op = 0.0
-        u = ud + ufb
-        cmd = u - op if self._comp else u
-        sat = False
-        if self._sat:
-            m = self._eff1
-            if cmd > m:
-                cmd, sat = m, True
-            elif cmd < -m:
-                cmd, sat = -m, True
-        if sat:
-            self.saturation_count += 1
-        out.t = t
-        # (u_ff, tau, u, u_fb, operator_torque, error, v_error), errors in model order
-        if self._std1:
-            self._write_out(self._obuf, 0, ud, cmd, u, ufb, op, e0, e1, e2, e3)
-        else:
-            b = self._obuf_l
-            b[0], b[1], b[2], b[3], b[4] = ud, cmd, u, ufb, op
-            b[5 + ia] = e0
-            b[5 + ip] = e1
-            b[7 + ia] = e2
-            b[7 + ip] = e3
-            self._write_out(self._obuf, 0, *b)
-        out.saturated = sat
-        out.measurement_invalid = invalid
-        out.schedule_clamped = self._clamped
-        if guard is not None:
-            out.workspace_limited = guard.blocked
-        out.phase = o.phase
-        out.state = o.state
-        out.events = o.events
-        out.fault = o.fault
-        return out
-
-    def _update_n(self, t: float, q: np.ndarray, v: np.ndarray, force: np.ndarray | None,
-                  fresh: bool) -> ControllerOutput:
-        # Per-cycle code on a handful of floats: index loops over lists (cheaper than zip, map and
-        # comprehensions here), numpy only where it writes the output arrays in one call, and no attribute
-        # chains. The arithmetic is that of the plain formulas of the module docstring, in the same order.
-        if force is None:
-            fx = fy = 0.0
-        else:
-            fx, fy = float(force[0]), float(force[1])
-        guard = self._guard
-        gx, gy = guard.filter(fx, fy, self._qa_prev, self._va_prev, self._otg_out.phase is _STOP)  # type: ignore[union-attr]
-        o = self.otg.update(t, gx, gy, fresh)  # type: ignore[call-arg]
-        ik = self.ik
-        if self._ik2:
-            q1, q2, v1, v2, a1, a2 = ik.solve(o.x, o.y, o.vx, o.vy, o.ax, o.ay)  # type: ignore[misc]
-            qa, va, aa = [q1, q2], [v1, v2], [a1, a2]
-        else:
-            qa, va, aa = ik.solve(o.x, o.y, o.vx, o.vy, o.ax, o.ay)  # type: ignore[misc]
-        self._qa_prev, self._va_prev = qa, va
-        ff = self.ff
-        out = self._out
-        uff = ff.update(qa, va, aa)  # a list; writes the reference at this sample into out.q_ref, out.v_ref
-        na = self.na
-        # the held gain, interpolated again once the active reference has moved by more than the hold
-        at = self._k_at
-        stale = at is None
-        if not stale:
-            hold = self._hold
-            for k in range(na):
-                d = qa[k] - at[k]  # type: ignore[index]
-                h = hold[k]
-                if d > h or -d > h:
-                    stale = True
-                    break
-        if stale:
-            self.schedule.gain_into(qa, self._K)
-            self._k_at = list(qa)
-            self._clamped = self.schedule.clamped
-        # errors x − x_d straight into the output buffer (model order), positions wrapped to (−π, π]
-        _subtract(q, out.q_ref, out=out.error)
-        _subtract(v, out.v_ref, out=out.v_error)
-        eb = self._ebuf
-        el = eb.tolist()
-        # one test for the usual case, every error (velocities too) within (−π, π); min/max return NaN or
-        # skip it, and a NaN error stays NaN in _wrap: the result is that of wrapping each position error
-        if not (-_PI < min(el) and max(el) < _PI):
-            for i in range(self.n):
-                d = el[i]
-                if not -_PI < d < _PI:
-                    el[i] = eb[i] = _wrap(d)
-        if self._order_identity:  # control order = model order: the buffer is the state error
-            ufb = self._K_dot(eb).tolist()
-        else:
-            order, n = self._order_l, self.n
-            ufb = np.dot(self._K, [el[i] for i in order] + [el[n + i] for i in order]).tolist()
-        # operator torque (Jᵀ F)_active at the measured configuration
-        ql = q.tolist() if isinstance(q, np.ndarray) else [float(x) for x in q]
-        qsum = sum(ql)
-        if qsum - qsum == 0.0:
-            op = self._chain.joint_torque(ql if self._act_first else [ql[i] for i in self._act_l], fx, fy)
-        else:  # a measured angle of ±inf or NaN: no compensation (the cycle is flagged invalid below)
-            op = [math.nan] * na
-        chk = sum(ufb) + sum(op)
-        invalid = chk - chk != 0.0  # NaN or inf somewhere
-        if invalid:  # a measurement is not finite: feedforward only (the OTG faults on a non-finite force)
-            ufb = [0.0] * na
-            op = [0.0] * na
-        # U = U_d + K (x − x_d); τ = U − (Jᵀ F)_active if compensating; clipped to the effort limits
-        u = [0.0] * na
-        cmd = [0.0] * na
-        comp, clip, lim = self._comp, self._sat, self._eff_l
-        sat = False
-        for k in range(na):
-            uk = uff[k] + ufb[k]
-            u[k] = uk
-            c = uk - op[k] if comp else uk
-            if clip:
-                m = lim[k]
-                if c > m:
-                    c, sat = m, True
-                elif c < -m:
-                    c, sat = -m, True
-            cmd[k] = c
-        if sat:
-            self.saturation_count += 1
-        self._write_tau(self._obuf, 0, *uff, *cmd, *u, *ufb, *op)
-        out.t = t
-        out.saturated = sat
-        out.measurement_invalid = invalid
-        out.ik_singular = ik.singular
-        out.workspace_limited = guard.blocked  # type: ignore[union-attr]
-        out.schedule_clamped = self._clamped
-        out.phase = o.phase
-        out.state = o.state
-        out.events = o.events
-        out.fault = o.fault
-        return out
+#: The name ``comanip`` exports (``from comanip import Controller``).
+Controller = ControllerModel

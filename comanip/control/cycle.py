@@ -31,6 +31,7 @@ __all__ = [
     "MAX_EVENTS",
     "CycleInput",
     "CycleOutput",
+    "FeedforwardOutput",
     "JointReference",
     "Status",
     "TaskInput",
@@ -151,6 +152,22 @@ class JointReference(_Record):
         self.q = np.zeros(n_active)
         self.v = np.zeros(n_active)
         self.a = np.zeros(n_active)
+
+
+class FeedforwardOutput(_Record):
+    """Output of the feedforward: the full reference at this sample and the torque ``U_d`` to hold.
+
+    Attributes:
+        q_ref, v_ref: reference angles [rad] and velocities [rad/s] (n,), model order.
+        u: feedforward torques ``U_d`` [N·m] (n_active,) to hold over the coming period.
+    """
+
+    __slots__ = ("q_ref", "u", "v_ref")
+
+    def __init__(self, n: int) -> None:
+        self.q_ref = np.zeros(n)
+        self.v_ref = np.zeros(n)
+        self.u = np.zeros(n - 1)
 
 
 class CycleInput(_Record):

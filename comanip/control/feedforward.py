@@ -35,39 +35,51 @@ the arm and 3.0e-7 rad on the load. The sample-point (Euler) variant misses by 2
 harder synthetic profile (0.5 m/s), a one-step RK4 prediction of the passive joint gets 7e-8 rad instead of
 6e-7 rad but costs four more ``aba`` calls per period. The error is O(dt²): four times larger at 2 ms.
 
-All per-cycle state is preallocated; the cycle works on plain floats (lists for several active joints),
-with two Pinocchio calls.
+The scheme is written once, in numpy, with Pinocchio's ``rnea`` and ``crba``: two calls per period.
 """
 
 from __future__ import annotations
 
 import math
-import struct
-from collections.abc import Sequence
 
 import numpy as np
 import pinocchio as pin
 
-from comanip.compiled import NATIVE_AVAILABLE, arm_model, native_module
+from comanip.control.cycle import FeedforwardOutput, JointReference, Status
 from comanip.exceptions import InvalidParameter
 from comanip.robot import PlanarArm
 
-__all__ = ["Feedforward"]
+__all__ = ["Feedforward", "FeedforwardData"]
+
+
+class FeedforwardData:
+    """The state of one feedforward run: the passive reference, the history of the midpoint scheme, Pinocchio's
+    data and the midpoint's buffers.
+
+    Attributes:
+        q_passive, v_passive: the passive reference [rad, rad/s] at the next sample.
+        a_passive: the passive acceleration at the last period's midpoint [rad/s²].
+        a_active: the active reference acceleration of the last sample [rad/s²] (for the jerk).
+        first: no previous sample (no jerk estimate, no previous passive acceleration).
+    """
+
+    __slots__ = ("a_active", "a_passive", "first", "pin_data", "q_mid", "q_passive", "v_mid", "v_passive", "a_mid")
+
+    def __init__(self, arm: PlanarArm) -> None:
+        n = arm.n
+        self.pin_data = arm.model.createData()
+        self.q_mid, self.v_mid, self.a_mid = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.a_active = np.zeros(n - 1)
+        self.q_passive = self.v_passive = self.a_passive = 0.0
+        self.first = True
 
 
 class Feedforward:
-    """Passive-joint reference and feedforward torque ``U_d`` along an active-joint reference.
+    """Passive-joint reference and feedforward torque ``U_d`` along an active-joint reference (module docstring).
 
     Args:
         arm: the arm's model.
         dt: control period [s] (the period over which ``U_d`` is held).
-
-    After :meth:`update` (or :meth:`update1`), the attributes hold the reference at the current sample:
-
-    Attributes:
-        q_ref, v_ref: full reference angles [rad] and velocities [rad/s] (n,), model order.
-        u: feedforward torques ``U_d`` [N·m] (n_active,) to hold over the coming period.
-        a_passive: the passive joint's reference acceleration at the period's midpoint [rad/s²].
     """
 
     def __init__(self, arm: PlanarArm, dt: float) -> None:
@@ -75,292 +87,59 @@ class Feedforward:
             raise InvalidParameter("dt", dt, "a control period > 0 [s]")
         self.arm = arm
         self.dt = float(dt)
-        self._model = arm.model
-        self._data = arm.model.createData()
-        n = arm.n
-        self.n = n
-        self._p = arm.passive_index
-        self._act = np.asarray(arm.active_indices, dtype=int)
-        self._a1 = int(self._act[0])
-        self._D = np.asarray(arm.damping, dtype=float).copy()
-        self._dp = float(self._D[self._p])
-        self._da1 = float(self._D[self._a1])
-        na = n - 1
-        self._ref = np.zeros(2 * n)  # (q_ref, v_ref): one buffer, written at once
-        self.q_ref = self._ref[:n]
-        self.v_ref = self._ref[n:]
-        self.reference = self._ref  # (q_ref, v_ref) as one vector
-        self._u_l = [0.0] * na
-        self.a_passive = 0.0
-        # midpoint state
-        self._mid = np.zeros(3 * n)  # midpoint (q, v, a): one buffer, written at once
-        self._qm = self._mid[:n]
-        self._vm = self._mid[n : 2 * n]
-        self._am = self._mid[2 * n :]
-        self._aa_prev1 = 0.0
-        self._qp = 0.0
-        self._vp = 0.0
-        self._ap_prev = 0.0
-        self._first = True
-        # plain-float scratch of the general path
-        self._act_l = [int(i) for i in self._act]
-        self._D_l = self._D.tolist()
-        self._mid_l = [0.0] * (3 * n)
-        self._last = self._act_l == list(range(n - 1)) and self._p == n - 1
-        self.ref_list = [0.0] * (2 * n)  # (q_ref, v_ref) of the last update as one list
-        self._aa_prev_l = [0.0] * na
-        # constants of the midpoint scheme (the same expressions as in update)
-        self._h = 0.5 * self.dt
-        self._hh = 0.5 * self._h * self._h
-        self._inv_dt = 1.0 / self.dt
-        # Writers of Python floats into the (contiguous, float64) midpoint and reference buffers in one C call:
-        # struct.pack_into copies the values' bits as `a[:] = values` would, at half of numpy's per-call cost.
-        self._write_mid = struct.Struct(f"{3 * n}d").pack_into
-        self._write_ref = struct.Struct(f"{2 * n}d").pack_into
-        # RNEA and the passive row of CRBA at the midpoint: one call of the compiled module when it is built
-        # (the two Python bindings' calls cost most of a cycle on an arm this small), else Pinocchio's Python
-        self._nid = (native_module().InverseDynamics(arm_model(arm.model), self._p) if NATIVE_AVAILABLE
-                     else None)
-        self._id_out = np.zeros(2 * n)  # (rnea(q_m, v_m, a_m), M(q_m)[p, :])
-        self._write_id = self._nid.passive_row if self._nid is not None else None
+        self.n = arm.n
+        self.passive = arm.passive_index
+        self.active = np.asarray(arm.active_indices, dtype=int)
+        self.damping = np.array(arm.damping, dtype=float)
 
-    def _passive_row(self) -> tuple[list[float], list[float]]:
-        """``(rnea(q_m, v_m, a_m), M(q_m)[p, :])`` as lists, at the midpoint held in the ``_mid`` buffer."""
-        n = self.n
-        if self._write_id is not None:
-            self._write_id(self._mid, self._id_out)
-            both = self._id_out.tolist()
-            return both[:n], both[n:]
-        model, data = self._model, self._data
-        tau = pin.rnea(model, data, self._qm, self._vm, self._am).tolist()
-        return tau, pin.crba(model, data, self._qm)[self._p].tolist()  # row p = column p (symmetric)
+    def create_data(self, q_passive: float = 0.0, v_passive: float = 0.0) -> FeedforwardData:
+        """A new run's state, the passive reference starting at ``q_passive`` [rad], ``v_passive`` [rad/s]."""
+        data = FeedforwardData(self.arm)
+        self.reset(data, q_passive, v_passive)
+        return data
 
-    @property
-    def u(self) -> np.ndarray:
-        """The feedforward torques ``U_d`` [N·m] (n_active,) of the last update."""
-        return np.array(self._u_l)
+    def create_output(self) -> FeedforwardOutput:
+        return FeedforwardOutput(self.n)
 
-    def reset(self, q_passive: float, v_passive: float = 0.0) -> None:
+    def reset(self, data: FeedforwardData, q_passive: float, v_passive: float = 0.0) -> None:
         """Start the passive reference at ``q_passive`` [rad], ``v_passive`` [rad/s]; forget the jerk history."""
-        self._qp = float(q_passive)
-        self._vp = float(v_passive)
-        self._ap_prev = 0.0
-        self._first = True
-        self.a_passive = 0.0
+        data.q_passive, data.v_passive = float(q_passive), float(v_passive)
+        data.a_passive = 0.0
+        data.a_active[:] = 0.0
+        data.first = True
 
-    @property
-    def q_passive(self) -> float:
-        """The passive reference angle [rad] at the next sample (after the last update's advance)."""
-        return self._qp
-
-    def update1(self, qa: float, va: float, aa: float, restart: bool = False) -> float:
-        """One cycle for an arm with one active joint, in plain floats; returns ``U_d`` [N·m].
-
-        Args:
-            qa, va, aa: the active joint's reference angle [rad], velocity [rad/s], acceleration [rad/s²].
-            restart: the trajectory generator started a new profile at this sample (no jerk estimate).
-        """
-        if not (self._first or restart) and self._last:
-            return self._update1_steady(qa, va, aa)
-        dt = self.dt
-        h = 0.5 * dt
-        passes = 1
-        if self._first or restart:
-            jerk = 0.0
-            passes = 2  # no previous passive acceleration: estimate it by one more evaluation
-            self._first = False
-        else:
-            jerk = (aa - self._aa_prev1) / dt
-        self._aa_prev1 = aa
-        qp, vp = self._qp, self._vp
-        a1, p = self._a1, self._p
-        qm, vm, am = self._qm, self._vm, self._am
-        qm[a1] = qa + h * (va + 0.5 * h * aa)
-        vmid_a = va + h * (aa + 0.5 * h * jerk)
-        vm[a1] = vmid_a
-        am[a1] = aa + h * jerk
-        for _ in range(passes):
-            ap0 = self._ap_prev
-            qm[p] = qp + h * (vp + 0.5 * h * ap0)
-            vmid_p = vp + h * ap0
-            vm[p] = vmid_p
-            tau, mrow = self._passive_row()
-            tp = tau[p] + self._dp * vmid_p
-            ta = tau[a1] + self._da1 * vmid_a
-            ap = -tp / mrow[p]
-            self._ap_prev = ap
-        u = ta + mrow[a1] * ap  # M[a1, p] = M[p, a1]
-        # outputs at this sample
-        self.q_ref[a1] = qa
-        self.q_ref[p] = qp
-        self.v_ref[a1] = va
-        self.v_ref[p] = vp
-        self._u_l[0] = u
-        self.a_passive = ap
-        # advance the passive reference over the period with the midpoint acceleration
-        self._qp = qp + dt * (vp + 0.5 * dt * ap)
-        self._vp = vp + dt * ap
-        return u
-
-    def _update1_steady(self, qa: float, va: float, aa: float) -> float:
-        """:meth:`update1` in the steady state (one evaluation) for the active joint 0 and the passive joint 1:
-        the controller's every cycle but the first. The same arithmetic, with one conversion per Pinocchio
-        result instead of one per element (numpy's per-element cost dominates here)."""
-        dt = self.dt
-        h = self._h
-        jerk = (aa - self._aa_prev1) / dt
-        self._aa_prev1 = aa
-        qp, vp, ap0 = self._qp, self._vp, self._ap_prev
-        vmid_a = va + h * (aa + 0.5 * h * jerk)
-        vmid_p = vp + h * ap0
-        # (q_m, v_m, a_m), the passive joint's acceleration 0
-        self._write_mid(self._mid, 0, qa + h * (va + 0.5 * h * aa), qp + h * (vp + 0.5 * h * ap0), vmid_a, vmid_p,
-                        aa + h * jerk, 0.0)
-        if self._write_id is not None:
-            self._write_id(self._mid, self._id_out)
-            t0, t1, m10, m11 = self._id_out.tolist()
-        else:
-            model, data = self._model, self._data
-            t0, t1 = pin.rnea(model, data, self._qm, self._vm, self._am).tolist()
-            M = pin.crba(model, data, self._qm)
-            m10, m11 = M.item(0, 1), M.item(1, 1)  # M[1, 0] = M[0, 1]
-        tp = t1 + self._dp * vmid_p
-        ta = t0 + self._da1 * vmid_a
-        ap = -tp / m11
-        self._ap_prev = ap
-        u = ta + m10 * ap
-        # outputs at this sample
-        self._write_ref(self._ref, 0, qa, qp, va, vp)
-        self._u_l[0] = u
-        self.a_passive = ap
-        # advance the passive reference over the period with the midpoint acceleration
-        self._qp = qp + dt * (vp + 0.5 * dt * ap)
-        self._vp = vp + dt * ap
-        return u
-
-    def update(self, qa: Sequence[float], va: Sequence[float], aa: Sequence[float],
-               restart: bool = False) -> list[float]:
-        """One cycle for any number of active joints; returns ``U_d`` [N·m] as a list (also :attr:`u`).
-
-        Plain-float arithmetic on lists (numpy's per-call overhead dominates on vectors this small); the
-        reference is written into :attr:`q_ref`, :attr:`v_ref`.
-
-        Args:
-            qa, va, aa: the active joints' reference (n_active,) [rad, rad/s, rad/s²], lists or arrays.
-            restart: the trajectory generator started a new profile at this sample (no jerk estimate).
-        """
-        if isinstance(qa, np.ndarray):
-            qa = qa.tolist()
-        if isinstance(va, np.ndarray):
-            va = va.tolist()
-        if isinstance(aa, np.ndarray):
-            aa = aa.tolist()
-        if self._last and not (self._first or restart):
-            return self._update_steady(qa, va, aa)
-        dt = self.dt
-        h = 0.5 * dt
-        hh = 0.5 * h * h
-        passes = 1
-        if self._first or restart:
-            jerk = [0.0] * len(aa)
-            passes = 2  # no previous passive acceleration: estimate it by one more evaluation
-            self._first = False
-        else:
-            inv = 1.0 / dt
-            jerk = [(a - b) * inv for a, b in zip(aa, self._aa_prev_l)]
-        self._aa_prev_l = list(aa)
-        act, p, n = self._act_l, self._p, self.n
-        qp, vp = self._qp, self._vp
-        D = self._D_l
-        if self._last:
-            # the usual layout (active joints first, the passive one last): whole-list arithmetic
-            qm_a: list[float] = []
-            vm_a: list[float] = []
-            am_a: list[float] = []
-            pq, pv, pa = qm_a.append, vm_a.append, am_a.append
-            for q, v, a, j in zip(qa, va, aa, jerk):
-                pq(q + h * v + hh * a)
-                pv(v + h * a + hh * j)
-                pa(a + h * j)
-            pa(0.0)
-            for _ in range(passes):
-                ap0 = self._ap_prev
-                vpm = vp + h * ap0
-                self._mid[:] = [*qm_a, qp + h * vp + hh * ap0, *vm_a, vpm, *am_a]
-                tau, mcol = self._passive_row()
-                ap = -(tau[p] + D[p] * vpm) / mcol[p]
-                self._ap_prev = ap
-            u = [t + d * w + m * ap for t, d, w, m in zip(tau, D, vm_a, mcol)]
-            ref = [*qa, qp, *va, vp]
-            self.ref_list = ref
-            self._ref[:] = ref
-        else:
-            mid = self._mid_l  # (q_m, v_m, a_m) as one list
-            for k, i in enumerate(act):
-                a, j = aa[k], jerk[k]
-                mid[i] = qa[k] + h * va[k] + hh * a
-                mid[n + i] = va[k] + h * a + hh * j
-                mid[2 * n + i] = a + h * j
-            mid[2 * n + p] = 0.0
-            for _ in range(passes):
-                ap0 = self._ap_prev
-                mid[p] = qp + h * vp + hh * ap0
-                mid[n + p] = vp + h * ap0
-                self._mid[:] = mid
-                tau, mcol = self._passive_row()
-                ap = -(tau[p] + D[p] * mid[n + p]) / mcol[p]
-                self._ap_prev = ap
-            u = [tau[i] + D[i] * mid[n + i] + mcol[i] * ap for i in act]
-            ref = self.ref_list  # (q_ref, v_ref)
-            for k, i in enumerate(act):
-                ref[i] = qa[k]
-                ref[n + i] = va[k]
-            ref[p] = qp
-            ref[n + p] = vp
-            self._ref[:] = ref
-        self._u_l = u
-        self.a_passive = ap
-        self._qp = qp + dt * (vp + 0.5 * dt * ap)
-        self._vp = vp + dt * ap
-        return u
-
-    def _update_steady(self, qa: list[float], va: list[float], aa: list[float]) -> list[float]:
-        """:meth:`update` for the usual layout (active joints first, the passive one last) in the steady
-        state (a previous acceleration for the jerk, one evaluation): the controller's every cycle but the
-        first. Same arithmetic as the general path, with index loops over preallocated lists and constants
-        computed once (zip, comprehensions and list unpacking cost more than indexing on a few elements)."""
-        h, hh, inv = self._h, self._hh, self._inv_dt
-        n = self.n
-        na = n - 1
-        n2 = 2 * n
-        prev = self._aa_prev_l
-        mid = self._mid_l  # (q_m, v_m, a_m) as one list; a_m of the passive joint stays 0
-        for k in range(na):
-            v = va[k]
-            a = aa[k]
-            j = (a - prev[k]) * inv
-            mid[k] = qa[k] + h * v + hh * a
-            mid[n + k] = v + h * a + hh * j
-            mid[n2 + k] = a + h * j
-        self._aa_prev_l = list(aa)
-        qp, vp, ap0 = self._qp, self._vp, self._ap_prev
-        vpm = vp + h * ap0
-        mid[na] = qp + h * vp + hh * ap0
-        mid[n + na] = vpm
-        self._write_mid(self._mid, 0, *mid)
-        tau, mcol = self._passive_row()  # p = na here
-        D = self._D_l
-        ap = -(tau[na] + D[na] * vpm) / mcol[na]
-        self._ap_prev = ap
-        u = [0.0] * na
-        for k in range(na):
-            u[k] = tau[k] + D[k] * mid[n + k] + mcol[k] * ap
-        ref = [*qa, qp, *va, vp]
-        self.ref_list = ref
-        self._write_ref(self._ref, 0, *ref)
-        self._u_l = u
-        self.a_passive = ap
-        dt = self.dt
-        self._qp = qp + dt * (vp + 0.5 * dt * ap)
-        self._vp = vp + dt * ap
-        return u
+    def update(self, data: FeedforwardData, ref: JointReference, out: FeedforwardOutput) -> Status:
+        """One period of the midpoint scheme along the active reference ``ref`` (steps 1–4 of the module
+        docstring); ``out`` gets the reference at this sample and ``U_d``."""
+        dt, h = self.dt, 0.5 * self.dt
+        act, p, D = self.active, self.passive, self.damping
+        model, pdata = self.arm.model, data.pin_data
+        qa, va, aa = ref.q, ref.v, ref.a
+        # 1. the active reference at the midpoint (no jerk without a previous sample)
+        jerk = np.zeros_like(aa) if data.first else (aa - data.a_active) / dt
+        data.a_active[:] = aa
+        qm, vm, am = data.q_mid, data.v_mid, data.a_mid
+        qm[act] = qa + h * va + 0.5 * h * h * aa
+        vm[act] = va + h * aa + 0.5 * h * h * jerk
+        am[act] = aa + h * jerk
+        am[p] = 0.0
+        # 2.-3. the passive state at the midpoint, its acceleration from its zero-torque row; the first time
+        # without a previous passive acceleration: estimated by a first evaluation
+        qp, vp = data.q_passive, data.v_passive
+        for _ in range(2 if data.first else 1):
+            qm[p] = qp + h * vp + 0.5 * h * h * data.a_passive
+            vm[p] = vp + h * data.a_passive
+            tau = pin.rnea(model, pdata, qm, vm, am) + D * vm
+            M = pin.crba(model, pdata, qm)
+            data.a_passive = -tau[p] / M[p, p]
+        data.first = False
+        ap = data.a_passive
+        out.u[:] = tau[act] + M[act, p] * ap
+        out.q_ref[act] = qa
+        out.v_ref[act] = va
+        out.q_ref[p] = qp
+        out.v_ref[p] = vp
+        # 4. the passive reference over the period, with the midpoint acceleration
+        data.q_passive = qp + dt * (vp + 0.5 * dt * ap)
+        data.v_passive = vp + dt * ap
+        return Status.OK

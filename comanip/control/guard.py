@@ -24,26 +24,39 @@ joint velocity it asks for, ``q̇ = Jᵀ (J Jᵀ + λ² I)⁻¹ V₀ F/|F|`` at 
 away from its limit and keeps every joint under its speed bound. The operator keeps authority: pushing the
 other way moves the arm again at once.
 
-With one active joint (:meth:`WorkspaceGuard.filter1`) the force is the signed force along the handle's
-arc and a push of sense ``sign(f)`` moves the joint at ``sign(f) · V₀ / r`` (``r`` the handle's radius).
+With one active joint the force is the signed force along the handle's arc and a push of sense ``sign(f)``
+moves the joint at ``sign(f) · V₀ / r`` (``r`` the handle's radius).
 
-Plain floats, O(n) per cycle (plus one cell look-up in the schedule when it left points out); the Jacobian is
-evaluated only while a block is latched.
+The guard is on the per-cycle contract (:mod:`comanip.control.cycle`): its latch lives in a
+:class:`GuardData`, and :meth:`WorkspaceGuard.update` returns ``Status.WORKSPACE_LIMITED`` while it withholds
+the force.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
-from comanip.control.ik import PlanarChain
+import numpy as np
+
+from comanip.control.cycle import Status
+from comanip.control.kinematics import PlanarChain, damped_pseudo_inverse
 from comanip.robot import PlanarArm
 
 if TYPE_CHECKING:
     from comanip.control.schedule import GainSchedule
 
-__all__ = ["WorkspaceGuard"]
+__all__ = ["GuardData", "WorkspaceGuard"]
+
+
+class GuardData:
+    """The guard's latch: ``blocked`` (the force is withheld) and why (``reason``)."""
+
+    __slots__ = ("blocked", "reason")
+
+    def __init__(self) -> None:
+        self.blocked = False
+        self.reason = ""
 
 
 class WorkspaceGuard:
@@ -52,113 +65,76 @@ class WorkspaceGuard:
     Args:
         arm: the arm; its URDF position and velocity limits of the active joints are used where they are
             finite and non-zero.
-        chain: the active chain's kinematics (for the release test of :meth:`filter`); ``None`` with one
-            active joint (:meth:`filter1` only).
+        chain: the active chain's kinematics (for the release test).
         v0: cruise speed of the handle [m/s]; eps_f: fall time [s].
         margin: [rad] kept from each joint limit.
         speed_fraction: fraction of the URDF velocity limit at which a joint's reference speed blocks.
+        damping: of the release test's damped least squares, as a fraction of the reach [m].
         schedule: the gain schedule, if it left out points the reference must stay away from (``None``, or a
             schedule with nothing left out: no such test).
-        radius: [m] the handle's distance from the joint, with one active joint.
+        dim: 1: the force is the signed force along the arc of a one-active-joint arm; 2: in-plane components.
     """
 
-    def __init__(self, arm: PlanarArm, chain: PlanarChain | None, v0: float, eps_f: float, *,
+    def __init__(self, arm: PlanarArm, chain: PlanarChain, v0: float, eps_f: float, *,
                  margin: float = 0.02, speed_fraction: float = 0.9, damping: float = 0.05,
-                 schedule: GainSchedule | None = None, radius: float | None = None) -> None:
-        act = list(arm.active_indices)
-        ranges = [arm.usable_range(i) for i in act]  # a joint without a usable range is not limited
-        self._lo = [lo + margin if ok else -math.inf for lo, _, ok in ranges]
-        self._hi = [hi - margin if ok else math.inf for _, hi, ok in ranges]
-        vl = [float(arm.velocity_limit[i]) for i in act]
-        self._vmax = [speed_fraction * v if math.isfinite(v) and v > 0 else math.inf for v in vl]
-        self._look = 0.75 * eps_f
-        self._v0 = float(v0)
-        self._chain = chain
-        self._lam2 = (damping * chain.reach) ** 2 if chain is not None else 0.0
-        self._sched = schedule if schedule is not None and schedule.excluded else None
-        self._rate = self._v0 / float(radius) if radius else math.inf  # joint speed of a push, one active joint
-        self.blocked = False
-        self.reason = ""
+                 schedule: GainSchedule | None = None, dim: int = 2) -> None:
+        ranges = [arm.usable_range(i) for i in arm.active_indices]  # a joint without a usable range: no limit
+        self.lower = np.array([lo + margin if ok else -math.inf for lo, _, ok in ranges])
+        self.upper = np.array([hi - margin if ok else math.inf for _, hi, ok in ranges])
+        vl = np.asarray(arm.velocity_limit, dtype=float)[list(arm.active_indices)]
+        self.max_speed = np.where(np.isfinite(vl) & (vl > 0.0), speed_fraction * vl, math.inf)
+        self.look_ahead = 0.75 * eps_f
+        self.v0 = float(v0)
+        self.chain = chain
+        self.dim = dim
+        self.lam2 = (damping * chain.reach) ** 2
+        self.schedule = schedule if schedule is not None and schedule.excluded else None
 
-    def reset(self) -> None:
-        self.blocked = False
-        self.reason = ""
+    def create_data(self) -> GuardData:
+        return GuardData()
 
-    def _violation(self, qa: Sequence[float], va: Sequence[float]) -> str:
-        look = self._look
-        for k, (q, v) in enumerate(zip(qa, va)):
-            p = q + v * look
-            if p > self._hi[k] and v > 0.0:
+    def reset(self, data: GuardData) -> None:
+        data.blocked = False
+        data.reason = ""
+
+    def _violation(self, qa: np.ndarray, va: np.ndarray) -> str:
+        """Why the reference ``(qa, va)`` must stop (``""``: it need not)."""
+        ahead = qa + va * self.look_ahead
+        upper = (ahead > self.upper) & (va > 0.0)
+        lower = (ahead < self.lower) & (va < 0.0)
+        fast = np.abs(va) > self.max_speed
+        for k in np.flatnonzero(upper | lower | fast):
+            if upper[k]:
                 return f"joint {k} near its upper limit"
-            if p < self._lo[k] and v < 0.0:
+            if lower[k]:
                 return f"joint {k} near its lower limit"
-            if v > self._vmax[k] or -v > self._vmax[k]:
-                return f"joint {k} at {abs(v):.3g} rad/s (near a singularity)"
-        if self._sched is not None and self._toward_excluded(qa, va):
-            return "near a configuration that is not controllable (left out of the gain schedule)"
+            return f"joint {k} at {abs(va[k]):.3g} rad/s (near a singularity)"
+        if self.schedule is not None:
+            w = self.schedule.excluded_weight(ahead)
+            if w > 0.0 and w >= self.schedule.excluded_weight(qa):
+                return "near a configuration that is not controllable (left out of the gain schedule)"
         return ""
 
-    def _toward_excluded(self, qa: Sequence[float], va: Sequence[float]) -> bool:
-        """The predicted reference takes a positive share of its gain from left-out points, not less than now."""
-        look = self._look
-        ahead = [q + v * look for q, v in zip(qa, va)]
-        w = self._sched.excluded_weight(ahead)  # type: ignore[union-attr]
-        return w > 0.0 and w >= self._sched.excluded_weight(qa)  # type: ignore[union-attr]
-
-    def _allowed(self, qa: Sequence[float], fx: float, fy: float) -> bool:
-        """Would a motion along the force move every joint out of trouble?"""
-        m = math.hypot(fx, fy)
+    def _requested_velocity(self, qa: np.ndarray, force: np.ndarray) -> np.ndarray | None:
+        """The joint velocity a motion along ``force`` asks for (``None`` for no force)."""
+        if self.dim == 1:
+            f = float(force[0])
+            return None if f == 0.0 else np.array([math.copysign(self.v0 / self.chain.reach, f)])
+        m = float(np.hypot(*force))
         if m == 0.0:
-            return False
-        ux, uy = self._v0 * fx / m, self._v0 * fy / m
-        _, _, jx, jy, _, _ = self._chain.evaluate(qa)
-        a = sum(x * x for x in jx) + self._lam2
-        b = sum(x * y for x, y in zip(jx, jy))
-        d = sum(y * y for y in jy) + self._lam2
-        det = a * d - b * b
-        wx = (d * ux - b * uy) / det
-        wy = (-b * ux + a * uy) / det
-        va = [x * wx + y * wy for x, y in zip(jx, jy)]  # Jᵀ (J Jᵀ + λ²)⁻¹ u
-        return not self._violation(qa, va)
+            return None
+        return damped_pseudo_inverse(self.chain.jacobian(qa), self.lam2) @ (self.v0 * force / m)
 
-    def _blocks(self, qa: Sequence[float], va: Sequence[float]) -> bool:
-        """Latch a block if the previous reference ``(qa, va)`` calls for one (the test of every cycle)."""
-        # the cheap test first (an index loop, cheaper than zip on a few joints)
-        look, lo, hi, vmax = self._look, self._lo, self._hi, self._vmax
-        suspect = self._sched is not None
-        for k in range(len(lo)):  # qa, va: one entry per active joint
-            v = va[k]
-            p = qa[k] + v * look
-            vm = vmax[k]
-            if p > hi[k] or p < lo[k] or v > vm or -v > vm:
-                suspect = True
-                break
-        if suspect:
+    def update(self, data: GuardData, force: np.ndarray, qa: np.ndarray, va: np.ndarray, stopped: bool) -> Status:
+        """Whether to give the generator ``force`` this period, from the previous period's active reference
+        ``(qa, va)``: ``Status.WORKSPACE_LIMITED`` to withhold it. ``stopped``: the generator is at rest (STOP),
+        so a latched block may be released."""
+        if not data.blocked:
             why = self._violation(qa, va)
             if why:
-                self.blocked, self.reason = True, why
-                return True
-        return False
-
-    def filter(self, fx: float, fy: float, qa: Sequence[float], va: Sequence[float],
-               stopped: bool) -> tuple[float, float]:
-        """The force to give the generator this cycle, from the previous cycle's reference ``(qa, va)``.
-
-        ``stopped``: the generator is at rest (STOP), so a latched block may be released.
-        """
-        if not self.blocked:
-            return (0.0, 0.0) if self._blocks(qa, va) else (fx, fy)
-        if stopped and self._allowed(qa, fx, fy):
-            self.blocked, self.reason = False, ""
-            return fx, fy
-        return 0.0, 0.0
-
-    def filter1(self, f: float, q: float, v: float, stopped: bool) -> float:
-        """One active joint: the signed force along the arc [N] to give the generator this cycle, from the
-        previous cycle's reference angle ``q`` [rad] and speed ``v`` [rad/s] (as :meth:`filter`)."""
-        if not self.blocked:
-            return 0.0 if self._blocks([q], [v]) else f
-        if stopped and f != 0.0 and not self._violation([q], [math.copysign(self._rate, f)]):
-            self.blocked, self.reason = False, ""
-            return f
-        return 0.0
+                data.blocked, data.reason = True, why
+        elif stopped:
+            request = self._requested_velocity(qa, force)
+            if request is not None and not self._violation(qa, request):
+                data.blocked, data.reason = False, ""
+        return Status.WORKSPACE_LIMITED if data.blocked else Status.OK

@@ -10,7 +10,7 @@ is split (on that axis, for every combination of the other axes' breakpoints) wh
 midpoint differs from the linear interpolation of its ends by more than ``tol`` (relative, Frobenius
 norm). The paper's single design point is the special case of a one-point grid
 (:meth:`ScheduleSpec.single`). Outside the grid the scheduling variable is clamped to it (and
-:attr:`GainSchedule.clamped` says so).
+:meth:`GainSchedule.update` returns ``Status.SCHEDULE_CLAMPED``).
 
 **The controllable part of the workspace.** Where the linearised model is not stabilisable (paper
 Remark 4.2: a frictionless passive joint with the arm horizontal; an industrial arm stretched out), no gain
@@ -32,7 +32,6 @@ hundred points is built in well under a second. BLAS is limited to one thread wh
 
 from __future__ import annotations
 
-import bisect
 import contextlib
 import itertools
 import math
@@ -42,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from comanip.control.cycle import Status
 from comanip.control.linearize import (
     WARN_BELOW,
     check_controllability,
@@ -54,7 +54,7 @@ from comanip.control.lqr import lqr_gain, weight_matrix
 from comanip.exceptions import ComanipWarning, ControllabilityError, InvalidParameter
 from comanip.robot import DEFAULT_RANGE, PlanarArm
 
-__all__ = ["DEFAULT_RANGE", "GainSchedule", "ScheduleSpec", "default_points", "exact_gain"]
+__all__ = ["DEFAULT_RANGE", "GainSchedule", "ScheduleData", "ScheduleSpec", "default_points", "exact_gain"]
 
 #: Range [rad] used for an active joint whose URDF limits are missing, zero or unbounded.
 _MAX_GRID_DIM = 4  # beyond this, the default schedule is a single point
@@ -142,12 +142,33 @@ def _axis_ranges(arm: PlanarArm, spec: ScheduleSpec) -> tuple[list[float], list[
     return lower, upper
 
 
+class ScheduleData:
+    """One run's interpolation state (:meth:`GainSchedule.create_data`).
+
+    Attributes:
+        K: the gain in use (n_active × 2n). at: the active reference [rad] where it was interpolated.
+        held: ``K`` holds an interpolation (False after a reset). clamped: that point was outside the grid.
+        hold: per active joint, how far [rad] the reference may move before the gain is interpolated again.
+    """
+
+    __slots__ = ("K", "at", "clamped", "held", "hold")
+
+    def __init__(self, schedule: GainSchedule, hold: Sequence[float] | None = None) -> None:
+        self.K = np.zeros((schedule.n_in, schedule.n_x))
+        self.at = np.zeros(schedule.na)
+        self.held = False
+        self.clamped = False
+        self.hold = np.zeros(schedule.na) if hold is None else np.array(hold, dtype=float)
+        if self.hold.shape != (schedule.na,) or np.any(self.hold < 0.0):
+            raise InvalidParameter("hold", hold, f"{schedule.na} distances >= 0 [rad], one per active joint")
+
+
 class GainSchedule:
     """LQR gains on a tensor grid over the active joints (see the module docstring).
 
-    Build it with :meth:`build`. In the control cycle, :meth:`gain1` (one active joint, plain floats) or
-    :meth:`gain_into` (any number, into a preallocated array) interpolate the gain at the active angles;
-    neither solves a Riccati equation.
+    Build it with :meth:`build`. In the control cycle, :meth:`update` (the per-cycle contract of
+    :mod:`comanip.control.cycle`, with a :class:`ScheduleData` from :meth:`create_data`) interpolates the gain at
+    the active reference; it never solves a Riccati equation.
 
     Sign convention: as :class:`~comanip.control.lqr.LQRResult`, ``U = U_d + K (x − x_d)`` on the control
     order state ``(q_active…, q_passive, q̇_active…, q̇_passive)``.
@@ -157,7 +178,6 @@ class GainSchedule:
         gains: the gains at the grid points, shape ``(*len(axes), n_active, 2n)``.
         discrete: designed on the zero-order-hold model at ``dt``.
         dt: the period [s] of a discrete design, else ``None``.
-        clamped: the last interpolation was outside the grid (clamped to it).
         max_midpoint_error: largest relative error of the interpolated gain at the midpoints of the final
             grid's intervals (checked in the last refinement round; an estimate of the interpolation error;
             ``None`` without refinement).
@@ -192,42 +212,22 @@ class GainSchedule:
         self.discrete = bool(discrete)
         self.dt = dt
         self.max_midpoint_error = max_midpoint_error
-        self.clamped = False
         self.na = len(self.axes)
         self.n_in, self.n_x = g.shape[-2], g.shape[-1]
-        # interpolation tables
-        self._axl = [a.tolist() for a in self.axes]
-        self._flat = np.ascontiguousarray(g.reshape(-1, self.n_in * self.n_x))
-        self._strides = [int(np.prod(shape[i + 1:])) for i in range(self.na)]
+        # Interpolation tables: the live axes (more than one point), and per cell of them the gains and the
+        # left-out flags of its 2^d corners, corner bit b ↔ live axis b (the lower corner first)
         self._live = [i for i in range(self.na) if len(self.axes[i]) > 1]
-        # per cell of the live axes: its 2^d corner gains, contiguous (corner bit b ↔ live axis b)
-        if self._live:
-            cshape = [len(self.axes[i]) - 1 for i in self._live]
-            self._cell_strides = [int(np.prod(cshape[b + 1:])) for b in range(len(cshape))]
-            offs = [0]
-            for ax in self._live:
-                offs = offs + [o + self._strides[ax] for o in offs]
-            cells = np.empty((int(np.prod(cshape)), len(offs), self.n_in * self.n_x))
-            for ci, index in enumerate(itertools.product(*(range(c) for c in cshape))):
-                base = sum(index[b] * self._strides[ax] for b, ax in enumerate(self._live))
-                cells[ci] = self._flat[[base + o for o in offs]]
-            self._cells = cells
-            self._ncorners = len(offs)
-            # per cell, 1.0 at each corner left out (same corner order as the gains)
-            bad = (~ok).reshape(-1).astype(float)
-            self._cell_bad = np.array([[bad[row] for row in rows] for rows in
-                                       (self._cell_rows(index, offs) for index in
-                                        itertools.product(*(range(c) for c in cshape)))])
-        if self.na == 1:
-            self._rows1 = [tuple(row) for row in self._flat.tolist()]
-            # per interval: (start row, slope per unit of w) for a branch-free blend of the 4 gains
-            rows = self._rows1
-            self._blend1 = [(rows[i], tuple(b - a for a, b in zip(rows[i], rows[i + 1])))
-                            for i in range(len(rows) - 1)]
-
-    def _cell_rows(self, index: tuple[int, ...], offs: list[int]) -> list[int]:
-        base = sum(index[b] * self._strides[ax] for b, ax in enumerate(self._live))
-        return [base + o for o in offs]
+        flat = g.reshape(-1, self.n_in, self.n_x)
+        strides = [int(np.prod(shape[i + 1:])) for i in range(self.na)]
+        corners = [0]
+        for ax in self._live:
+            corners = corners + [c + strides[ax] for c in corners]
+        cshape = [len(self.axes[i]) - 1 for i in self._live]
+        self._cell_strides = [int(np.prod(cshape[b + 1:])) for b in range(len(cshape))]
+        rows = np.array([[sum(index[b] * strides[ax] for b, ax in enumerate(self._live)) + c for c in corners]
+                         for index in itertools.product(*(range(c) for c in cshape))])
+        self._cells = flat[rows]  # (cells, corners, n_active, 2n)
+        self._cell_bad = (~ok).reshape(-1).astype(float)[rows]  # (cells, corners)
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -243,78 +243,53 @@ class GainSchedule:
         return f"GainSchedule(shape={self.shape}, {kind})"
 
     # ------------------------------------------------------------------ per cycle
-    def _locate(self, axis: int, x: float) -> tuple[int, float]:
-        br = self._axl[axis]
-        n = len(br)
-        if x <= br[0]:
-            self.clamped = x < br[0]
-            return 0, 0.0
-        if x >= br[-1]:
-            self.clamped = x > br[-1]
-            return n - 2, 1.0
-        i = bisect.bisect_right(br, x) - 1
-        return i, (x - br[i]) / (br[i + 1] - br[i])
-
-    def gain1(self, theta: float) -> tuple[float, ...]:
-        """The interpolated gain of a one-active-joint schedule at ``theta`` [rad], as a tuple of floats
-        ``(K_θ, K_φ, K_θ̇, K_φ̇)`` (the row of the 1 × 4 gain)."""
-        rows = self._rows1
-        if len(rows) == 1:
-            return rows[0]
-        br = self._axl[0]
-        if theta <= br[0]:
-            self.clamped = theta < br[0]
-            return rows[0]
-        if theta >= br[-1]:
-            self.clamped = theta > br[-1]
-            return rows[-1]
-        self.clamped = False
-        i = bisect.bisect_right(br, theta) - 1
-        w = (theta - br[i]) / (br[i + 1] - br[i])
-        (a0, a1, a2, a3), (d0, d1, d2, d3) = self._blend1[i]
-        return (a0 + w * d0, a1 + w * d1, a2 + w * d2, a3 + w * d3)
-
-    def _cell_weights(self, q_active: Sequence[float]) -> tuple[int, list[float], bool]:
-        """The grid cell holding ``q_active`` [rad] (clamped to the grid), its corners' multilinear weights and
-        whether ``q_active`` was outside the grid. Corner bit b ↔ live axis b: each axis doubles the list, the
-        lower corners first (index loops: list comprehensions cost more than the arithmetic on these few
-        weights; no scratch kept on the schedule, which several controllers may share)."""
+    def _cell_weights(self, q_active: np.ndarray) -> tuple[int, np.ndarray, bool]:
+        """The grid cell holding ``q_active`` [rad] (clamped to the grid), the multilinear weights of its corners
+        (in the tables' corner order) and whether ``q_active`` was outside the grid."""
         cell = 0
-        ws = [1.0] * self._ncorners
-        nw = 1
+        weights = np.ones(1)
         clamped = False
-        axl, live, cst = self._axl, self._live, self._cell_strides
-        for b in range(len(live)):
-            br = axl[live[b]]
-            x = float(q_active[live[b]])
-            if x <= br[0]:
-                clamped |= x < br[0]
-                i, w = 0, 0.0
-            elif x >= br[-1]:
-                clamped |= x > br[-1]
-                i, w = len(br) - 2, 1.0
-            else:
-                i = bisect.bisect_right(br, x) - 1
-                w = (x - br[i]) / (br[i + 1] - br[i])
-            cell += i * cst[b]
-            w1 = 1.0 - w
-            for k in range(nw):
-                c = ws[k]
-                ws[k] = c * w1
-                ws[nw + k] = c * w
-            nw += nw
-        return cell, ws, clamped
+        for b, ax in enumerate(self._live):
+            br = self.axes[ax]
+            x = q_active[ax]
+            i = min(max(int(np.searchsorted(br, x, side="right")) - 1, 0), len(br) - 2)
+            w = (x - br[i]) / (br[i + 1] - br[i])
+            if not 0.0 <= w <= 1.0:
+                clamped = True
+                w = min(max(w, 0.0), 1.0)
+            cell += i * self._cell_strides[b]
+            weights = np.concatenate([weights * (1.0 - w), weights * w])
+        return cell, weights, clamped
 
-    def gain_into(self, q_active: Sequence[float], out: np.ndarray) -> np.ndarray:
-        """Interpolate the gain at the active angles ``q_active`` [rad] into ``out`` (n_active × 2n)."""
-        flat_out = out.reshape(-1)
-        if not self._live:
-            flat_out[:] = self._flat[0]
-            return out
-        cell, ws, clamped = self._cell_weights(q_active)
-        self.clamped = clamped
-        np.array(ws).dot(self._cells[cell], out=flat_out)
-        return out
+    def _interpolate(self, q_active: np.ndarray, out: np.ndarray) -> bool:
+        """The interpolated gain at ``q_active`` into ``out``; returns whether ``q_active`` was clamped."""
+        cell, weights, clamped = self._cell_weights(q_active)
+        out[:] = np.tensordot(weights, self._cells[cell], axes=1)
+        return clamped
+
+    def create_data(self, hold: Sequence[float] | None = None) -> ScheduleData:
+        """The state of one run's interpolation.
+
+        Args:
+            hold: per active joint, how far [rad] the active reference may move from where the gain was last
+                interpolated before it is interpolated again (:meth:`hold_steps`); ``None``: every period.
+        """
+        return ScheduleData(self, hold)
+
+    def reset(self, data: ScheduleData) -> None:
+        """Forget the held gain: the next update interpolates."""
+        data.held = False
+
+    def update(self, data: ScheduleData, q_active: np.ndarray, K_out: np.ndarray) -> Status:
+        """The gain (n_active × 2n) at the active reference ``q_active`` [rad] into ``K_out``: the held one while
+        the reference stays within the data's ``hold`` of where it was interpolated, else interpolated there.
+        Returns ``Status.SCHEDULE_CLAMPED`` while that point is outside the grid."""
+        if not data.held or np.any(np.abs(q_active - data.at) > data.hold):
+            data.clamped = self._interpolate(q_active, data.K)
+            data.at[:] = q_active
+            data.held = True
+        K_out[:] = data.K
+        return Status.SCHEDULE_CLAMPED if data.clamped else Status.OK
 
     def excluded_weight(self, q_active: Sequence[float]) -> float:
         """The share of the interpolated gain at ``q_active`` [rad] that comes from left-out grid points:
@@ -323,26 +298,21 @@ class GainSchedule:
         Clamped outside the grid as the gain is."""
         if not self.excluded:
             return 0.0
-        if not self._live:
-            return 0.0
-        cell, ws, _ = self._cell_weights(q_active)
-        bad = self._cell_bad[cell]
-        return float(sum(w * f for w, f in zip(ws, bad)))
+        cell, weights, _ = self._cell_weights(np.asarray(q_active, dtype=float))
+        return float(weights @ self._cell_bad[cell])
 
-    def hold_steps(self, fraction: float) -> list[float]:
+    def hold_steps(self, fraction: float) -> np.ndarray:
         """Per active joint, ``fraction`` of the grid's smallest cell width on that axis [rad] (``inf`` on an
         axis with one point): a controller may keep its interpolated gain until the active reference has
         moved by more than this on some axis, which changes the interpolant by at most ``fraction`` of the
         largest jump of the gains across one cell."""
-        out = []
-        for a in self.axes:
-            out.append(math.inf if len(a) < 2 else float(fraction) * float(np.min(np.diff(a))))
-        return out
+        return np.array([math.inf if len(a) < 2 else float(fraction) * float(np.min(np.diff(a))) for a in self.axes])
 
     def gain(self, q_active: Sequence[float] | float) -> np.ndarray:
         """The interpolated gain (n_active × 2n) at ``q_active`` [rad] (allocates; for use outside the cycle)."""
         out = np.empty((self.n_in, self.n_x))
-        return self.gain_into(np.atleast_1d(np.asarray(q_active, dtype=float)), out)
+        self._interpolate(np.atleast_1d(np.asarray(q_active, dtype=float)), out)
+        return out
 
     # ------------------------------------------------------------------ build
     @classmethod

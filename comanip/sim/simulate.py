@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from comanip.build import load_arm
+from comanip.control.cycle import Status
 from comanip.exceptions import ComanipError, DivergenceError, InvalidParameter
 from comanip.robot import PlanarArm
 from comanip.scenario import Scenario, check_duration
@@ -116,9 +117,10 @@ def build_operator(scenario: Scenario, arm: PlanarArm) -> Operator:
     )
 
 
-def build_controller(scenario: Scenario, arm: PlanarArm, q0: np.ndarray):  # type: ignore[no-untyped-def]
-    """The controller that ``[controller]`` describes, starting at ``q0`` (gains precomputed here)."""
-    from comanip.control.controller import Controller, ControllerParams
+def build_controller(scenario: Scenario, arm: PlanarArm, q0: np.ndarray, backend: str | None = None):  # type: ignore[no-untyped-def]
+    """The controller model that ``[controller]`` describes, starting at ``q0`` (gains precomputed here), with
+    the backend ``backend`` (default: ``controller.backend``)."""
+    from comanip.control.controller import ControllerModel, ControllerParams
     from comanip.control.schedule import ScheduleSpec, default_points
     from comanip.defaults import default_weights
     from comanip.otg import OTGParams, Thresholds
@@ -150,7 +152,7 @@ def build_controller(scenario: Scenario, arm: PlanarArm, q0: np.ndarray):  # typ
         otg=otg, Q=list(Q), R=list(R), schedule=schedule, discrete=c.discrete,
         compensate_operator=c.compensate_operator,
     )
-    return Controller(arm, params, q0.tolist())
+    return ControllerModel.build(arm, params, q0.tolist(), backend=c.backend if backend is None else backend)
 
 
 def build_sensor(scenario: Scenario) -> ForceSensor:
@@ -229,6 +231,7 @@ def simulate(
     on_row: Callable[[int], None] | None = None,
     start_time_ns: int | None = None,
     keep_recording: bool = True,
+    backend: str | None = None,
 ) -> SimulationResult:
     """Run a scenario.
 
@@ -246,6 +249,8 @@ def simulate(
             period (173 B for the penducobot: 0.17 MB per simulated second at 1 kHz, 0.62 GB per hour). False
             (what ``comanip simulate`` does): the rows go to the log and to the metrics in blocks of
             ``run.flush_every`` seconds and are dropped, so memory does not grow with the duration.
+        backend: the controller's backend, overriding ``controller.backend`` (``"auto"``, ``"python"``,
+            ``"native"``).
 
     Returns:
         The result; a divergence ends the run early with status ``"diverged"`` (the recording and the log
@@ -271,7 +276,7 @@ def simulate(
         logger.start()  # takes the file's lock: refused here, before the set-up, if another run writes it
     try:
         q0 = initial_configuration(scenario, arm)
-        controller = build_controller(scenario, arm, q0)
+        controller = build_controller(scenario, arm, q0, backend)
         parm = plant_arm(scenario, arm)
         limits = DivergenceLimits(max_velocity=scenario.plant.max_velocity)
         plant: NonlinearPlant | LinearPlant
@@ -303,15 +308,17 @@ def simulate(
     status, error = "completed", None
     stop_signal: int | None = None
     first_active = arm.active_indices[0]
+    n = arm.n
+    na = n - 1
     forces = np.zeros(4)  # the true force, then the measured one: one row of the recording
-    force_true, force_meas = forces[:2], forces[2:]
+    force_true = forces[:2]
     # the handle's kinematics at the plant's state: the plant keeps them up to date (views, read in place)
     pos, vel, jac = plant.handle_pos, plant.handle_vel, plant.handle_jac
+    from comanip.control.controller import events_of
     from comanip.log import finish_on_signals
-    from comanip.otg import MotionState, Phase
 
-    phase_code = {p: int(p) for p in Phase}  # the recorded codes, as plain ints
-    state_code = {m: int(m) for m in MotionState}
+    cdata, cin, cmd = controller.create_data(), controller.create_input(), controller.create_output()
+    task = cmd.task
     k = 0
     flushed = 0  # rows of the block handed to the log and the metrics
     base = 0  # the run's period of the block's row 0
@@ -327,8 +334,6 @@ def simulate(
             op_force, measure, update, step = operator.force, sensor.measure, controller.update, plant.step
             hypot = math.hypot
             jac_col = jac[:, first_active]  # the first active joint's column: the handle's tangent
-            last_phase = last_state = None
-            phase_now = state_now = 0
             for k in range(rows):
                 if stop.requested:
                     status, error = "interrupted", f"stopped by {stop.signal_name} at t = {k * dt:.3f} s"
@@ -336,35 +341,34 @@ def simulate(
                     break
                 t = k * dt
                 i = k - base  # the row in the block
-                q, v = plant.q, plant.v
                 jx, jy = jac_col.tolist()
                 norm = hypot(jx, jy) or 1.0
                 fx, fy = op_force(t, pos, vel, (jx / norm, jy / norm))
                 mx, my, fresh = measure(t, fx, fy)
                 forces[0], forces[1], forces[2], forces[3] = fx, fy, mx, my
-                cmd = update(t, q, v, force_meas, fresh)
+                cin.t, cin.fresh = t, fresh
+                cin.q[:] = plant.q
+                cin.v[:] = plant.v
+                cin.force[:] = forces[2:]
+                cstatus = update(cdata, cin, cmd)
                 # record before stepping: the row is the state at t and what was applied from t on
                 r_plant[i] = snapshot  # q, v, the handle's position and velocity
-                r_ref[i] = cmd.reference  # q_ref, v_ref
-                r_torques[i] = cmd.torques  # u_ff, tau_cmd
+                r_ref[i, :n] = cmd.q_ref
+                r_ref[i, n:] = cmd.v_ref
+                r_torques[i, :na] = cmd.u_ff
+                r_torques[i, na:] = cmd.tau
                 r_forces[i] = forces
-                r_speed[i] = cmd.otg.speed
-                if cmd.phase is not last_phase:  # Enum hashing is Python code: look the codes up on changes only
-                    last_phase, last_state = cmd.phase, cmd.state
-                    phase_now, state_now = phase_code[last_phase], state_code[last_state]
-                elif cmd.state is not last_state:
-                    last_state = cmd.state
-                    state_now = state_code[last_state]
-                r_phase[i] = phase_now
-                r_state[i] = state_now
-                r_fault[i] = bool(cmd.fault)
+                r_speed[i] = task.speed
+                r_phase[i] = task.phase
+                r_state[i] = task.state
+                r_fault[i] = task.fault != 0
                 r_fresh[i] = fresh
-                if cmd.events:
-                    for ev in cmd.events:
+                if task.n_events:
+                    for ev in events_of(task):
                         rec.events.append(_event(ev))
                 step(cmd.tau, force_true)
                 r_tau[i] = applied
-                r_sat[i] = plant.saturated or cmd.saturated
+                r_sat[i] = plant.saturated or bool(cstatus & Status.SATURATED)
                 rec.count = i + 1
                 if on_row is not None:
                     on_row(k)
