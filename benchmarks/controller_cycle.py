@@ -1,15 +1,17 @@
 """Cost of one controller update (OTG → IK → feedforward → scheduled LQR) against one bare ``pin.aba`` call.
 
-    python benchmarks/controller_cycle.py [--json PATH] [--seconds S] [--batch B]
+    python benchmarks/controller_cycle.py [--json PATH] [--seconds S] [--batch B] [--backend B ...]
 
-For each robot (the penducobot, a 3-joint arm from ``comanip.chains``), the controller first runs in closed
-loop with the simulator's RK4 plant and a sinusoidal operator force, so that the trajectory generator goes
-through all its phases and the arm and the load move; the measured states and forces are recorded. The
-controller is then reset and *replayed* on the recorded inputs, timing batches of ``B`` consecutive
-updates (the plant is not in the timed loop); a bare ``pin.aba`` call on the same model is timed the same
-way in the same run. Figures are medians over batches, in µs per call.
+For each robot (the penducobot, a 3-joint arm from ``comanip.chains``) and each controller backend (``python``,
+and ``native`` where it is built), the controller first runs in closed loop with the simulator's RK4 plant and a
+sinusoidal operator force, so that the trajectory generator goes through all its phases and the arm and the
+load move; the measured states and forces are recorded. The controller is then reset and *replayed* on the
+recorded inputs, timing batches of ``B`` consecutive updates (the plant is not in the timed loop); a bare
+``pin.aba`` call on the same model is timed the same way in the same run. Figures are medians over batches, in
+µs per call.
 
-Target: ``ratio`` = controller update / aba ≤ 20.
+Target: ``ratio`` = controller update / aba ≤ 4 for the native backend (the worst robot); the python
+backend's ratios are reported (``ratio_python``).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import warnings
 import numpy as np
 from _common import write_json  # benchmarks/ is on sys.path when a script runs
 
-TARGET_RATIO = 20.0
+TARGET_RATIO = 4.0
 
 
 def robots():
@@ -44,6 +46,13 @@ def robots():
     ]
 
 
+def native_built() -> bool:
+    """The native controller backend can be built here."""
+    import importlib.util
+
+    return importlib.util.find_spec("comanip.control.native_backend") is not None
+
+
 def force(t: float, n_active: int, theta: float) -> np.ndarray:
     """An operator's push: a sine along the arm's tangent (1 joint) or a slowly turning push (several)."""
     if n_active == 1:
@@ -52,18 +61,19 @@ def force(t: float, n_active: int, theta: float) -> np.ndarray:
     return np.array([8.0 * math.sin(2.0 * math.pi * t / 4.0), 6.0 * math.cos(2.0 * math.pi * t / 5.0)])
 
 
-def measure(name, arm, Q, R, q0, spec, seconds: float, batch: int) -> dict:
+def measure(name, arm, Q, R, q0, spec, seconds: float, batch: int, backend: str) -> dict:
     import pinocchio as pin
 
-    from comanip.control.controller import Controller, ControllerParams
-    from comanip.otg import OTGParams
+    from comanip.control.controller import ControllerModel, ControllerParams
+    from comanip.otg import OTGParams, Phase
     from comanip.sim.plant import NonlinearPlant
 
     dt = 1e-3
     params = ControllerParams(otg=OTGParams(v0=0.25, dt=dt), Q=Q, R=R, schedule=spec)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        ctrl = Controller(arm, params, q0=q0)
+        ctrl = ControllerModel.build(arm, params, q0=q0, backend=backend)
+    data, inp, out = ctrl.create_data(), ctrl.create_input(), ctrl.create_output()
     plant = NonlinearPlant(arm, dt, substeps=2)
     plant.reset(ctrl.q0)
     steps = round(seconds / dt)
@@ -75,18 +85,23 @@ def measure(name, arm, Q, R, q0, spec, seconds: float, batch: int) -> dict:
         f = force(t, arm.n - 1, float(plant.q[ia]))
         q, v = plant.q.copy(), plant.v.copy()
         inputs.append((t, q, v, f))
-        out = ctrl.update(t, q, v, f)
-        phases.add(out.phase.name)
+        inp.t, inp.q[:], inp.v[:], inp.force[:] = t, q, v, f
+        ctrl.update(data, inp, out)
+        phases.add(Phase(out.task.phase).name)
         plant.step(out.tau, f)
-    # replay, timed in batches
-    ctrl.reset()
+    # replay, timed in batches: the inputs are copied in as a caller does
+    ctrl.reset(data)
     update = ctrl.update
     per_update = []
     for s in range(0, steps - batch + 1, batch):
         chunk = inputs[s : s + batch]
         t0 = time.perf_counter()
         for t, q, v, f in chunk:
-            update(t, q, v, f)
+            inp.t = t
+            inp.q[:] = q
+            inp.v[:] = v
+            inp.force[:] = f
+            update(data, inp, out)
         per_update.append((time.perf_counter() - t0) / batch * 1e6)
     # bare aba on the same model, same state kind
     model, data = arm.model, arm.model.createData()
@@ -102,6 +117,7 @@ def measure(name, arm, Q, R, q0, spec, seconds: float, batch: int) -> dict:
     med_a = statistics.median(per_aba)
     return {
         "robot": name,
+        "backend": ctrl.backend,
         "joints": arm.n,
         "active": arm.n - 1,
         "ik": type(ctrl.ik).__name__,
@@ -123,22 +139,27 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated time per robot [s] (default 10)")
     ap.add_argument("--batch", type=int, default=100, help="updates per timed batch (default 100)")
+    ap.add_argument("--backend", action="append", choices=("python", "native"),
+                    help="a controller backend to time (repeatable; default: python, and native where it is built)")
     args = ap.parse_args(argv)
     if args.seconds * 1000 < 2 * args.batch:
         ap.error("--seconds too short for two batches")
+    backends = args.backend or ["python"] + (["native"] if native_built() else [])
 
-    results = [measure(*r, seconds=args.seconds, batch=args.batch) for r in robots()]
+    results = [measure(*r, seconds=args.seconds, batch=args.batch, backend=b) for b in backends for r in robots()]
     target = f"≤ {TARGET_RATIO:g}"
-    print(f"{'robot':<14}{'joints':>7}{'IK':>13}{'update µs':>11}{'p90 µs':>9}{'aba µs':>9}{'ratio':>8}"
-          f"{'target':>8}")
+    print(f"{'robot':<14}{'backend':>8}{'joints':>7}{'IK':>13}{'update µs':>11}{'p90 µs':>9}{'aba µs':>9}"
+          f"{'ratio':>8}{'target':>8}")
     for r in results:
-        print(f"{r['robot']:<14}{r['joints']:>7}{r['ik']:>13}{r['update_median_us']:>11.2f}"
+        print(f"{r['robot']:<14}{r['backend']:>8}{r['joints']:>7}{r['ik']:>13}{r['update_median_us']:>11.2f}"
               f"{r['update_p90_us']:>9.2f}{r['aba_median_us']:>9.3f}{r['ratio']:>8.1f}"
-              f"{target:>8}{'' if r['meets_target'] else '  (over)'}")
+              f"{target:>8}{'' if r['meets_target'] or r['backend'] == 'python' else '  (over)'}")
+    worst = {b: max(r["ratio"] for r in results if r["backend"] == b) for b in backends}
     report = {
         "benchmark": "controller_cycle",
         "results": results,
-        "ratio": max(r["ratio"] for r in results),
+        "ratio": worst.get("native"),  # the target's figure: the native backend's worst robot
+        "ratio_python": worst.get("python"),
         "target_ratio": TARGET_RATIO,
     }
     write_json(args.json, report)

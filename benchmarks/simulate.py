@@ -2,10 +2,12 @@
 
     python benchmarks/simulate.py [--json PATH] [--repeat N] [--duration S]
 
-Runs examples/penducobot_paper.toml (no log) ``--repeat`` times and reports the median real-time factor,
-with the per-period cost split into its parts (controller update, plant step, the rest), each timed in
-the same run. The plant step is timed for both backends (compiled and pure Python), so their ratio comes
-from one run. Target: real_time_factor ≥ 50; stretch ≥ 200.
+Runs examples/penducobot_paper.toml (no log) ``--repeat`` times with the controller's ``auto`` backend (native
+when built) and as many times with its ``python`` backend, and reports the median real-time factor of each
+(``real_time_factor``, ``real_time_factor_python``), with the per-period cost split into its parts (controller
+update, plant step, the rest), each timed in the same run. The plant step is timed for both of its backends
+(compiled and pure Python), so their ratio comes from one run. Targets: real_time_factor ≥ 200 (native);
+real_time_factor_python ≥ a tenth of it.
 """
 
 from __future__ import annotations
@@ -30,14 +32,17 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     scenario = load_scenario(paper_scenario_path())
-    rtfs, walls = [], []
+    runs: dict[str, tuple[list[float], list[float]]] = {"auto": ([], []), "python": ([], [])}
     for _ in range(args.repeat):
-        res = simulate(scenario, duration=args.duration, progress=False)
-        assert res.status == "completed", res.error
-        rtfs.append(res.real_time_factor)
-        walls.append(res.wall_time)
+        for backend, (rtfs, walls) in runs.items():
+            res = simulate(scenario, duration=args.duration, progress=False, backend=backend)
+            assert res.status == "completed", res.error
+            rtfs.append(res.real_time_factor)
+            walls.append(res.wall_time)
     steps = round(args.duration / scenario.run.dt)
+    rtfs, walls = runs["auto"]
     rtf = statistics.median(rtfs)
+    rtf_python = statistics.median(runs["python"][0])
     per_period_us = statistics.median(walls) / steps * 1e6
 
     # the parts of one period, timed on their own (same machine, same run)
@@ -48,15 +53,20 @@ def main(argv: list[str] | None = None) -> int:
     arm = load_arm(scenario)
     q0 = initial_configuration(scenario, arm)
     ctrl = build_controller(scenario, arm, q0)
+    controller_backend = ctrl.backend
+    data, inp, cmd = ctrl.create_data(), ctrl.create_input(), ctrl.create_output()
+    inp.force[:] = force = np.array([0.0, 6.0])
     plants = {b: NonlinearPlant(arm, scenario.run.dt, backend=b) for b in ("auto", "python")}
     backend = plants["auto"].backend
-    force = np.array([0.0, 6.0])
     n = 5000
     plant = plants["auto"]
     plant.reset(q0)
     t0 = time.perf_counter()
     for k in range(n):
-        cmd = ctrl.update(k * scenario.run.dt, plant.q, plant.v, force, True)
+        inp.t = k * scenario.run.dt
+        inp.q[:] = plant.q
+        inp.v[:] = plant.v
+        ctrl.update(data, inp, cmd)
     ctrl_us = (time.perf_counter() - t0) / n * 1e6
     step_us = {}
     for name, p in plants.items():
@@ -71,9 +81,10 @@ def main(argv: list[str] | None = None) -> int:
     plant_us = step_us["auto"]
 
     rows = [
-        ("real-time factor (median)", f"{rtf:.1f}"),
+        (f"real-time factor (median), {controller_backend}", f"{rtf:.1f}"),
+        ("real-time factor (median), python", f"{rtf_python:.1f}"),
         ("wall time per period [µs]", f"{per_period_us:.1f}"),
-        ("  controller update [µs]", f"{ctrl_us:.1f}"),
+        (f"  controller update, {controller_backend} [µs]", f"{ctrl_us:.1f}"),
         (f"  plant step, RK4, {backend} [µs]", f"{plant_us:.1f}"),
         ("  the rest [µs]", f"{per_period_us - ctrl_us - plant_us:.1f}"),
         ("plant step, pure Python [µs]", f"{step_us['python']:.1f}"),
@@ -82,7 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'quantity':<36} {'value':>10}")
     for name, value in rows:
         print(f"{name:<36} {value:>10}")
-    print(f"\nreal_time_factor = {rtf:.1f}  (target ≥ 50, stretch ≥ 200), plant backend: {backend}")
+    print(f"\nreal_time_factor = {rtf:.1f} (target ≥ 200), controller backend: {controller_backend}, plant backend: "
+          f"{backend}; real_time_factor_python = {rtf_python:.1f} (target ≥ {rtf / 10:.1f}, a tenth)")
     write_json(args.json, {
         "benchmark": "simulate",
         "scenario": scenario.name,
@@ -90,6 +102,9 @@ def main(argv: list[str] | None = None) -> int:
         "repeat": args.repeat,
         "real_time_factor": rtf,
         "real_time_factors": rtfs,
+        "controller_backend": controller_backend,
+        "real_time_factor_python": rtf_python,
+        "real_time_factors_python": runs["python"][0],
         "per_period_us": per_period_us,
         "controller_update_us": ctrl_us,
         "plant_backend": backend,

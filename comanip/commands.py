@@ -279,6 +279,8 @@ def _run_simulate(args: argparse.Namespace) -> int:
         scenario = load_scenario(args.scenario or paper_scenario_path())
     if args.set:
         scenario = scenario.with_values(dict(parse_setting(text) for text in args.set))
+    if args.backend is not None:
+        scenario = scenario.with_values({"controller.backend": args.backend})
     if args.duration is not None:  # as run.duration: at most a day, at least one control period
         check_duration(args.duration, scenario.run.dt, option="--duration")
     out, _, json_path, json_opt = _outputs(args, scenario)
@@ -328,6 +330,13 @@ def add_simulate_arguments(parser: CommandParser) -> None:
     parser.allow_negative_values("--urdf", "--passive", "--handle", "--handle-offset", "--lock", "--operator")
 
 
+def add_backend_argument(parser: CommandParser) -> None:
+    """``--backend``: the controller's implementation, over the scenario's ``controller.backend``."""
+    parser.add_argument("--backend", choices=("auto", "python", "native"),
+                        help="the controller's implementation: python (plain numpy), native (compiled) or auto "
+                        "(native when built; default: the scenario's controller.backend, else auto)")
+
+
 def urdf_options_given(args: argparse.Namespace) -> bool:
     """Some option of :func:`add_simulate_arguments` was given (then
     :func:`comanip.anyarm_commands.simulate_urdf_scenario` applies)."""
@@ -372,6 +381,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "local time without a zone) or seconds since the Unix epoch (default: the wall clock when "
                    "the run starts)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    add_backend_argument(p)
     p.allow_negative_values("--out", "--duration", "--json", "--set", "--start-time")  # --duration -1: refused
     add_simulate_arguments(p)
     p.set_defaults(func=_simulate)

@@ -351,7 +351,7 @@ class ControllerSection:
     all (with a warning); compensate_operator: subtract the measured operator torque Jᵀ F from the command
     (the paper's τ = C_m + C_h); backend: the controller's implementation, ``"python"`` (plain numpy, the
     specification), ``"native"`` (compiled; refused where it is not built) or ``"auto"`` (native when built,
-    else python); ``comanip simulate --backend`` overrides it.
+    else python; unset: auto); ``comanip simulate --backend`` and ``comanip sweep --backend`` override it.
     """
 
     v0: float = 0.2
@@ -372,7 +372,7 @@ class ControllerSection:
     schedule_tol: float = 2e-3
     schedule_max_points: int = 2000
     compensate_operator: bool = True
-    backend: str = "auto"
+    backend: str | None = None
 
 
 @dataclass(frozen=True)

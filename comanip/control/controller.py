@@ -342,13 +342,16 @@ class ControllerModel:
         """One control period (steps 1–6 of the module docstring): reads ``inp``, writes ``out``."""
         q, v, force = inp.q, inp.v, inp.force
         qa = q[self.active]
-        q_finite = bool(np.all(np.isfinite(q)))
-        valid = q_finite and bool(np.all(np.isfinite(v))) and bool(np.all(np.isfinite(force)))
-        # 1. the generator's force (the signed force along the arc in 1-D), possibly withheld by the guard
+        q_finite = bool(np.isfinite(q).all())
+        valid = q_finite and bool(np.isfinite(v).all()) and bool(np.isfinite(force).all())
+        # the handle's Jacobian at the measured configuration (unknown at a non-finite angle)
+        J = self.ik.chain.jacobian(qa) if q_finite else np.full((2, self.na), math.nan)
+        # 1. the generator's force (the signed force along the arc ⟨F, t̂⟩ in 1-D, t̂ = J / r), possibly withheld
+        # by the guard
         task_in = data.task_input
         task_in.t, task_in.fresh = inp.t, inp.fresh
-        if self.otg.dim == 1:  # a measured angle of ±inf or NaN: the force along the tangent is unknown
-            task_in.force[0] = force @ self.ik.tangent(qa[0]) if q_finite else math.nan
+        if self.otg.dim == 1:
+            task_in.force[0] = force @ J[:, 0] / self.ik.r
         else:
             task_in.force[:] = force
         status = Status.OK
@@ -372,14 +375,14 @@ class ControllerModel:
         status |= self.schedule.update(data.schedule, ref.q, data.K)
         np.subtract(q, out.q_ref, out=out.error)
         if q_finite:
-            out.error -= _TWO_PI * np.round(out.error / _TWO_PI)
+            out.error -= _TWO_PI * (out.error / _TWO_PI).round()
         np.subtract(v, out.v_ref, out=out.v_error)
         if valid:
             x = data.state_error
             x[: self.n] = out.error[self.order]
             x[self.n :] = out.v_error[self.order]
             np.dot(data.K, x, out=out.u_fb)
-            out.operator_torque[:] = self.ik.chain.joint_torque(qa, force)
+            np.dot(force, J, out=out.operator_torque)  # (Jᵀ F)_active
         else:  # feedforward only
             out.u_fb[:] = 0.0
             out.operator_torque[:] = 0.0
@@ -390,7 +393,7 @@ class ControllerModel:
             np.subtract(out.u, out.operator_torque, out=out.tau)
         else:
             out.tau[:] = out.u
-        if self.params.saturate and np.any(np.abs(out.tau) > self.effort_limit):
+        if self.params.saturate and (np.abs(out.tau) > self.effort_limit).any():
             np.clip(out.tau, -self.effort_limit, self.effort_limit, out=out.tau)
             status |= Status.SATURATED
             data.saturation_count += 1

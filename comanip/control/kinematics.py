@@ -7,7 +7,8 @@ order), with ``d_k`` the in-plane vector from joint ``k``'s axis to the next one
     ∂x/∂q_k = σ_k ⊥(x − c_k),  ⊥(a, b) = (−b, a),  x − c_k = Σ_{i ≥ k} Rot(Φ_i) d_i,
     J̇ q̇ = −Σ_k Ω_k² Rot(Φ_k) d_k,  Ω_k = Σ_{j ≤ k} σ_j q̇_j,
 
-and an in-plane force ``F`` at the IP gives the joint torques ``Jᵀ F``. Active joints that do not carry the IP
+and an in-plane force ``F`` at the IP gives the joint torques ``Jᵀ F``. In-plane vectors are computed as complex
+numbers (``Rot(Φ) d = e^{iΦ} d``). Active joints that do not carry the IP
 have zero columns. With one active joint the IP moves on an arc of radius ``r = |d₁|`` and its unit tangent is
 ``J / r``. Positions are in the plane's coordinates ``(e1, e2)`` of :attr:`PlanarArm.plane` [m].
 
@@ -79,37 +80,37 @@ class PlanarChain:
         self.base = points[0].copy()
         self.segments = np.diff(points, axis=0)
         self.reach = float(np.hypot(self.segments[:, 0], self.segments[:, 1]).sum())
+        self._segments_c = self.segments[:, 0] + 1j * self.segments[:, 1]  # in-plane vectors as complex numbers
+        self._i_sigma = 1j * self.sigma
+        self._placement = np.eye(self.n_active)[self.chain]  # chain entry j → active joint chain[j]
         for a in (self.chain, self.sigma, self.base, self.segments):
             a.setflags(write=False)
 
     def _rotated_segments(self, q_active: np.ndarray) -> np.ndarray:
-        """``Rot(Φ_k) d_k`` (len(chain), 2)."""
-        phi = np.cumsum(self.sigma * np.asarray(q_active, dtype=float)[self.chain])
-        c, s = np.cos(phi), np.sin(phi)
-        d = self.segments
-        return np.column_stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]])
+        """``Rot(Φ_k) d_k`` as complex numbers ``e^{iΦ_k} d_k`` (len(chain),)."""
+        return self._segments_c * np.exp(1j * (self.sigma * q_active[self.chain]).cumsum())
 
     def _jacobian(self, rotated: np.ndarray) -> np.ndarray:
-        tails = np.cumsum(rotated[::-1], axis=0)[::-1]  # x − c_k
-        J = np.zeros((2, self.n_active))
-        J[0, self.chain] = -self.sigma * tails[:, 1]
-        J[1, self.chain] = self.sigma * tails[:, 0]
-        return J
+        columns = self._i_sigma * rotated[::-1].cumsum()[::-1]  # σ_k ⊥(x − c_k) = i σ_k (x − c_k)
+        # (real, imaginary) parts as rows, placed in the columns of the carrying joints
+        return columns.view(np.float64).reshape(-1, 2).T @ self._placement
 
     def position(self, q_active: np.ndarray) -> np.ndarray:
         """The IP's in-plane position [m] (2,) at the active angles [rad]."""
-        return self.base + self._rotated_segments(q_active).sum(axis=0)
+        x = self._rotated_segments(np.asarray(q_active, dtype=float)).sum()
+        return self.base + (x.real, x.imag)
 
     def jacobian(self, q_active: np.ndarray) -> np.ndarray:
-        """``∂x/∂q_active`` [m/rad] (2, n_active)."""
+        """``∂x/∂q_active`` [m/rad] (2, n_active) at the active angles [rad] (an array)."""
         return self._jacobian(self._rotated_segments(q_active))
 
     def kinematics(self, q_active: np.ndarray, v_active: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(x, J, J̇ q̇)``: position [m] (2,), Jacobian (2, n_active) and drift [m/s²] (2,)."""
+        """``(x, J, J̇ q̇)``: position [m] (2,), Jacobian (2, n_active) and drift [m/s²] (2,), at the active angles
+        [rad] and velocities [rad/s] (arrays)."""
         rotated = self._rotated_segments(q_active)
-        omega = np.cumsum(self.sigma * np.asarray(v_active, dtype=float)[self.chain])
-        drift = -(omega * omega) @ rotated
-        return self.base + rotated.sum(axis=0), self._jacobian(rotated), drift
+        omega = (self.sigma * v_active[self.chain]).cumsum()
+        x, drift = rotated.sum(), -(omega * omega) @ rotated
+        return self.base + (x.real, x.imag), self._jacobian(rotated), np.array([drift.real, drift.imag])
 
     def joint_torque(self, q_active: np.ndarray, force: np.ndarray) -> np.ndarray:
         """``Jᵀ F`` [N·m] (n_active,) of an in-plane force ``F`` [N] (2,) at the IP."""

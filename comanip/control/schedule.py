@@ -284,7 +284,7 @@ class GainSchedule:
         """The gain (n_active × 2n) at the active reference ``q_active`` [rad] into ``K_out``: the held one while
         the reference stays within the data's ``hold`` of where it was interpolated, else interpolated there.
         Returns ``Status.SCHEDULE_CLAMPED`` while that point is outside the grid."""
-        if not data.held or np.any(np.abs(q_active - data.at) > data.hold):
+        if not data.held or (np.abs(q_active - data.at) > data.hold).any():
             data.clamped = self._interpolate(q_active, data.K)
             data.at[:] = q_active
             data.held = True

@@ -152,7 +152,7 @@ def build_controller(scenario: Scenario, arm: PlanarArm, q0: np.ndarray, backend
         otg=otg, Q=list(Q), R=list(R), schedule=schedule, discrete=c.discrete,
         compensate_operator=c.compensate_operator,
     )
-    return ControllerModel.build(arm, params, q0.tolist(), backend=c.backend if backend is None else backend)
+    return ControllerModel.build(arm, params, q0.tolist(), backend=backend or c.backend or "auto")
 
 
 def build_sensor(scenario: Scenario) -> ForceSensor:

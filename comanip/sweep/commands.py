@@ -7,12 +7,14 @@ command says how to install it when it is needed).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
+from comanip.commands import add_backend_argument
 from comanip.exceptions import ComanipError
 
 if TYPE_CHECKING:
@@ -67,6 +69,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dry-run", action="store_true", help="list the runs and exit")
     p.add_argument("--no-plot", action="store_true", help="do not draw DIR/plot.png")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    add_backend_argument(p)
     p.set_defaults(func=_sweep)
 
 
@@ -91,6 +94,8 @@ def _sweep(args: argparse.Namespace) -> int:
     from comanip.sweep.spec import load_sweep
 
     spec = load_sweep(args.sweep)
+    if args.backend is not None:  # not part of the run ids: both backends give the same results
+        spec = dataclasses.replace(spec, scenario=spec.scenario.with_values({"controller.backend": args.backend}))
     if args.dry_run:
         return _dry_run(spec, args.run_timeout)
     try:

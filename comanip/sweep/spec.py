@@ -305,7 +305,8 @@ class SweepSpec:
     """A validated sweep: the base scenario (with ``[set]`` applied), the axes, the draws, the plot.
 
     ``context`` is the base scenario as TOML-ready data; run ids hash it with each run's parameters, so changing
-    the base scenario or ``[set]`` makes every run new, while adding a grid value keeps the existing runs.
+    the base scenario or ``[set]`` makes every run new, while adding a grid value keeps the existing runs. The
+    controller's backend is left out of it: both give the same results (to round-off).
     """
 
     name: str
@@ -336,7 +337,9 @@ class SweepSpec:
 
     @property
     def context(self) -> dict[str, Any]:
-        return self.scenario.to_dict()
+        data = self.scenario.to_dict()
+        data["controller"].pop("backend", None)
+        return data
 
     @property
     def context_hash(self) -> str:
