@@ -241,3 +241,25 @@ def test_make_ik_picks_the_case():
         RedundantIK(PlanarArm.from_xml(planar_chain_urdf(3)), 1e-3).create_data([0, 0])
     with pytest.raises(InvalidParameter):
         make_ik(PlanarArm.from_xml(planar_chain_urdf(3)), [0, 0], 1e-3)
+
+
+def test_damped_pseudo_inverse_against_numpy():
+    """``Jᵀ (J Jᵀ + λ² I)⁻¹``: numpy's pseudo-inverse at λ = 0 (full rank), the equivalent
+    ``(Jᵀ J + λ² I)⁻¹ Jᵀ`` otherwise (to 1e-12, these matrices being well conditioned)."""
+    from comanip.control.kinematics import damped_pseudo_inverse
+
+    rng = np.random.default_rng(5)
+    for na in (1, 2, 3, 8):
+        J = rng.uniform(-1, 1, (2, na))
+        if na >= 2:
+            np.testing.assert_allclose(damped_pseudo_inverse(J, 0.0), np.linalg.pinv(J), atol=1e-12)
+        lam2 = 0.3
+        np.testing.assert_allclose(damped_pseudo_inverse(J, lam2),
+                                   np.linalg.solve(J.T @ J + lam2 * np.eye(na), J.T), atol=1e-12)
+
+
+def test_arc_tangent_is_the_chain_jacobian_over_the_radius():
+    arm = PlanarArm.from_urdf(penducobot_urdf())
+    ik = ArcIK(arm)
+    for th in (-1.0, 0.0, 0.4):
+        np.testing.assert_allclose(ik.tangent(th) * ik.r, ik.chain.jacobian(np.array([th]))[:, 0], atol=1e-15)

@@ -151,3 +151,50 @@ def test_cli_simulate_bad_scenario_names_the_field(tmp_path, capsys):
     p.write_text("[controller]\neps_r = -1\n")
     assert main(["simulate", str(p)]) == 2
     assert "controller.eps_r" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- the controller's backends
+def _native_backend_built() -> bool:
+    import importlib.util
+
+    from comanip.compiled import NATIVE_AVAILABLE
+
+    return NATIVE_AVAILABLE and importlib.util.find_spec("comanip.control.native_backend") is not None
+
+
+@pytest.mark.parametrize("robot", ["paper", "crane_3dof"])
+def test_python_and_native_backends_agree_on_every_state_sample(paper, robot):
+    """The compiled controller against the specification, the python backend: the same run to 1e-9 rad."""
+    if not _native_backend_built():
+        pytest.skip("the native controller backend is not built here")
+    import warnings
+
+    from comanip.data import shipped_urdf
+    from comanip.defaults import default_scenario
+    from comanip.exceptions import ComanipWarning
+
+    scenario = paper if robot == "paper" else default_scenario(str(shipped_urdf(robot)), duration=6.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ComanipWarning)
+        runs = {b: simulate(scenario, progress=False, duration=6.0, backend=b).recording for b in ("python", "native")}
+    py, nat = runs["python"], runs["native"]
+    assert np.ptp(py.q_ref, axis=0).max() > 1e-2  # the arm moved
+    np.testing.assert_allclose(nat.q, py.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(nat.v, py.v, rtol=0, atol=1e-7)
+    np.testing.assert_array_equal(nat.phase, py.phase)
+
+
+def test_backend_key_and_option(paper, tmp_path, capsys, monkeypatch):
+    from comanip.scenario import ScenarioError
+
+    assert paper.controller.backend is None  # unset: auto
+    assert paper.with_values({"controller.backend": "python"}).controller.backend == "python"
+    with pytest.raises(ScenarioError, match=r"controller\.backend.*'auto', 'python', 'native'"):
+        paper.with_values({"controller.backend": "fast"})
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate", "--backend", "python", "--duration", "0.05", "-q"]) == 0
+    if not _native_backend_built():  # refused at once, with the fix
+        assert main(["simulate", "--backend", "native", "--duration", "0.05", "-q"]) == 2
+        assert "--backend python" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["simulate", "--backend", "fast"])

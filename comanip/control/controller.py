@@ -67,6 +67,19 @@ class BackendUnavailable(ComanipError):
         super().__init__(f"the {backend!r} controller backend is not available: {why}; {fix}")
 
 
+def _native_backend() -> tuple[type | None, str]:
+    """The native backend's class, or None and why it is not available."""
+    from comanip.compiled import NATIVE_AVAILABLE
+
+    if not NATIVE_AVAILABLE:
+        return None, "comanip's compiled module is not built or does not load"
+    try:
+        from comanip.control.native_backend import NativeController
+    except ImportError as e:
+        return None, f"comanip.control.native_backend cannot be imported ({e})"
+    return NativeController, ""
+
+
 def _is_weight(value: object) -> bool:
     try:
         a = np.asarray(value, dtype=float)
@@ -203,17 +216,12 @@ class ControllerModel:
             raise InvalidParameter("backend", backend, " or ".join(repr(b) for b in BACKENDS))
         native = None
         if backend != "python":
-            try:
-                from comanip.control.native_backend import NativeController
-            except ImportError as e:
-                if backend == "native":
-                    raise BackendUnavailable(
-                        "native", f"comanip.control.native_backend cannot be imported ({e})",
-                        "use backend='python' (scenario key controller.backend = \"python\"; comanip simulate "
-                        "--backend python), or reinstall comanip with its compiled module (pip install .)",
-                    ) from e
-            else:
-                native = NativeController
+            native, why = _native_backend()
+            if native is None and backend == "native":
+                raise BackendUnavailable(
+                    "native", why, "use backend='python' (scenario key controller.backend = \"python\"; comanip "
+                    "simulate --backend python), or reinstall comanip with its compiled module (pip install .)",
+                )
         model = cls(arm, params, q0)
         return model if native is None else native(model)
 
