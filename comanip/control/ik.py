@@ -283,8 +283,10 @@ class RedundantIK(_IK):
         if verr > self.max_velocity_error:
             ev *= self.max_velocity_error / verr
         task = ref.acceleration + self.kd * ev + self.kp * e - drift
-        # damping from the smallest singular value of J (the smaller eigenvalue of J Jᵀ is its square)
-        smin2 = float(np.linalg.eigvalsh(J @ J.T)[0])
+        # damping from the smallest singular value of J: its square is the smaller eigenvalue of the 2 × 2 J Jᵀ
+        G = J @ J.T
+        tr, det = G[0, 0] + G[1, 1], G[0, 0] * G[1, 1] - G[0, 1] * G[1, 0]
+        smin2 = 0.5 * (tr - math.sqrt(max(0.0, tr * tr - 4.0 * det)))
         s02 = self.sigma_min ** 2
         singular = smin2 < s02
         lam2 = max(self.lam_max ** 2 * (1.0 - smin2 / s02), 1e-12 * self.reach ** 2) if singular else 0.0
