@@ -163,14 +163,15 @@ class ControllerData:
         q0: the configuration of the last reset [rad] (n,).
         otg, ik, ff, schedule, guard: the components' data (``guard`` None without a guard).
         K: the gain in use (n_active × 2n).
-        task_input: the generator's input; joint_ref: the IK's output; ff_out: the feedforward's output.
-        q_ref_prev, v_ref_prev: the previous period's active reference [rad, rad/s] (the guard's look-ahead).
+        task_input: the generator's input; ff_out: the feedforward's output.
+        joint_ref: the IK's output: the active reference [rad, rad/s, rad/s²], the previous period's until the
+            IK runs (the guard looks ahead from it).
         stopped: the generator was at rest (STOP) after the previous period.
         saturation_count: the periods whose command was clipped since the last reset.
     """
 
-    __slots__ = ("K", "ff", "ff_out", "guard", "ik", "joint_ref", "otg", "q0", "q_ref_prev", "saturation_count",
-                 "schedule", "state_error", "stopped", "task_input", "v_ref_prev")
+    __slots__ = ("K", "ff", "ff_out", "guard", "ik", "joint_ref", "otg", "q0", "saturation_count", "schedule",
+                 "state_error", "stopped", "task_input")
 
 
 class ControllerModel:
@@ -314,8 +315,6 @@ class ControllerModel:
         d.joint_ref = JointReference(self.na)
         d.ff_out = FeedforwardOutput(self.n)
         d.state_error = np.zeros(2 * self.n)
-        d.q_ref_prev = np.zeros(self.na)
-        d.v_ref_prev = np.zeros(self.na)
         self.reset(d)
         return d
 
@@ -341,8 +340,9 @@ class ControllerModel:
         self.schedule.reset(data.schedule)
         if self.guard is not None:
             self.guard.reset(data.guard)
-        data.q_ref_prev[:] = qa
-        data.v_ref_prev[:] = 0.0
+        data.joint_ref.q[:] = qa
+        data.joint_ref.v[:] = 0.0
+        data.joint_ref.a[:] = 0.0
         data.stopped = True
         data.saturation_count = 0
 
@@ -364,7 +364,7 @@ class ControllerModel:
             task_in.force[:] = force
         status = Status.OK
         if self.guard is not None:
-            status |= self.guard.update(data.guard, task_in.force, data.q_ref_prev, data.v_ref_prev, data.stopped)
+            status |= self.guard.update(data.guard, task_in.force, data.joint_ref.q, data.joint_ref.v, data.stopped)
             if status & Status.WORKSPACE_LIMITED:
                 task_in.force[:] = 0.0
         status |= self.otg.update(data.otg, task_in, out.task)
@@ -372,8 +372,6 @@ class ControllerModel:
         # 2.-3. the active reference, the passive one and U_d
         ref = data.joint_ref
         status |= self.ik.update(data.ik, out.task, ref)
-        data.q_ref_prev[:] = ref.q
-        data.v_ref_prev[:] = ref.v
         ff = data.ff_out
         self.ff.update(data.ff, ref, ff)
         out.q_ref[:] = ff.q_ref
