@@ -54,8 +54,9 @@ RANK_TOL = 1e-9  # margin under which a mode is counted as uncontrollable
 _EQ_TOL = 1e-9  # |g_passive| / (weight · size) above which a given q_passive is not an equilibrium
 
 
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float, copy=True)
+def readonly(a: np.ndarray) -> np.ndarray:
+    """A read-only copy of ``a`` (the arrays of frozen results)."""
+    a = np.array(a, copy=True)
     a.setflags(write=False)
     return a
 
@@ -176,7 +177,7 @@ class Linearization:
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
             raise InvalidParameter("dt", dt, "a control period > 0 [s]")
         Ad, Bd = zoh(self.A, self.B, float(dt))
-        return replace(self, dt=float(dt), Ad=_readonly(Ad), Bd=_readonly(Bd))
+        return replace(self, dt=float(dt), Ad=readonly(Ad), Bd=readonly(Bd))
 
     def to_control(self, x_model: np.ndarray) -> np.ndarray:
         """A model-order state ``(q, q̇)`` (2n,) in control order."""
@@ -286,10 +287,10 @@ def linearize(
     if ctrb.margin < warn_below:
         warnings.warn(controllability_message(arm, where, ctrb, warn_below), ComanipWarning, stacklevel=2)
     lin = Linearization(
-        A=_readonly(A),
-        B=_readonly(B),
-        q0=_readonly(q0),
-        u0=_readonly(u0),
+        A=readonly(A),
+        B=readonly(B),
+        q0=readonly(q0),
+        u0=readonly(u0),
         order=control_order(arm),
         state_names=state_names(arm),
         controllability=ctrb,

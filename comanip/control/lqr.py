@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from comanip.control.linearize import Linearization
+from comanip.control.linearize import Linearization, readonly
 from comanip.exceptions import ComanipError, ControllabilityError, InvalidParameter
 
 __all__ = ["LQRDesignError", "LQRResult", "lqr", "lqr_gain", "weight_matrix"]
@@ -38,12 +38,6 @@ class LQRDesignError(ComanipError):
             "unstable mode seen by Q), that R > 0, and that the weights are not so far apart that the problem is "
             "numerically singular (ratios beyond ~1e16)."
         )
-
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 def weight_matrix(name: str, value: float | Sequence[float] | np.ndarray, size: int, *,
@@ -197,11 +191,11 @@ def lqr(
     A, B = (lin.Ad, lin.Bd) if discrete else (lin.A, lin.B)
     K, P, poles = lqr_gain(A, B, Qm, Rm, discrete=discrete, where=lin.where)
     res = LQRResult(
-        K=_readonly(K),
-        P=_readonly(P),
-        poles=_readonly(poles),
-        Q=_readonly(Qm),
-        R=_readonly(Rm),
+        K=readonly(K),
+        P=readonly(P),
+        poles=readonly(poles),
+        Q=readonly(Qm),
+        R=readonly(Rm),
         discrete=bool(discrete),
         dt=lin.dt if discrete else None,
         state_names=lin.state_names,
