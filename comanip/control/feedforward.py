@@ -63,12 +63,12 @@ class FeedforwardData:
         first: no previous sample (no jerk estimate, no previous passive acceleration).
     """
 
-    __slots__ = ("a_active", "a_passive", "first", "pin_data", "q_mid", "q_passive", "v_mid", "v_passive", "a_mid")
+    __slots__ = ("a_active", "a_passive", "first", "mid", "pin_data", "q_passive", "v_passive")
 
     def __init__(self, arm: PlanarArm) -> None:
         n = arm.n
         self.pin_data = arm.model.createData()
-        self.q_mid, self.v_mid, self.a_mid = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.mid = np.zeros((3, n))  # (q, q̇, q̈) at the period's midpoint; the passive q̈ stays 0 (rnea's input)
         self.a_active = np.zeros(n - 1)
         self.q_passive = self.v_passive = self.a_passive = 0.0
         self.first = True
@@ -91,6 +91,9 @@ class Feedforward:
         self.passive = arm.passive_index
         self.active = np.asarray(arm.active_indices, dtype=int)
         self.damping = np.array(arm.damping, dtype=float)
+        h = 0.5 * self.dt
+        # (q, q̇, q̈) at t + h from (q, q̇, q̈, jerk) at t: the Taylor expansion of step 1
+        self.taylor = np.array([[1.0, h, 0.5 * h * h, 0.0], [0.0, 1.0, h, 0.5 * h * h], [0.0, 0.0, 1.0, h]])
 
     def create_data(self, q_passive: float = 0.0, v_passive: float = 0.0) -> FeedforwardData:
         """A new run's state, the passive reference starting at ``q_passive`` [rad], ``v_passive`` [rad/s]."""
@@ -112,31 +115,27 @@ class Feedforward:
         """One period of the midpoint scheme along the active reference ``ref`` (steps 1–4 of the module
         docstring); ``out`` gets the reference at this sample and ``U_d``."""
         dt, h = self.dt, 0.5 * self.dt
-        act, p, D = self.active, self.passive, self.damping
+        act, p = self.active, self.passive
         model, pdata = self.arm.model, data.pin_data
-        qa, va, aa = ref.q, ref.v, ref.a
-        # 1. the active reference at the midpoint (no jerk without a previous sample)
-        jerk = np.zeros_like(aa) if data.first else (aa - data.a_active) / dt
-        data.a_active[:] = aa
-        qm, vm, am = data.q_mid, data.v_mid, data.a_mid
-        qm[act] = qa + h * va + 0.5 * h * h * aa
-        vm[act] = va + h * aa + 0.5 * h * h * jerk
-        am[act] = aa + h * jerk
-        am[p] = 0.0
+        # 1. the active reference at the midpoint by its Taylor expansion (no jerk without a previous sample)
+        jerk = np.zeros(len(act)) if data.first else (ref.a - data.a_active) / dt
+        data.a_active[:] = ref.a
+        mid = data.mid  # rows (q, q̇, q̈) at the midpoint, model order
+        mid[:, act] = self.taylor @ (ref.q, ref.v, ref.a, jerk)
+        qm, vm, am = mid
         # 2.-3. the passive state at the midpoint, its acceleration from its zero-torque row; the first time
         # without a previous passive acceleration: estimated by a first evaluation
         qp, vp = data.q_passive, data.v_passive
         for _ in range(2 if data.first else 1):
             qm[p] = qp + h * vp + 0.5 * h * h * data.a_passive
             vm[p] = vp + h * data.a_passive
-            tau = pin.rnea(model, pdata, qm, vm, am) + D * vm
+            tau = pin.rnea(model, pdata, qm, vm, am) + self.damping * vm
             M = pin.crba(model, pdata, qm)
-            data.a_passive = -tau[p] / M[p, p]
+            data.a_passive = ap = float(-tau[p] / M[p, p])
         data.first = False
-        ap = data.a_passive
-        out.u[:] = tau[act] + M[act, p] * ap
-        out.q_ref[act] = qa
-        out.v_ref[act] = va
+        out.u[:] = (tau + M[:, p] * ap)[act]  # M[a, p] = M[p, a]
+        out.q_ref[act] = ref.q
+        out.v_ref[act] = ref.v
         out.q_ref[p] = qp
         out.v_ref[p] = vp
         # 4. the passive reference over the period, with the midpoint acceleration

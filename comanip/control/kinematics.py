@@ -80,20 +80,25 @@ class PlanarChain:
         self.base = points[0].copy()
         self.segments = np.diff(points, axis=0)
         self.reach = float(np.hypot(self.segments[:, 0], self.segments[:, 1]).sum())
-        self._segments_c = self.segments[:, 0] + 1j * self.segments[:, 1]  # in-plane vectors as complex numbers
-        self._i_sigma = 1j * self.sigma
-        self._placement = np.eye(self.n_active)[self.chain]  # chain entry j → active joint chain[j]
+        # the kinematics as constant matrices on complex in-plane vectors: Φ = L q with L (len(chain) × n_active)
+        # summing the signed angles of the carrying joints up to each one; ∂x/∂q = W r with W mapping the rotated
+        # segments r to i σ_k (x − c_k) = i σ_k Σ_{i ≥ k} r_i in the column of each carrying joint (0 elsewhere)
+        nc = len(self.chain)
+        placement = np.zeros((nc, self.n_active))
+        placement[np.arange(nc), self.chain] = self.sigma
+        self._angle_sums = np.tril(np.ones((nc, nc))) @ placement
+        self._jacobian_map = 1j * placement.T @ np.triu(np.ones((nc, nc)))
+        self._segments_c = self.segments[:, 0] + 1j * self.segments[:, 1]
         for a in (self.chain, self.sigma, self.base, self.segments):
             a.setflags(write=False)
 
     def _rotated_segments(self, q_active: np.ndarray) -> np.ndarray:
-        """``Rot(Φ_k) d_k`` as complex numbers ``e^{iΦ_k} d_k`` (len(chain),)."""
-        return self._segments_c * np.exp(1j * (self.sigma * q_active[self.chain]).cumsum())
+        """``Rot(Φ_k) d_k`` as complex numbers ``e^{iΦ_k} d_k`` (len(chain),), ``Φ = L q``."""
+        return self._segments_c * np.exp(1j * (self._angle_sums @ q_active))
 
     def _jacobian(self, rotated: np.ndarray) -> np.ndarray:
-        columns = self._i_sigma * rotated[::-1].cumsum()[::-1]  # σ_k ⊥(x − c_k) = i σ_k (x − c_k)
-        # (real, imaginary) parts as rows, placed in the columns of the carrying joints
-        return columns.view(np.float64).reshape(-1, 2).T @ self._placement
+        columns = self._jacobian_map @ rotated  # ∂x/∂q_k = i σ_k (x − c_k) as complex numbers (n_active,)
+        return columns.view(np.float64).reshape(-1, 2).T  # rows: the real and imaginary parts
 
     def position(self, q_active: np.ndarray) -> np.ndarray:
         """The IP's in-plane position [m] (2,) at the active angles [rad]."""
@@ -108,7 +113,7 @@ class PlanarChain:
         """``(x, J, J̇ q̇)``: position [m] (2,), Jacobian (2, n_active) and drift [m/s²] (2,), at the active angles
         [rad] and velocities [rad/s] (arrays)."""
         rotated = self._rotated_segments(q_active)
-        omega = (self.sigma * v_active[self.chain]).cumsum()
+        omega = self._angle_sums @ v_active
         x, drift = rotated.sum(), -(omega * omega) @ rotated
         return self.base + (x.real, x.imag), self._jacobian(rotated), np.array([drift.real, drift.imag])
 
