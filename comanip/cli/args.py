@@ -25,6 +25,7 @@ if TYPE_CHECKING:
 __all__ = [
     "OPERATORS",
     "SIMULATE_OPTIONS",
+    "add_backend_argument",
     "add_robot_arguments",
     "add_simulate_arguments",
     "arm_from_args",
@@ -168,6 +169,13 @@ def add_simulate_arguments(parser: CommandParser) -> None:
     g.add_argument("--operator", choices=OPERATORS, help="sine (default) or goal (a virtual operator)")
     # "--handle-offset -0.1,0,0" (and every other option of the parser that takes a value)
     parser.allow_negative_values("--urdf", "--passive", "--handle", "--handle-offset", "--lock", "--operator")
+
+
+def add_backend_argument(parser: CommandParser) -> None:
+    """``--backend``: the controller's implementation, over the scenario's ``controller.backend``."""
+    parser.add_argument("--backend", choices=("auto", "python", "native"),
+                        help="the controller's implementation: python (plain numpy), native (compiled) or auto "
+                        "(native when built; default: the scenario's controller.backend, else auto)")
 
 
 def urdf_options_given(args: argparse.Namespace) -> bool:

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from comanip.cli.args import (
+    add_backend_argument,
     add_robot_arguments,
     add_simulate_arguments,
     arm_from_args,
@@ -149,6 +150,8 @@ def _run_simulate(args: argparse.Namespace) -> int:
         scenario = load_scenario(args.scenario or paper_scenario_path())
     if args.set:
         scenario = scenario.with_values(dict(parse_setting(text) for text in args.set))
+    if args.backend is not None:
+        scenario = scenario.with_values({"controller.backend": args.backend})
     if args.duration is not None:  # as run.duration: at most a day, at least one control period
         check_duration(args.duration, scenario.run.dt, option="--duration")
     out, _, json_path, json_opt = _outputs(args, scenario)
@@ -222,6 +225,7 @@ def register(sub: Subcommands) -> None:
                    "local time without a zone) or seconds since the Unix epoch (default: the wall clock when "
                    "the run starts)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    add_backend_argument(p)
     p.allow_negative_values("--out", "--duration", "--json", "--set", "--start-time")  # --duration -1: refused
     add_simulate_arguments(p)
     p.set_defaults(func=_simulate)
