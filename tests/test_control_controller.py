@@ -109,7 +109,7 @@ def test_penducobot_closed_loop_tracks_the_paper_scenario(pend, pend_schedule):
         return tangent_force(p.q[0], 8.0 * math.sin(2 * math.pi * t / 4.0))
 
     outs = run(ctrl, plant, 10.0, push)
-    forces = forces[1:] + [ctrl.data.otg.force]  # each period's own
+    forces = [*forces[1:], ctrl.data.otg.force]  # each period's own
     phases = {Phase(o.task.phase) for _, o in outs}
     assert phases == {Phase.STOP, Phase.RISE, Phase.CRUISE, Phase.FALL}
     err = np.array([o.error for _, o in outs])

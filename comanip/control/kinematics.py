@@ -103,7 +103,7 @@ class PlanarChain:
     def position(self, q_active: np.ndarray) -> np.ndarray:
         """The IP's in-plane position [m] (2,) at the active angles [rad]."""
         x = self._rotated_segments(np.asarray(q_active, dtype=float)).sum()
-        return (*self.base, x.real, x.imag)
+        return self.base + np.array((x.real, x.imag))
 
     def jacobian(self, q_active: np.ndarray) -> np.ndarray:
         """``∂x/∂q_active`` [m/rad] (2, n_active) at the active angles [rad] (an array)."""
@@ -115,7 +115,7 @@ class PlanarChain:
         rotated = self._rotated_segments(q_active)
         omega = self._angle_sums @ v_active
         x, drift = rotated.sum(), -(omega * omega) @ rotated
-        return (*self.base, x.real, x.imag), self._jacobian(rotated), np.array([drift.real, drift.imag])
+        return self.base + np.array((x.real, x.imag)), self._jacobian(rotated), np.array([drift.real, drift.imag])
 
     def joint_torque(self, q_active: np.ndarray, force: np.ndarray) -> np.ndarray:
         """``Jᵀ F`` [N·m] (n_active,) of an in-plane force ``F`` [N] (2,) at the IP."""
