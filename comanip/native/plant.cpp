@@ -419,6 +419,8 @@ nb::list format_rows(MatC block, const std::vector<std::string> & pieces, int pr
 
 }  // namespace
 
+void bind_otg(nb::module_& m);  // otg_bindings.cpp
+
 NB_MODULE(_native, m)
 {
   m.doc() = "comanip's compiled per-period code on Pinocchio: the plant's RK4 step, the feedforward's inverse dynamics.";
@@ -451,4 +453,5 @@ NB_MODULE(_native, m)
     .def("bind", &Rk4Plant::bind, nb::arg("x"), nb::arg("kin"), nb::arg("u_applied"), nb::arg("f_applied"))
     .def("step", &Rk4Plant::step, nb::arg("u"), nb::arg("f"))
     .def("acceleration", &Rk4Plant::acceleration, nb::arg("q"), nb::arg("v"));
+  bind_otg(m);
 }
