@@ -33,6 +33,19 @@ struct OTGSettings {
   double eps_switch;      // longest switch of the progress rate [s]
 };
 
+// The codes of comanip.otg's Phase, MotionState, EventKind and Fault (their values), as the records hold them.
+struct OTGPhase {
+  enum : std::int32_t { STOP = 0, RISE = 1, CRUISE = 2, FALL = 3 };
+  // MotionState: MOTION (1) in RISE and CRUISE, IMMOBILITY (0) in FALL and STOP
+  static std::int32_t state(std::int32_t phase) { return (phase == RISE || phase == CRUISE) ? 1 : 0; }
+};
+struct OTGEventKind {
+  enum : std::int32_t { RISING = 0, FALLING = 1, REVERSAL = 2, PHASE = 3, FAULT = 4 };
+};
+struct OTGFault {
+  enum : std::int32_t { NONE = 0, NONFINITE = 1, STALE = 2, OUT_OF_RANGE = 3 };
+};
+
 // Returned by OTG::update for a time that goes backwards or is not finite (not a cycle.hpp Status flag).
 constexpr std::uint32_t OTG_INVALID_TIME = 1u << 31;
 
@@ -90,6 +103,7 @@ class OTG {
   void apply1(double t, int req, int nreq, std::int32_t nfault);
 
   // 2-D
+  void reset2(const double* position, double heading);
   void update2(double t, double fx, double fy, bool fresh);
   void slow2(double t, std::int32_t nfault);
   void raw(double t, std::int32_t kind, int prev, std::int32_t fault);

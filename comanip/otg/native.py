@@ -161,10 +161,11 @@ class NativeTaskReference(TaskReference):
 class _NativeData:
     """The compiled generator of one run (created by ``create_data``; read-only from outside)."""
 
-    __slots__ = ("_otg",)
+    __slots__ = ("_otg", "_update")
 
     def __init__(self, otg) -> None:  # noqa: ANN001 - comanip._native.OTG
         self._otg = otg
+        self._update = otg.update  # bound once: the per-period call
 
     @property
     def t(self) -> float:
@@ -287,7 +288,7 @@ class _NativeOTG:
     def update(self, data: _NativeData, inp: NativeTaskInput, out: NativeTaskReference) -> Status:
         """One control period: the sample ``inp`` at ``inp.t`` [s]; writes the reference into ``out``."""
         try:
-            code = data._otg.update(inp._buffer, out._buffer, inp.t, inp.fresh)
+            code = data._update(inp._buffer, out._buffer, inp.t, inp.fresh)
         except (AttributeError, TypeError, ValueError):
             raise self._refused(data, inp, out) from None
         if code > 1:  # a time that goes backwards or is not finite: nothing was changed
