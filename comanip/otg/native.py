@@ -38,7 +38,7 @@ __all__ = ["NativeOTG1D", "NativeOTG1DData", "NativeOTG2D", "NativeOTG2DData", "
 _PHASES = tuple(Phase)
 _STATES = tuple(MotionState)
 _FAULTS = tuple(Fault)
-_STATUS = (Status.OK, Status.FAULT)
+_STATUS = (Status.OK, Status.FAULT)  # by the compiled update's code (OTG_INVALID_TIME is past the end)
 
 
 class NativeUnavailable(ComanipError):
@@ -288,14 +288,13 @@ class _NativeOTG:
     def update(self, data: _NativeData, inp: NativeTaskInput, out: NativeTaskReference) -> Status:
         """One control period: the sample ``inp`` at ``inp.t`` [s]; writes the reference into ``out``."""
         try:
-            code = data._update(inp._buffer, out._buffer, inp.t, inp.fresh)
-        except (AttributeError, TypeError, ValueError):
-            raise self._refused(data, inp, out) from None
-        if code > 1:  # a time that goes backwards or is not finite: nothing was changed
+            return _STATUS[data._update(inp._buffer, out._buffer, inp.t, inp.fresh)]
+        except IndexError:  # the code of a time that goes backwards or is not finite: nothing was changed
             raise InvalidParameter(
                 "t", inp.t, f"must be finite and ≥ the previous update's t = {data.t!r} (call reset() to restart)"
-            )
-        return _STATUS[code]
+            ) from None
+        except (AttributeError, TypeError, ValueError):
+            raise self._refused(data, inp, out) from None
 
     # ---------------------------------------------------------------- errors
     def _check_data(self, data: object) -> None:
