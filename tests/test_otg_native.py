@@ -11,6 +11,7 @@ fields exactly). The C++ repeats the Python's arithmetic in the same order, so m
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -69,15 +70,63 @@ def _events(m: _Mismatch, k: int, out, events, dim: int) -> None:
                 m.value(k, f"{where} {name}[{j}]", rec[name][j], 0.0)
 
 
+def python_1d(p: OTGParams, s0: float):
+    """The Python OTG1D as ``step(t, f, fresh) -> output`` with today's OTGOutput attributes (s, v, a, speed,
+    force, t, phase, state, fault, sense, events).
+
+    Both signatures are taken: ``OTG1D(params, s0).update(t, f, fresh)``, and the per-cycle contract
+    (``model.update(data, inp, out)``) that replaces it.
+    """
+    if not hasattr(OTG1D, "create_data"):
+        return OTG1D(p, s0).update
+    from comanip.otg import events_of
+
+    model = OTG1D(p)
+    data, inp, out = model.create_data((s0,)), TaskInput(1), TaskReference(1)
+
+    def step(t: float, f: float, fresh: bool) -> SimpleNamespace:
+        inp.t, inp.fresh = t, fresh
+        inp.force[0] = f
+        model.update(data, inp, out)
+        return SimpleNamespace(s=out.position[0], v=out.velocity[0], a=out.acceleration[0], speed=out.speed,
+                               force=data.force, t=data.t, phase=out.phase, state=out.state, fault=out.fault,
+                               sense=data.sense, events=events_of(out))
+
+    return step
+
+
+def python_2d(p: OTGParams, x0: float, y0: float, heading: float):
+    """The Python OTG2D as ``step(t, fx, fy, fresh) -> output`` with today's OTGOutput2D attributes (both
+    signatures, as :func:`python_1d`)."""
+    if not hasattr(OTG2D, "create_data"):
+        return OTG2D(p, x0, y0, heading).update
+    from comanip.otg import events_of
+
+    model = OTG2D(p)
+    data, inp, out = model.create_data((x0, y0), heading), TaskInput(2), TaskReference(2)
+
+    def step(t: float, fx: float, fy: float, fresh: bool) -> SimpleNamespace:
+        inp.t, inp.fresh = t, fresh
+        inp.force[:] = (fx, fy)
+        model.update(data, inp, out)
+        (x, y), (vx, vy), (ax, ay) = out.position, out.velocity, out.acceleration
+        fx, fy = data.force_xy
+        return SimpleNamespace(x=x, y=y, vx=vx, vy=vy, ax=ax, ay=ay, speed=out.speed, speed_rate=data.speed_rate,
+                               s=data.path_length, heading=data.heading, turn_rate=data.turn_rate, fx=fx, fy=fy,
+                               t=data.t, phase=out.phase, state=out.state, fault=out.fault, events=events_of(out))
+
+    return step
+
+
 def run_1d(p: OTGParams, f, fresh, s0: float = 0.0) -> list[str]:
     """Both 1-D generators on one program; the differences (empty: none)."""
-    ref = OTG1D(p, s0)
+    ref = python_1d(p, s0)
     model = NativeOTG1D(p)
     data, inp, out = model.create_data((s0,)), model.create_input(), model.create_output()
     m = _Mismatch()
     for k, (fk, fr) in enumerate(zip(f, fresh, strict=True)):
         t = k * p.dt
-        o = ref.update(t, fk, fr)
+        o = ref(t, fk, fr)
         inp.t, inp.fresh = t, fr
         inp.force[0] = fk
         status = model.update(data, inp, out)
@@ -98,13 +147,13 @@ def run_1d(p: OTGParams, f, fresh, s0: float = 0.0) -> list[str]:
 
 def run_2d(p: OTGParams, fx, fy, fresh, x0: float = 0.0, y0: float = 0.0, heading: float = 0.0) -> list[str]:
     """Both 2-D generators on one program; the differences (empty: none)."""
-    ref = OTG2D(p, x0, y0, heading)
+    ref = python_2d(p, x0, y0, heading)
     model = NativeOTG2D(p)
     data, inp, out = model.create_data((x0, y0), heading), model.create_input(), model.create_output()
     m = _Mismatch()
     for k, (fxk, fyk, fr) in enumerate(zip(fx, fy, fresh, strict=True)):
         t = k * p.dt
-        o = ref.update(t, fxk, fyk, fr)
+        o = ref(t, fxk, fyk, fr)
         inp.t, inp.fresh = t, fr
         inp.force[:] = (fxk, fyk)
         status = model.update(data, inp, out)
