@@ -38,7 +38,7 @@ __all__ = ["NativeOTG1D", "NativeOTG1DData", "NativeOTG2D", "NativeOTG2DData", "
 _PHASES = tuple(Phase)
 _STATES = tuple(MotionState)
 _FAULTS = tuple(Fault)
-_STATUS = (Status.OK, Status.FAULT)  # by the compiled update's code (OTG_INVALID_TIME is past the end)
+_STATUS = (Status.OK, Status.FAULT)  # by the compiled update's code
 
 
 class NativeUnavailable(ComanipError):
@@ -288,32 +288,38 @@ class _NativeOTG:
     def update(self, data: _NativeData, inp: NativeTaskInput, out: NativeTaskReference) -> Status:
         """One control period: the sample ``inp`` at ``inp.t`` [s]; writes the reference into ``out``."""
         try:
-            return _STATUS[data._update(inp._buffer, out._buffer, inp.t, inp.fresh)]
-        except IndexError:  # the code of a time that goes backwards or is not finite: nothing was changed
+            code = data._update(inp._buffer, out._buffer, inp.t, inp.fresh)
+        except (AttributeError, TypeError, ValueError):
+            code = self._update_checked(data, inp, out)
+        if code > 1:  # a time that goes backwards or is not finite: nothing was changed
             raise InvalidParameter(
                 "t", inp.t, f"must be finite and ≥ the previous update's t = {data.t!r} (call reset() to restart)"
-            ) from None
-        except (AttributeError, TypeError, ValueError):
-            raise self._refused(data, inp, out) from None
+            )
+        return _STATUS[code]
 
-    # ---------------------------------------------------------------- errors
-    def _check_data(self, data: object) -> None:
-        if not isinstance(data, self._data_type) or data._otg.dim != self.dim:
-            name = type(self).__name__
-            raise InvalidParameter("data", f"a {data.__class__.__name__}", f"must come from {name}.create_data()")
-
-    def _refused(self, data: object, inp: object, out: object) -> InvalidParameter:
+    def _update_checked(self, data: object, inp: object, out: object) -> int:
+        """The compiled call refused its arguments: name the record it cannot use, or call it again with
+        ``inp.t`` and ``inp.fresh`` as a Python float and bool (a numpy scalar, an int, ...)."""
         name = type(self).__name__
         self._check_data(data)
         for what, record, kind in (("inp", inp, NativeTaskInput), ("out", out, NativeTaskReference)):
             if not isinstance(record, kind) or record._buffer.dim != self.dim:
                 maker = "create_input" if what == "inp" else "create_output"
-                return InvalidParameter(
+                raise InvalidParameter(
                     what, f"a {record.__class__.__name__}",
                     f"must come from {name}.{maker}() (a {self.dim}-D record whose arrays view the compiled buffers "
                     "that update reads and writes)",
                 )
-        return InvalidParameter("inp", inp, "must have a float t [s] and a bool fresh")
+        try:
+            t = float(inp.t)
+        except (TypeError, ValueError):
+            raise InvalidParameter("inp.t", inp.t, "must be a real number: the time [s]") from None
+        return data._update(inp._buffer, out._buffer, t, bool(inp.fresh))
+
+    def _check_data(self, data: object) -> None:
+        if not isinstance(data, self._data_type) or data._otg.dim != self.dim:
+            name = type(self).__name__
+            raise InvalidParameter("data", f"a {data.__class__.__name__}", f"must come from {name}.create_data()")
 
 
 class NativeOTG1D(_NativeOTG):
