@@ -375,3 +375,28 @@ def test_create_data_refuses_a_bad_position_or_heading(dim, position, heading):
         model.create_data(position, heading)
     with pytest.raises(InvalidParameter, match=r"must be an OTGParams"):
         NativeOTG2D({"v0": 0.2})
+
+
+def test_a_copy_of_the_data_runs_on_independently_and_equally():
+    p = OTGParams()
+    model = NativeOTG2D(p)
+    data, inp, out = model.create_data((0.5, 0.5)), model.create_input(), model.create_output()
+    other = model.create_output()
+
+    def push(d, k, o):
+        inp.t = k * p.dt
+        inp.force[:] = (6.0 * math.cos(0.004 * k), 6.0 * math.sin(0.004 * k))
+        model.update(d, inp, o)
+
+    for k in range(300):
+        push(data, k, out)
+    twin = data.copy()
+    assert type(twin) is type(data) and twin.t == data.t and twin.heading == data.heading
+    assert (data.phase, data.speed) == (out.phase, out.speed)
+    for k in range(300, 600):
+        push(data, k, out)
+    assert twin.t == 299 * p.dt  # untouched by the original's updates
+    for k in range(300, 600):
+        push(twin, k, other)
+    assert other.position.tolist() == out.position.tolist() and other.velocity.tolist() == out.velocity.tolist()
+    assert (twin.heading, twin.turn_rate, twin.path_length) == (data.heading, data.turn_rate, data.path_length)

@@ -72,6 +72,8 @@ class OTG {
   double turn_rate() const { return turn_rate_; }   // 2-D: ψ̇ [rad/s]
   double path_length() const { return s_; }         // 2-D: path length travelled [m]; 1-D: the arc length
   double speed_rate() const { return speed_rate_; } // dV_p/dt [m/s²]
+  double speed() const { return speed_; }           // V_p [m/s]
+  std::int32_t phase() const { return phase_; }     // the phase of the profile (comanip.otg.Phase)
   std::int32_t fault() const { return fault_; }     // the latched fault (comanip.otg.Fault), 0 if none
 
  private:

@@ -98,6 +98,7 @@ void bind_otg(nb::module_& m) {
 
   nb::class_<OTG>(m, "OTG")
     .def(nb::init<const OTGSettings&, int>(), nb::arg("settings"), nb::arg("dim"))
+    .def(nb::init<const OTG&>(), nb::arg("other"))  // an independent copy of a run's state
     .def(
       "reset",
       [](OTG& o, const std::vector<double>& position, double heading) {
@@ -124,5 +125,7 @@ void bind_otg(nb::module_& m) {
     .def_prop_ro("turn_rate", &OTG::turn_rate)
     .def_prop_ro("path_length", &OTG::path_length)
     .def_prop_ro("speed_rate", &OTG::speed_rate)
+    .def_prop_ro("speed", &OTG::speed)
+    .def_prop_ro("phase", &OTG::phase)
     .def_prop_ro("fault", &OTG::fault);
 }

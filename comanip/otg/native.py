@@ -32,8 +32,15 @@ from comanip.exceptions import ComanipError, InvalidParameter
 from comanip.otg.events import Fault, MotionState, Phase
 from comanip.otg.params import OTGParams
 
-__all__ = ["NativeOTG1D", "NativeOTG1DData", "NativeOTG2D", "NativeOTG2DData", "NativeTaskInput",
-           "NativeTaskReference"]
+__all__ = [
+    "NativeOTG1D",
+    "NativeOTG1DData",
+    "NativeOTG2D",
+    "NativeOTG2DData",
+    "NativeTaskInput",
+    "NativeTaskReference",
+    "NativeUnavailable",
+]
 
 _PHASES = tuple(Phase)
 _STATES = tuple(MotionState)
@@ -65,7 +72,7 @@ class NativeTaskInput(TaskInput):
 
     __slots__ = ("_buffer", "_force")
 
-    def __init__(self, dim: int) -> None:  # noqa: D107 - see the class
+    def __init__(self, dim: int) -> None:
         self._buffer = _native().OTGInputBuffer(dim)
         self._force = self._buffer.force
         self.t = 0.0
@@ -103,7 +110,7 @@ class NativeTaskReference(TaskReference):
 
     __slots__ = ("_buffer",)
 
-    def __init__(self, dim: int) -> None:  # noqa: D107 - see the class
+    def __init__(self, dim: int) -> None:
         native = _native()
         if native.OTG_EVENT_SIZE != EVENT_DTYPE.itemsize or native.OTG_MAX_EVENTS != MAX_EVENTS:
             raise ComanipError(
@@ -163,14 +170,28 @@ class _NativeData:
 
     __slots__ = ("_otg", "_update")
 
-    def __init__(self, otg) -> None:  # noqa: ANN001 - comanip._native.OTG
+    def __init__(self, otg) -> None:
         self._otg = otg
         self._update = otg.update  # bound once: the per-period call
+
+    def copy(self) -> _NativeData:
+        """An independent copy of this run's state (``update`` on either leaves the other as it is)."""
+        return type(self)(type(self._otg)(self._otg))
 
     @property
     def t(self) -> float:
         """Time of the last update [s] (−inf before the first)."""
         return self._otg.time
+
+    @property
+    def phase(self) -> Phase:
+        """The phase of the speed profile."""
+        return _PHASES[self._otg.phase]
+
+    @property
+    def speed(self) -> float:
+        """The speed V_p ≥ 0 of the reference [m/s]."""
+        return self._otg.speed
 
     @property
     def fault(self) -> Fault:
