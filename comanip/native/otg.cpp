@@ -1,5 +1,5 @@
-// The trajectory generator of otg.hpp: comanip/otg/profile.py's progress profile, what both generators share,
-// and generator.py's OTG1D (OTG2D: otg2d.cpp), formula for formula (the module docstrings there hold the maths
+// The trajectory generator of otg.hpp: comanip.otg.profile's progress profile, what both generators share, and
+// comanip.otg's OTG1D (OTG2D: otg2d.cpp), formula for formula (the module docstrings there hold the maths
 // and the proofs). Every expression keeps the Python's order of operations, so that both give the same numbers
 // to round-off (this file is compiled with -ffp-contract=off: no fused multiply-add either).
 #include "otg.hpp"
@@ -15,7 +15,7 @@ namespace {
 
 constexpr double INF = std::numeric_limits<double>::infinity();
 constexpr double DBL_LARGEST = std::numeric_limits<double>::max();
-// A switch shorter than this [s] is done at once (profile.py's _MIN_SWITCH).
+// A switch shorter than this [s] is done at once (it only happens within ~1e-12 of rest; comanip.otg.profile).
 constexpr double MIN_SWITCH = 1e-12;
 
 constexpr std::int32_t STOP = OTGPhase::STOP, RISE = OTGPhase::RISE, CRUISE = OTGPhase::CRUISE,
@@ -37,7 +37,7 @@ void pmul(const double* p, int np, const double* q, int nq, double* r) {
     for (int j = 0; j < nq; ++j) r[i + j] += p[i] * q[j];
 }
 
-// c with ∫₀ᵘ Q(z0 + w0 v + k v²/2) dv = u·(c0 + c1 u + … + c10 u¹⁰) (profile.py's _switch_integral)
+// c with ∫₀ᵘ Q(z0 + w0 v + k v²/2) dv = u·(c0 + c1 u + … + c10 u¹⁰) (comanip.otg.profile)
 void switch_integral(double z0, double w0, double k, double* c) {
   const double z[3] = {z0, w0, 0.5 * k};
   double z2[5], z3[7], z4[9], z5[11], q[11];

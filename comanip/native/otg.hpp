@@ -1,4 +1,4 @@
-// The event-controlled trajectory generator (comanip/otg/generator.py and profile.py are its specification):
+// The event-controlled trajectory generator (comanip.otg's OTG1D, OTG2D and speed profile are its specification):
 // one force sample per control period in, the interaction point's reference out, in 1-D (the signed arc length
 // of a one-joint arm) or in 2-D (the motion plane). The arithmetic is that of the Python generators, in the
 // same order, so that both give the same numbers to round-off.
@@ -85,7 +85,7 @@ class OTG {
     double speed, rate, s;
   };
 
-  // the speed profile (profile.py's _ProfileCore)
+  // the speed profile (comanip.otg.profile)
   void core_reset(double t, double s);
   void core_eval(double t, double& z, double& w, double& speed, double& rate, double& s) const;
   bool core_step(double& te, int& old_phase, int& new_phase);

@@ -1,4 +1,4 @@
-// The 2-D trajectory generator of otg.hpp: comanip/otg/generator.py's OTG2D, formula for formula, in the same
+// The 2-D trajectory generator of otg.hpp: comanip.otg's OTG2D, formula for formula, in the same
 // order of operations (compiled with -ffp-contract=off, as otg.cpp).
 #include <cmath>
 
