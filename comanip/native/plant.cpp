@@ -22,6 +22,8 @@
 #include <pinocchio/algorithm/jacobian.hpp>
 #include <pinocchio/algorithm/kinematics.hpp>
 
+#include "arm_model.hpp"
+
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 #include <nanobind/eigen/dense.h>
@@ -64,54 +66,47 @@ pinocchio::SE3 to_se3(const Eigen::Matrix4d & h)
   return pinocchio::SE3(h.topLeftCorner<3, 3>(), h.topRightCorner<3, 1>());
 }
 
-// A Pinocchio model rebuilt from the Python model's joints (parent, kind, axis, placement) and inertias.
-class ArmModel
+}  // namespace
+
+// comanip::ArmModel (arm_model.hpp): its one definition, so that the model-building templates stay here.
+comanip::ArmModel::ArmModel(
+  const std::vector<int> & parents, const std::vector<int> & kinds, const Eigen::MatrixXd & axes,
+  const std::vector<Eigen::Matrix4d> & placements, const Eigen::VectorXd & masses, const Eigen::MatrixXd & levers,
+  const std::vector<Eigen::Matrix3d> & rotational_inertias, const Eigen::VectorXd & armature,
+  const Eigen::Vector3d & gravity)
 {
-public:
-  ArmModel(
-    const std::vector<int> & parents,
-    const std::vector<int> & kinds,
-    const Eigen::MatrixXd & axes,             // (njoints-1) x 3: axis of each RevoluteUnaligned joint
-    const std::vector<Eigen::Matrix4d> & placements,  // joint placements in their parent
-    const Eigen::VectorXd & masses,
-    const Eigen::MatrixXd & levers,           // (njoints-1) x 3: centre of mass in the joint frame
-    const std::vector<Eigen::Matrix3d> & rotational_inertias,  // about the centre of mass
-    const Eigen::VectorXd & armature,
-    const Eigen::Vector3d & gravity)
+  const std::size_t nj = parents.size();
+  if (kinds.size() != nj || placements.size() != nj || rotational_inertias.size() != nj
+      || static_cast<std::size_t>(masses.size()) != nj || static_cast<std::size_t>(levers.rows()) != nj
+      || static_cast<std::size_t>(axes.rows()) != nj)
+    throw std::invalid_argument("ArmModel: one parent, kind, axis, placement and inertia per joint");
+  for (std::size_t k = 0; k < nj; ++k)
   {
-    const std::size_t nj = parents.size();
-    if (kinds.size() != nj || placements.size() != nj || rotational_inertias.size() != nj
-        || static_cast<std::size_t>(masses.size()) != nj || static_cast<std::size_t>(levers.rows()) != nj
-        || static_cast<std::size_t>(axes.rows()) != nj)
-      throw std::invalid_argument("ArmModel: one parent, kind, axis, placement and inertia per joint");
-    for (std::size_t k = 0; k < nj; ++k)
+    const pinocchio::SE3 placement = to_se3(placements[k]);
+    const std::string name = "j" + std::to_string(k + 1);
+    pinocchio::JointIndex id;
+    switch (kinds[k])
     {
-      const pinocchio::SE3 placement = to_se3(placements[k]);
-      const std::string name = "j" + std::to_string(k + 1);
-      pinocchio::JointIndex id;
-      switch (kinds[k])
-      {
-      case RX: id = model.addJoint(parents[k], pinocchio::JointModelRX(), placement, name); break;
-      case RY: id = model.addJoint(parents[k], pinocchio::JointModelRY(), placement, name); break;
-      case RZ: id = model.addJoint(parents[k], pinocchio::JointModelRZ(), placement, name); break;
-      case REVOLUTE_UNALIGNED:
-        id = model.addJoint(
-          parents[k], pinocchio::JointModelRevoluteUnaligned(axes.row(k).transpose()), placement, name);
-        break;
-      default: throw std::invalid_argument("ArmModel: unsupported joint kind " + std::to_string(kinds[k]));
-      }
-      model.inertias[id] = pinocchio::Inertia(masses[k], levers.row(k).transpose(), rotational_inertias[k]);
+    case RX: id = model.addJoint(parents[k], pinocchio::JointModelRX(), placement, name); break;
+    case RY: id = model.addJoint(parents[k], pinocchio::JointModelRY(), placement, name); break;
+    case RZ: id = model.addJoint(parents[k], pinocchio::JointModelRZ(), placement, name); break;
+    case REVOLUTE_UNALIGNED:
+      id = model.addJoint(
+        parents[k], pinocchio::JointModelRevoluteUnaligned(axes.row(k).transpose()), placement, name);
+      break;
+    default: throw std::invalid_argument("ArmModel: unsupported joint kind " + std::to_string(kinds[k]));
     }
-    if (armature.size() != model.nv)
-      throw std::invalid_argument("ArmModel: one armature value per joint");
-    model.armature = armature;
-    model.gravity = pinocchio::Motion(gravity, Eigen::Vector3d::Zero());
+    model.inertias[id] = pinocchio::Inertia(masses[k], levers.row(k).transpose(), rotational_inertias[k]);
   }
+  if (armature.size() != model.nv)
+    throw std::invalid_argument("ArmModel: one armature value per joint");
+  model.armature = armature;
+  model.gravity = pinocchio::Motion(gravity, Eigen::Vector3d::Zero());
+}
 
-  int n() const { return model.nv; }
+namespace {
 
-  Model model;
-};
+using comanip::ArmModel;
 
 // The feedforward's two Pinocchio calls in one: RNEA at the period's midpoint and the passive joint's row
 // of the mass matrix (CRBA), written into a bound buffer.
@@ -419,6 +414,9 @@ nb::list format_rows(MatC block, const std::vector<std::string> & pieces, int pr
 
 }  // namespace
 
+// the controller's bindings (controller_bindings.cpp)
+void bind_controller(nb::module_ & m);
+
 NB_MODULE(_native, m)
 {
   m.doc() = "comanip's compiled per-period code on Pinocchio: the plant's RK4 step, the feedforward's inverse dynamics.";
@@ -451,4 +449,5 @@ NB_MODULE(_native, m)
     .def("bind", &Rk4Plant::bind, nb::arg("x"), nb::arg("kin"), nb::arg("u_applied"), nb::arg("f_applied"))
     .def("step", &Rk4Plant::step, nb::arg("u"), nb::arg("f"))
     .def("acceleration", &Rk4Plant::acceleration, nb::arg("q"), nb::arg("v"));
+  bind_controller(m);
 }

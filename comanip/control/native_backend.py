@@ -1,0 +1,267 @@
+"""The controller's ``native`` backend: the whole control cycle in C++ (``comanip/native/controller.*``).
+
+:class:`NativeController` takes the Python controller model (the specification: the same formulas, the same
+schedule, the same geometry) and hands what it computed to the compiled cycle once; then each period is one
+call of the compiled module::
+
+    native = NativeController(python_model)
+    data = native.create_data()                 # every buffer, in the compiled data
+    inp, out = native.create_input(data), native.create_output(data)   # numpy views of those buffers
+    inp.t, inp.q[:], inp.v[:], inp.force[:] = t, q, v, force
+    status = native.update(data, inp, out)      # comanip.control.cycle.Status
+
+The arrays of ``inp`` and ``out`` are views of the compiled data's own storage, so ``update`` passes no
+array; an input or output that does not view ``data`` is refused (make them with ``create_input(data)`` and
+``create_output(data)``). :meth:`NativeController.update_with_reference` runs everything but the trajectory
+generator, given its output of the period (the equivalence tests feed it the Python generator's).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from comanip.compiled import NATIVE_AVAILABLE, arm_model, native_module
+from comanip.control.cycle import EVENT_DTYPE, CycleInput, CycleOutput, Status, TaskReference
+from comanip.control.ik import ArcIK, PlanarChain, PlanarIK2
+from comanip.exceptions import ComanipError, InvalidParameter
+
+__all__ = ["NativeController", "NativeControllerData", "NativeUnavailable"]
+
+#: Every union of the Status flags, by value (one look-up per period instead of an IntFlag construction).
+_STATUS = tuple(Status(k) for k in range(2 * max(Status)))
+#: The compiled generator's code for a time that goes backwards or is not finite (comanip/native/otg.hpp).
+_INVALID_TIME = 1 << 31
+
+
+class NativeUnavailable(ComanipError):
+    """The compiled module is not built (comanip installed without a C++ compiler)."""
+
+    def __init__(self) -> None:
+        super().__init__(
+            "the native controller needs comanip's compiled module, which this installation does not have; "
+            "reinstall comanip with a C++17 compiler (pip install --force-reinstall --no-deps .) or use "
+            "backend='python'"
+        )
+
+
+def _python_model_parts(model: Any) -> SimpleNamespace:
+    """What the native cycle needs from the Python controller model, read in this one place.
+
+    The model is today's :class:`comanip.control.Controller`: the attributes named here are its own.
+    """
+    guard = model._guard if model._guard is not None else model._guard1
+    return SimpleNamespace(
+        arm=model.arm, params=model.params, dt=model.dt, n=model.n, na=model.na, q0=model.q0,
+        schedule=model.schedule, ik=model.ik, guard=guard, effort_limit=model._eff, hold=model._hold,
+        order=model._order,
+    )
+
+
+def _otg_settings(otg_params: Any) -> dict[str, float]:
+    """The generator's resolved parameters under the names of ``comanip::OTGSettings``."""
+    th = otg_params.thresholds
+    names = ("v0", "eps_r", "eps_f", "dt", "filter_tau", "stale_timeout", "force_max", "turn_rate_max",
+             "turn_accel_max", "reverse_angle", "eps_switch")
+    out = {name: float(getattr(otg_params, name)) for name in names}
+    out.update(on_pos=float(th.on_pos), on_neg=float(th.on_neg), off_pos=float(th.off_pos),
+               off_neg=float(th.off_neg))
+    return out
+
+
+def _settings(parts: SimpleNamespace) -> Any:
+    """``comanip::ControllerSettings`` from the Python model's parts."""
+    arm, params, ik = parts.arm, parts.params, parts.ik
+    s = native_module().ControllerSettings()
+    s.dt = float(parts.dt)
+    s.active = [int(i) for i in arm.active_indices]
+    s.passive = int(arm.passive_index)
+    s.order = [int(i) for i in parts.order]
+    s.damping = [float(x) for x in arm.damping]
+    s.effort_limit = [float(x) for x in parts.effort_limit]
+    s.compensate = bool(params.compensate_operator)
+    s.saturate = bool(params.saturate)
+    ikp = params.ik
+    if isinstance(ik, ArcIK):
+        s.ik = 0
+        s.arc_sign, s.arc_dx, s.arc_dy, s.arc_r = (float(x) for x in ik.geometry())
+    else:
+        chain = PlanarChain(arm)
+        s.chain = list(chain.chain)
+        s.sigma = [float(x) for x in chain.sigma]
+        s.seg_x = [float(dx) for dx, _ in chain.segments]
+        s.seg_y = [float(dy) for _, dy in chain.segments]
+        s.base_x, s.base_y = chain.base
+        s.reach = float(chain.reach)
+        s.threshold = float(ikp.threshold)
+        if isinstance(ik, PlanarIK2):
+            # the two links from the chain's geometry, as PlanarIK2 reads them
+            (ux, uy), (wx, wy) = chain.segments
+            s.ik = 1
+            s.L1, s.L2 = float(ik.L1), float(ik.L2)
+            s.link_base_x, s.link_base_y = ik.base
+            s.bu, s.bw = math.atan2(uy, ux), math.atan2(wy, wx)
+            s.s1, s.s2 = (float(x) for x in chain.sigma)
+            s.lam_max = float(ikp.damping) * (s.L1 + s.L2)
+        else:
+            s.ik = 2
+            wn = float(ikp.task_frequency)
+            s.sig0 = float(ikp.threshold) * s.reach
+            s.lam_max = float(ikp.damping) * s.reach
+            s.kp, s.kd = wn * wn, 2.0 * wn
+            s.emax = float(ikp.max_task_error) * s.reach
+            s.vmax_task = wn * s.emax
+            s.kn = float(ikp.posture_gain)
+            s.dn = 2.0 * math.sqrt(float(ikp.posture_gain))
+            s.posture = [] if ikp.posture is None else [float(x) for x in ikp.posture]
+    sched = parts.schedule
+    s.axes = [[float(x) for x in a] for a in sched.axes]
+    s.gains = np.asarray(sched.gains, dtype=float).reshape(-1).tolist()
+    s.valid = [int(x) for x in np.asarray(sched.valid).reshape(-1)]
+    s.hold = [float(x) for x in parts.hold]
+    guard = parts.guard
+    if guard is not None:
+        s.guard = True
+        s.guard_schedule = guard._sched is not None
+        s.guard_lo = [float(x) for x in guard._lo]
+        s.guard_hi = [float(x) for x in guard._hi]
+        s.guard_vmax = [float(x) for x in guard._vmax]
+        s.guard_look = float(guard._look)
+        s.guard_v0 = float(guard._v0)
+        s.guard_lam2 = float(guard._lam2)
+        s.guard_rate = float(guard._rate)
+    return s
+
+
+class NativeControllerData:
+    """The compiled data of one run (every buffer and state) and numpy views of its input and output."""
+
+    __slots__ = ("events", "native", "q", "v", "force", "tau", "u", "u_ff", "u_fb", "operator_torque",
+                 "q_ref", "v_ref", "error", "v_error", "position", "velocity", "acceleration", "dim")
+
+    def __init__(self, native_model: Any) -> None:
+        d = native_module().ControllerData(native_model)
+        self.native = d
+        self.dim = int(native_model.dim)
+        # views of the compiled storage, taken once (each property access makes a new array object)
+        for name in ("q", "v", "force", "tau", "u", "u_ff", "u_fb", "operator_torque", "q_ref", "v_ref", "error",
+                     "v_error"):
+            setattr(self, name, getattr(d, name))
+        self.position = d.task_position[: self.dim]
+        self.velocity = d.task_velocity[: self.dim]
+        self.acceleration = d.task_acceleration[: self.dim]
+        self.events = d.events.view(EVENT_DTYPE)
+
+
+class NativeController:
+    """The controller contract on the compiled cycle (see the module docstring).
+
+    Args:
+        python_model: the Python controller model whose schedule, geometry and settings the cycle uses.
+
+    Raises:
+        NativeUnavailable: comanip was installed without its compiled module.
+    """
+
+    def __init__(self, python_model: Any) -> None:
+        if not NATIVE_AVAILABLE:
+            raise NativeUnavailable()
+        parts = _python_model_parts(python_model)
+        self.arm = parts.arm
+        self.n, self.na = int(parts.n), int(parts.na)
+        self.dim = 1 if self.na == 1 else 2
+        self.dt = float(parts.dt)
+        self._q0 = np.array(parts.q0, dtype=float)
+        self._native = native_module().ControllerModel(arm_model(self.arm.model), _settings(parts),
+                                                       _otg_settings(parts.params.otg))
+
+    @property
+    def q0(self) -> np.ndarray:
+        """The default initial configuration [rad] (n,), model order."""
+        return self._q0.copy()
+
+    def create_data(self) -> NativeControllerData:
+        """A new run's data, reset to rest at :attr:`q0`."""
+        data = NativeControllerData(self._native)
+        self.reset(data)
+        return data
+
+    def create_input(self, data: NativeControllerData) -> CycleInput:
+        """A :class:`CycleInput` whose arrays are views of ``data``'s input."""
+        inp = CycleInput(self.n)
+        inp.q, inp.v, inp.force = data.q, data.v, data.force
+        return inp
+
+    def create_output(self, data: NativeControllerData) -> CycleOutput:
+        """A :class:`CycleOutput` whose arrays are views of ``data``'s output."""
+        out = CycleOutput(self.n, self.na, self.dim)
+        for name in ("tau", "u", "u_ff", "u_fb", "operator_torque", "q_ref", "v_ref", "error", "v_error"):
+            setattr(out, name, getattr(data, name))
+        task = out.task
+        task.position, task.velocity, task.acceleration = data.position, data.velocity, data.acceleration
+        task.events = data.events
+        return out
+
+    def _configuration(self, q0: Sequence[float] | None) -> np.ndarray:
+        """The full configuration of ``q0``: as given (n,), or the active angles (n_active,) with the load
+        hanging; ``None``: :attr:`q0`."""
+        if q0 is None:
+            return self._q0.copy()
+        q = np.atleast_1d(np.asarray(q0, dtype=float))
+        if not np.all(np.isfinite(q)):
+            raise InvalidParameter("q0", q0, "finite angles [rad]")
+        if q.shape == (self.na,):
+            return np.array(self.arm.hanging_equilibrium(q).q, dtype=float)
+        if q.shape == (self.n,):
+            return q.copy()
+        raise InvalidParameter("q0", q0, f"the full configuration ({self.n} angles, model order "
+                               f"{list(self.arm.joint_names)}) or the {self.na} active angles [rad]")
+
+    def reset(self, data: NativeControllerData, q0: Sequence[float] | None = None) -> None:
+        """Start again at rest at ``q0`` (``None``: :attr:`q0`): the generator at STOP at the handle, the IK
+        and the passive reference at ``q0`` with zero velocity."""
+        q = self._configuration(q0)
+        handle = np.asarray(self.arm.handle_position(q), dtype=float)
+        self._native.reset(data.native, q, handle)
+
+    def _check(self, data: NativeControllerData, inp: CycleInput, out: CycleOutput) -> None:
+        if inp.q is not data.q or out.tau is not data.tau or out.task.events is not data.events:
+            raise InvalidParameter(
+                "inp/out", (type(inp).__name__, type(out).__name__),
+                "the input and output of this data: make them with create_input(data) and create_output(data)",
+            )
+
+    def _finish(self, inp: CycleInput, out: CycleOutput, scalars: tuple) -> Status:
+        status, speed, phase, state, fault, n_events = scalars
+        if status & _INVALID_TIME:
+            raise InvalidParameter("t", inp.t, "a finite time, not before the previous period's [s]")
+        task = out.task
+        task.speed, task.phase, task.state, task.fault, task.n_events = speed, phase, state, fault, n_events
+        out.t = inp.t
+        out.status = st = _STATUS[status]
+        return st
+
+    def update(self, data: NativeControllerData, inp: CycleInput, out: CycleOutput) -> Status:
+        """One period: ``inp`` (views of ``data``) in, ``out`` written in place; returns the :class:`Status`."""
+        if inp.q is not data.q or out.tau is not data.tau:
+            self._check(data, inp, out)
+        return self._finish(inp, out, self._native.update(data.native, inp.t, inp.fresh))
+
+    def update_with_reference(self, data: NativeControllerData, inp: CycleInput, task: TaskReference,
+                              out: CycleOutput) -> Status:
+        """One period given the trajectory generator's output ``task`` of this period (everything but the
+        generator; the workspace guard's latch is kept as in :meth:`update`)."""
+        self._check(data, inp, out)
+        scalars = self._native.update_with_reference(
+            data.native, inp.t, inp.fresh, np.ascontiguousarray(task.position, dtype=float),
+            np.ascontiguousarray(task.velocity, dtype=float), np.ascontiguousarray(task.acceleration, dtype=float),
+            float(task.speed), int(task.phase), int(task.state), int(task.fault))
+        status = self._finish(inp, out, scalars)
+        n = int(task.n_events)
+        out.task.events[:n] = task.events[:n]
+        out.task.n_events = n
+        return status
