@@ -6,6 +6,7 @@
 #include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
 
+#include <cfloat>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -214,11 +215,11 @@ void ControllerModel::task_input(ControllerData & d, const CycleInput & in, Task
 
 std::uint32_t ControllerModel::update(ControllerData & d, const CycleInput & in, CycleOutput & out) const
 {
+  if (!(d.otg.time() <= in.t && in.t <= DBL_MAX))  // refused before anything changes
+    return OTG_INVALID_TIME;
   TaskInput task_in{};
   task_input(d, in, task_in);
-  const std::uint32_t st = d.otg.update(task_in, out.task);
-  if (st & OTG_INVALID_TIME)
-    return st;
+  d.otg.update(task_in, out.task);
   return follow(d, in, out.task, out);
 }
 

@@ -35,10 +35,10 @@ void same_model(const ControllerModel & model, const ControllerData & data)
     throw std::invalid_argument("NativeController: this data was made by another model; use model.create_data()");
 }
 
-Scalars scalars(const comanip::CycleOutput & out)
+Scalars scalars(std::uint32_t status, const comanip::CycleOutput & out)
 {
   const comanip::TaskReference & t = out.task;
-  return {out.status, t.speed, t.phase, t.state, t.fault, t.n_events};
+  return {status, t.speed, t.phase, t.state, t.fault, t.n_events};
 }
 
 // the generator's settings from a dict of comanip.otg.OTGParams' resolved values (the names of OTGSettings)
@@ -131,8 +131,7 @@ void bind_controller(nb::module_ & m)
            same_model(model, data);
            data.input.t = t;
            data.input.fresh = fresh;
-           model.update(data, data.input, data.output);
-           return scalars(data.output);
+           return scalars(model.update(data, data.input, data.output), data.output);
          },
          nb::arg("data"), nb::arg("t"), nb::arg("fresh"))
     .def("update_with_reference",
@@ -155,8 +154,7 @@ void bind_controller(nb::module_ & m)
            task.fault = fault;
            data.input.t = t;
            data.input.fresh = fresh;
-           model.update_with_reference(data, data.input, task, data.output);
-           return scalars(data.output);
+           return scalars(model.update_with_reference(data, data.input, task, data.output), data.output);
          },
          nb::arg("data"), nb::arg("t"), nb::arg("fresh"), nb::arg("position"), nb::arg("velocity"),
          nb::arg("acceleration"), nb::arg("speed"), nb::arg("phase"), nb::arg("state"), nb::arg("fault"));
