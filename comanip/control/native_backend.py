@@ -52,14 +52,23 @@ class NativeUnavailable(ComanipError):
 def _python_model_parts(model: Any) -> SimpleNamespace:
     """What the native cycle needs from the Python controller model, read in this one place.
 
-    The model is today's :class:`comanip.control.Controller`: the attributes named here are its own.
+    The model is today's :class:`comanip.control.Controller`: the attributes named here are its own (the
+    workspace guard's limits included), so that a change of the Python model changes only this function.
     """
     guard = model._guard if model._guard is not None else model._guard1
-    return SimpleNamespace(
+    ik = model.ik
+    kind = "arc" if isinstance(ik, ArcIK) else "two_link" if isinstance(ik, PlanarIK2) else "redundant"
+    parts = SimpleNamespace(
         arm=model.arm, params=model.params, dt=model.dt, n=model.n, na=model.na, q0=model.q0,
-        schedule=model.schedule, ik=model.ik, guard=guard, effort_limit=model._eff, hold=model._hold,
-        order=model._order,
+        schedule=model.schedule, ik=ik, ik_kind=kind, effort_limit=model._eff, hold=model._hold,
+        order=model._order, guard=guard is not None,
     )
+    if guard is not None:
+        parts.guard_schedule = guard._sched is not None
+        parts.guard_lo, parts.guard_hi, parts.guard_vmax = guard._lo, guard._hi, guard._vmax
+        parts.guard_look, parts.guard_v0, parts.guard_lam2, parts.guard_rate = (
+            guard._look, guard._v0, guard._lam2, guard._rate)
+    return parts
 
 
 def _otg_settings(otg_params: Any) -> dict[str, float]:
@@ -86,7 +95,7 @@ def _settings(parts: SimpleNamespace) -> Any:
     s.compensate = bool(params.compensate_operator)
     s.saturate = bool(params.saturate)
     ikp = params.ik
-    if isinstance(ik, ArcIK):
+    if parts.ik_kind == "arc":
         s.ik = 0
         s.arc_sign, s.arc_dx, s.arc_dy, s.arc_r = (float(x) for x in ik.geometry())
     else:
@@ -98,7 +107,7 @@ def _settings(parts: SimpleNamespace) -> Any:
         s.base_x, s.base_y = chain.base
         s.reach = float(chain.reach)
         s.threshold = float(ikp.threshold)
-        if isinstance(ik, PlanarIK2):
+        if parts.ik_kind == "two_link":
             # the two links from the chain's geometry, as PlanarIK2 reads them
             (ux, uy), (wx, wy) = chain.segments
             s.ik = 1
@@ -123,17 +132,14 @@ def _settings(parts: SimpleNamespace) -> Any:
     s.gains = np.asarray(sched.gains, dtype=float).reshape(-1).tolist()
     s.valid = [int(x) for x in np.asarray(sched.valid).reshape(-1)]
     s.hold = [float(x) for x in parts.hold]
-    guard = parts.guard
-    if guard is not None:
-        s.guard = True
-        s.guard_schedule = guard._sched is not None
-        s.guard_lo = [float(x) for x in guard._lo]
-        s.guard_hi = [float(x) for x in guard._hi]
-        s.guard_vmax = [float(x) for x in guard._vmax]
-        s.guard_look = float(guard._look)
-        s.guard_v0 = float(guard._v0)
-        s.guard_lam2 = float(guard._lam2)
-        s.guard_rate = float(guard._rate)
+    s.guard = parts.guard
+    if parts.guard:
+        s.guard_schedule = bool(parts.guard_schedule)
+        s.guard_lo = [float(x) for x in parts.guard_lo]
+        s.guard_hi = [float(x) for x in parts.guard_hi]
+        s.guard_vmax = [float(x) for x in parts.guard_vmax]
+        s.guard_look, s.guard_v0, s.guard_lam2, s.guard_rate = (
+            float(parts.guard_look), float(parts.guard_v0), float(parts.guard_lam2), float(parts.guard_rate))
     return s
 
 
