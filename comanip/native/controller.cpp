@@ -3,8 +3,11 @@
 
 #include "controller.hpp"
 
+#include <pinocchio/multibody.hpp>
 #include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
+
+#include "arm_model.hpp"
 
 #include <cfloat>
 #include <cmath>
@@ -12,6 +15,15 @@
 #include <string>
 
 namespace comanip {
+
+struct ArmDynamics {
+  pinocchio::Model model;
+};
+
+struct ArmDynamicsData {
+  explicit ArmDynamicsData(const pinocchio::Model & model) : data(model) {}
+  pinocchio::Data data;
+};
 
 namespace {
 
@@ -37,7 +49,8 @@ void require(bool ok, const std::string & what)
 }  // namespace
 
 ControllerData::ControllerData(const ControllerModel & model)
-: owner(&model), pin(model.model()), otg(model.otg_settings(), model.dim())
+: owner(&model), dynamics(std::make_shared<ArmDynamicsData>(model.dynamics().model)),
+  otg(model.otg_settings(), model.dim())
 {
   const int n = model.n(), na = model.na();
   input.q = Eigen::VectorXd::Zero(n);
@@ -57,9 +70,9 @@ ControllerData::ControllerData(const ControllerModel & model)
 }
 
 ControllerModel::ControllerModel(const ArmModel & arm, const ControllerSettings & s, const OTGSettings & otg)
-: model_(arm.model), s_(s), otg_(otg)
+: dynamics_(std::make_shared<const ArmDynamics>(ArmDynamics{arm.model})), s_(s), otg_(otg)
 {
-  n_ = model_.nv;
+  n_ = dynamics_->model.nv;
   na_ = n_ - 1;
   const auto nu = static_cast<std::size_t>(na_), nx = static_cast<std::size_t>(n_);
   require(na_ >= 1 && na_ <= MAX_ACTIVE, "the arm needs one passive and 1 to 64 active joints");
@@ -236,7 +249,7 @@ std::uint32_t ControllerModel::follow(
   ControllerData & d, const CycleInput & in, const TaskReference & task, CycleOutput & out) const
 {
   std::uint32_t status = task.fault != 0 ? FAULT : OK;
-  d.stopped = task.phase == 0;  // Phase.STOP: the guard may release a latched block next period
+  d.stopped = task.phase == OTGPhase::STOP;  // the guard may release a latched block next period
   solve_ik(d, task);
   if (d.singular)
     status |= IK_SINGULAR;
@@ -332,6 +345,8 @@ void ControllerModel::feedforward(
     d.aa_prev[k] = a;
   }
   d.am[p] = 0.0;
+  const pinocchio::Model & model = dynamics_->model;
+  pinocchio::Data & pin = d.dynamics->data;
   const double qp = d.qp, vp = d.vp;
   double ap = 0.0;
   for (int pass = 0; pass < passes; ++pass)
@@ -339,16 +354,16 @@ void ControllerModel::feedforward(
     const double ap0 = d.ap_prev;
     d.qm[p] = qp + h * vp + hh * ap0;
     d.vm[p] = vp + h * ap0;
-    pinocchio::rnea(model_, d.pin, CRef(d.qm), CRef(d.vm), CRef(d.am));
-    pinocchio::crba(model_, d.pin, CRef(d.qm));  // the upper triangle of d.pin.M
-    ap = -(d.pin.tau[p] + s_.damping[p] * d.vm[p]) / d.pin.M(p, p);
+    pinocchio::rnea(model, pin, CRef(d.qm), CRef(d.vm), CRef(d.am));
+    pinocchio::crba(model, pin, CRef(d.qm));  // the upper triangle of pin.M
+    ap = -(pin.tau[p] + s_.damping[p] * d.vm[p]) / pin.M(p, p);
     d.ap_prev = ap;
   }
   for (int k = 0; k < na_; ++k)
   {
     const int i = s_.active[k];
-    const double m_ip = i <= p ? d.pin.M(i, p) : d.pin.M(p, i);
-    u_ff[k] = d.pin.tau[i] + s_.damping[i] * d.vm[i] + m_ip * ap;
+    const double m_ip = i <= p ? pin.M(i, p) : pin.M(p, i);
+    u_ff[k] = pin.tau[i] + s_.damping[i] * d.vm[i] + m_ip * ap;
     q_ref[i] = d.qa[k];
     v_ref[i] = d.va[k];
   }

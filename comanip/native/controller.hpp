@@ -15,20 +15,24 @@
 //   6. U = U_d + K (x - x_d) with wrapped position errors, (J^T F)_active at the measured configuration,
 //      tau = U - (J^T F)_active (compensation), clipped to the effort limits (saturation); the Status flags.
 // The model is built once (ControllerModel); the data (ControllerData) holds every buffer and state; `update`
-// allocates nothing, throws nothing and does no I/O.
+// allocates nothing, throws nothing and does no I/O. Pinocchio's headers stay in controller.cpp (the arm's
+// dynamics are held through ArmDynamics there), so that the other parts compile without them.
 #pragma once
 
-#include <pinocchio/multibody.hpp>
+#include <Eigen/Core>
 
 #include <cstdint>
 #include <memory>
 #include <vector>
 
-#include "arm_model.hpp"
 #include "cycle.hpp"
 #include "otg.hpp"
 
 namespace comanip {
+
+class ArmModel;        // arm_model.hpp
+struct ArmDynamics;    // controller.cpp: the arm's Pinocchio model
+struct ArmDynamicsData;  // controller.cpp: its Pinocchio data
 
 // Most active joints the controller takes (its per-period scratch on the chain is on the stack).
 constexpr int MAX_ACTIVE = 64;
@@ -103,7 +107,7 @@ struct ControllerData {
   const ControllerModel * owner;   // the model this data was made for
   CycleInput input;
   CycleOutput output;
-  pinocchio::Data pin;
+  std::shared_ptr<ArmDynamicsData> dynamics;  // rnea's and crba's workspace
   OTG otg;
   // IK state: the arc's angle at s = 0; the two-link branch and last angles; the redundant IK's (q, v)
   double theta0 = 0.0, elbow = 1.0, q1 = 0.0, q2 = 0.0;
@@ -135,7 +139,7 @@ public:
   int dim() const { return na_ == 1 ? 1 : 2; }
   const ControllerSettings & settings() const { return s_; }
   const OTGSettings & otg_settings() const { return otg_; }
-  const pinocchio::Model & model() const { return model_; }
+  const ArmDynamics & dynamics() const { return *dynamics_; }
 
   // Start again at rest at q0 (n): the generator at STOP at `handle` (the handle's in-plane position at q0;
   // its arc length 0 in 1-D), the IK and the passive reference at q0.
@@ -168,7 +172,7 @@ private:
   bool blocks(ControllerData & d, const double * qa, const double * va) const;
   bool allowed(ControllerData & d, const double * qa, double fx, double fy) const;
 
-  pinocchio::Model model_;
+  std::shared_ptr<const ArmDynamics> dynamics_;
   ControllerSettings s_;
   OTGSettings otg_;
   int n_ = 0, na_ = 0;

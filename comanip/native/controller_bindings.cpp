@@ -10,6 +10,7 @@
 
 #include <stdexcept>
 
+#include "arm_model.hpp"
 #include "controller.hpp"
 
 namespace nb = nanobind;
