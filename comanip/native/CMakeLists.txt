@@ -95,7 +95,7 @@ if(NOT nanobind_FOUND)
   find_package(nanobind CONFIG REQUIRED)
 endif()
 
-nanobind_add_module(_native NB_STATIC plant.cpp controller.cpp ik.cpp schedule.cpp controller_bindings.cpp otg.cpp)
+nanobind_add_module(_native NB_STATIC plant.cpp controller.cpp ik.cpp schedule.cpp controller_bindings.cpp otg.cpp otg2d.cpp)
 target_include_directories(_native SYSTEM PRIVATE "${_pin_prefix}/include" "${EIGEN3_INCLUDE_DIR}" "${BOOST_INCLUDE_DIR}")
 # Pinocchio's compile definitions (its CMake package's), and its algorithms taken from libpinocchio_default.so
 # (PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION declares them extern): plant.cpp instantiates none of them, which
