@@ -280,6 +280,8 @@ def test_foreign_records_and_backward_time_are_refused(case):
         native.update(data, native.create_input(other), out)
     with pytest.raises(InvalidParameter, match="create_output"):
         native.update(data, inp, native.create_output(other))
+    with pytest.raises(InvalidParameter, match="create_data"):
+        NativeController(ctrl).update(data, inp, out)
     inp.t = 1.0
     native.update(data, inp, out)
     inp.t = 0.5

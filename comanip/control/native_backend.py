@@ -146,11 +146,12 @@ def _settings(parts: SimpleNamespace) -> Any:
 class NativeControllerData:
     """The compiled data of one run (every buffer and state) and numpy views of its input and output."""
 
-    __slots__ = ("events", "native", "q", "v", "force", "tau", "u", "u_ff", "u_fb", "operator_torque",
+    __slots__ = ("events", "native", "owner", "q", "v", "force", "tau", "u", "u_ff", "u_fb", "operator_torque",
                  "q_ref", "v_ref", "error", "v_error", "position", "velocity", "acceleration", "dim")
 
-    def __init__(self, native_model: Any) -> None:
+    def __init__(self, owner: NativeController, native_model: Any) -> None:
         d = native_module().ControllerData(native_model)
+        self.owner = owner  # the NativeController whose model this data belongs to
         self.native = d
         self.dim = int(native_model.dim)
         # views of the compiled storage, taken once (each property access makes a new array object)
@@ -192,7 +193,7 @@ class NativeController:
 
     def create_data(self) -> NativeControllerData:
         """A new run's data, reset to rest at :attr:`q0`."""
-        data = NativeControllerData(self._native)
+        data = NativeControllerData(self, self._native)
         self.reset(data)
         return data
 
@@ -230,11 +231,15 @@ class NativeController:
     def reset(self, data: NativeControllerData, q0: Sequence[float] | None = None) -> None:
         """Start again at rest at ``q0`` (``None``: :attr:`q0`): the generator at STOP at the handle, the IK
         and the passive reference at ``q0`` with zero velocity."""
+        if data.owner is not self:
+            raise InvalidParameter("data", data, "the data of this controller: make it with create_data()")
         q = self._configuration(q0)
         handle = np.asarray(self.arm.handle_position(q), dtype=float)
         self._native.reset(data.native, q, handle)
 
     def _check(self, data: NativeControllerData, inp: CycleInput, out: CycleOutput) -> None:
+        if data.owner is not self:
+            raise InvalidParameter("data", data, "the data of this controller: make it with create_data()")
         if inp.q is not data.q or out.tau is not data.tau or out.task.events is not data.events:
             raise InvalidParameter(
                 "inp/out", (type(inp).__name__, type(out).__name__),
@@ -253,7 +258,7 @@ class NativeController:
 
     def update(self, data: NativeControllerData, inp: CycleInput, out: CycleOutput) -> Status:
         """One period: ``inp`` (views of ``data``) in, ``out`` written in place; returns the :class:`Status`."""
-        if inp.q is not data.q or out.tau is not data.tau:
+        if inp.q is not data.q or out.tau is not data.tau or data.owner is not self:
             self._check(data, inp, out)
         return self._finish(inp, out, self._native.update(data.native, inp.t, inp.fresh))
 
