@@ -287,6 +287,11 @@ def test_foreign_records_and_backward_time_are_refused(case):
     inp.t = 0.5
     with pytest.raises(InvalidParameter, match="time"):
         native.update(data, inp, out)
+    inp.t, inp.fresh = np.float64(1.001), np.bool_(False)  # numpy scalars are taken as the Python ones
+    assert native.update(data, inp, out) == out.status and out.t == 1.001
+    inp.t = "soon"
+    with pytest.raises(InvalidParameter, match="inp.t"):
+        native.update(data, inp, out)
     with pytest.raises(InvalidParameter, match="q0"):
         native.reset(data, [0.0] * (arm.n + 1))
 

@@ -260,15 +260,28 @@ class NativeController:
         """One period: ``inp`` (views of ``data``) in, ``out`` written in place; returns the :class:`Status`."""
         if inp.q is not data.q or out.tau is not data.tau or data.owner is not self:
             self._check(data, inp, out)
-        return self._finish(inp, out, self._native.update(data.native, inp.t, inp.fresh))
+        try:
+            scalars = self._native.update(data.native, inp.t, inp.fresh)
+        except TypeError:  # a time or flag of another type (numpy scalars): converted, on this slower path
+            t, fresh = self._scalars(inp)
+            scalars = self._native.update(data.native, t, fresh)
+        return self._finish(inp, out, scalars)
+
+    @staticmethod
+    def _scalars(inp: CycleInput) -> tuple[float, bool]:
+        try:
+            return float(inp.t), bool(inp.fresh)
+        except (TypeError, ValueError) as exc:
+            raise InvalidParameter("inp.t/inp.fresh", (inp.t, inp.fresh), "a time [s] and True or False") from exc
 
     def update_with_reference(self, data: NativeControllerData, inp: CycleInput, task: TaskReference,
                               out: CycleOutput) -> Status:
         """One period given the trajectory generator's output ``task`` of this period (everything but the
         generator; the workspace guard's latch is kept as in :meth:`update`)."""
         self._check(data, inp, out)
+        t, fresh = self._scalars(inp)
         scalars = self._native.update_with_reference(
-            data.native, inp.t, inp.fresh, np.ascontiguousarray(task.position, dtype=float),
+            data.native, t, fresh, np.ascontiguousarray(task.position, dtype=float),
             np.ascontiguousarray(task.velocity, dtype=float), np.ascontiguousarray(task.acceleration, dtype=float),
             float(task.speed), int(task.phase), int(task.state), int(task.fault))
         status = self._finish(inp, out, scalars)
