@@ -54,7 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     q0 = initial_configuration(scenario, arm)
     ctrl = build_controller(scenario, arm, q0)
     controller_backend = ctrl.backend
-    data, inp, cmd = ctrl.create_data(), ctrl.create_input(), ctrl.create_output()
+    data = ctrl.create_data()
+    inp, cmd = ctrl.create_input(data), ctrl.create_output(data)
     inp.force[:] = force = np.array([0.0, 6.0])
     plants = {b: NonlinearPlant(arm, scenario.run.dt, backend=b) for b in ("auto", "python")}
     backend = plants["auto"].backend

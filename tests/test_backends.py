@@ -1,14 +1,14 @@
 """The controller's two backends give the same cycle (crocoddyl's pattern: the Python model is the specification).
 
-Today's Python :class:`~comanip.control.Controller` runs in closed loop with the nonlinear plant under a force
-program that crosses the thresholds both ways; at every period the native cycle's ``update_with_reference``
-gets the same measured state and force and the Python generator's output of that period, and every output
-must agree. Tolerance: 1e-9 of each output's largest magnitude over the run (at least 1e-9 absolute). The two
-evaluate the same formulas, mostly in the same order, on the same compiled Pinocchio; what differs is the order
-of a few sums (the gain's interpolation and product, the Jacobian's suffix sums), which moves results by a few
-ulps, and the states they integrate (the passive reference, the redundant IK) carry such differences from one
-period to the next without amplifying them (each period starts from the same measured state). 1e-9 leaves
-room for that while still failing on any wrong formula, whose error is of the order of the output itself.
+The Python :class:`~comanip.control.ControllerModel` (``backend="python"``) runs in closed loop with the nonlinear
+plant under a force program that crosses the thresholds both ways; at every period the native cycle gets the same
+measured state and force (and, for ``update_with_reference``, the Python generator's output of that period), and
+every output must agree. Tolerance: 1e-9 of each output's largest magnitude over the run (at least 1e-9
+absolute). The two evaluate the same formulas on the same Pinocchio; what differs is the order of a few sums (the
+gain's interpolation and product, the Jacobian's sums), which moves results by a few ulps, and the states they
+integrate (the passive reference, the redundant IK) carry such differences from one period to the next without
+amplifying them (each period starts from the same measured state). 1e-9 leaves room for that while still failing
+on any wrong formula, whose error is of the order of the output itself.
 """
 
 from __future__ import annotations
@@ -21,14 +21,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from comanip.build import load_arm
-from comanip.chains import planar_chain_urdf
 from comanip.compiled import NATIVE_AVAILABLE
-from comanip.control.cycle import Status, TaskReference
+from comanip.control.cycle import Status
 from comanip.data import example_robot_data_urdf
-from comanip.defaults import default_scenario
 from comanip.exceptions import ComanipWarning, InvalidParameter
+from comanip.model.chains import planar_chain_urdf
 from comanip.scenario import load_scenario, paper_scenario_path
+from comanip.scenario.build import load_arm
+from comanip.scenario.defaults import default_scenario
 from comanip.sim.plant import NonlinearPlant
 from comanip.sim.simulate import build_controller, initial_configuration, plant_arm
 
@@ -38,14 +38,6 @@ if NATIVE_AVAILABLE:
     from comanip.control.native_backend import NativeController
 
 OUTPUTS = ("tau", "u", "u_ff", "u_fb", "operator_torque", "q_ref", "v_ref", "error", "v_error")
-#: Status flag ↔ the Python controller's output flag
-FLAGS = {
-    Status.SATURATED: "saturated",
-    Status.MEASUREMENT_INVALID: "measurement_invalid",
-    Status.IK_SINGULAR: "ik_singular",
-    Status.SCHEDULE_CLAMPED: "schedule_clamped",
-    Status.WORKSPACE_LIMITED: "workspace_limited",
-}
 TOL = 1e-9
 
 
@@ -108,7 +100,7 @@ def case(request, tmp_path_factory):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ComanipWarning)
         arm = load_arm(scenario)
-        ctrl = build_controller(scenario, arm, initial_configuration(scenario, arm))
+        ctrl = build_controller(scenario, arm, initial_configuration(scenario, arm), backend="python")
         plant = plant_arm(scenario, arm)
     return request.param, scenario, arm, plant, ctrl
 
@@ -121,19 +113,6 @@ def force_program(t: float, level: float) -> np.ndarray:
     return m * np.array([math.cos(phi), math.sin(phi)])
 
 
-def python_task(otg_out, dim: int, task: TaskReference) -> TaskReference:
-    """The Python generator's output of this period as a TaskReference."""
-    if dim == 1:
-        task.position[0], task.velocity[0], task.acceleration[0] = otg_out.s, otg_out.v, otg_out.a
-    else:
-        task.position[:] = (otg_out.x, otg_out.y)
-        task.velocity[:] = (otg_out.vx, otg_out.vy)
-        task.acceleration[:] = (otg_out.ax, otg_out.ay)
-    task.speed, task.phase, task.state, task.fault = otg_out.speed, otg_out.phase, otg_out.state, otg_out.fault
-    task.n_events = 0
-    return task
-
-
 def run_both(ctrl, plant_model, level: float, steps: int, *, whole: bool = False, nan_at: int = -1,
              program=force_program):
     """Closed loop on the Python controller; the native cycle fed the same inputs. Returns the two histories
@@ -141,7 +120,8 @@ def run_both(ctrl, plant_model, level: float, steps: int, *, whole: bool = False
     native = NativeController(ctrl)
     data = native.create_data()
     inp, out = native.create_input(data), native.create_output(data)
-    task = TaskReference(native.dim)
+    pdata = ctrl.create_data()
+    pin_, pout = ctrl.create_input(pdata), ctrl.create_output(pdata)
     dt = ctrl.dt
     plant = NonlinearPlant(plant_model, dt, substeps=2)
     plant.reset(ctrl.q0)
@@ -154,26 +134,23 @@ def run_both(ctrl, plant_model, level: float, steps: int, *, whole: bool = False
         q, v = plant.q.copy(), plant.v.copy()
         if k == nan_at:
             q[0] = math.nan
-        o = ctrl.update(t, q, v, f)
-        inp.t, inp.fresh = t, True
-        inp.q[:], inp.v[:], inp.force[:] = q, v, f
+        for record in (pin_, inp):
+            record.t, record.fresh = t, True
+            record.q[:], record.v[:], record.force[:] = q, v, f
+        pst = ctrl.update(pdata, pin_, pout)
         if whole:
             st = native.update(data, inp, out)
             tasks.append((np.array(out.task.position), out.task.phase, out.task.n_events))
         else:
-            st = native.update_with_reference(data, inp, python_task(o.otg, native.dim, task), out)
+            st = native.update_with_reference(data, inp, pout.task, out)
         assert st is out.status and out.t == t
         for name in OUTPUTS:
-            py[name].append(np.array(getattr(o, name)))
+            py[name].append(np.array(getattr(pout, name)))
             nat[name].append(np.array(getattr(out, name)))
-        flags = Status.FAULT if o.fault else Status.OK
-        for flag, attr in FLAGS.items():
-            if getattr(o, attr):
-                flags |= flag
-        py_status.append(int(flags))
+        py_status.append(int(pst))
         nat_status.append(int(st))
         if k != nan_at:
-            plant.step(o.tau, f)
+            plant.step(pout.tau, f)
     return ({k: np.array(v) for k, v in py.items()}, {k: np.array(v) for k, v in nat.items()},
             np.array(py_status), np.array(nat_status), tasks)
 
@@ -188,14 +165,14 @@ def assert_same(py, nat, py_status, nat_status):
             f"{name}: native differs by {float(err.max()):.3g} (scale {scale:.3g}) at period {k}: "
             f"python {a[k]}, native {b[k]}")
     bad = np.flatnonzero(py_status != nat_status)
-    assert bad.size == 0, f"status differs at periods {bad[:5]}: python {py_status[bad[:5]]}, native {nat_status[bad[:5]]}"
+    assert bad.size == 0, (f"status differs at periods {bad[:5]}: python {py_status[bad[:5]]}, "
+                           f"native {nat_status[bad[:5]]}")
 
 
 def test_native_cycle_equals_python(case):
     """Every output and flag of the native cycle, given the Python generator's output, equals the Python
     controller's along 1.5 s of closed loop."""
-    name, scenario, arm, plant, ctrl = case
-    ctrl.reset()
+    _, scenario, _, plant, ctrl = case
     py, nat, py_status, nat_status, _ = run_both(ctrl, plant, scenario.controller.threshold_pos, 1500)
     assert_same(py, nat, py_status, nat_status)
     # the run exercised motion both ways (the reference moved) and the usual flags where the arm has them
@@ -204,8 +181,7 @@ def test_native_cycle_equals_python(case):
 
 def test_whole_native_cycle_equals_python(case):
     """The whole native cycle (its own generator, comanip/native/otg.*) equals the Python controller."""
-    name, scenario, arm, plant, ctrl = case
-    ctrl.reset()
+    _, scenario, _, plant, ctrl = case
     py, nat, py_status, nat_status, _ = run_both(ctrl, plant, scenario.controller.threshold_pos, 1500, whole=True)
     assert_same(py, nat, py_status, nat_status)
 
@@ -218,15 +194,15 @@ def limited(tmp_path_factory):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ComanipWarning)
         arm = load_arm(scenario)
-        ctrl = build_controller(scenario, arm, np.asarray(arm.hanging_equilibrium([0.565, -0.3]).q))
+        ctrl = build_controller(scenario, arm, np.asarray(arm.hanging_equilibrium([0.565, -0.3]).q),
+                                backend="python")
     return scenario, arm, ctrl
 
 
 def test_guard_flags_agree_near_a_joint_limit(limited):
     scenario, arm, ctrl = limited
-    ctrl.reset()
     # a push along the handle's motion for the first joint's increase, then back
-    jac = np.asarray(arm.handle_jacobian(ctrl.q0))[:, list(arm.active_indices)[0]]
+    jac = np.asarray(arm.handle_jacobian(ctrl.q0))[:, arm.active_indices[0]]
     along = jac / np.linalg.norm(jac)
 
     def program(t, level):
@@ -241,8 +217,7 @@ def test_guard_flags_agree_near_a_joint_limit(limited):
 
 def test_non_finite_measurement_is_flagged_alike(case):
     """A NaN measured angle: feedforward only, MEASUREMENT_INVALID, in both."""
-    name, scenario, arm, plant, ctrl = case
-    ctrl.reset()
+    _, scenario, _, plant, ctrl = case
     py, nat, py_status, nat_status, _ = run_both(ctrl, plant, scenario.controller.threshold_pos, 300, nan_at=150)
     assert nat_status[150] & Status.MEASUREMENT_INVALID
     assert np.all(np.isfinite(nat["tau"][150]))
@@ -252,7 +227,7 @@ def test_non_finite_measurement_is_flagged_alike(case):
 
 
 def test_reset_starts_the_same_run_again(case):
-    name, scenario, arm, plant, ctrl = case
+    _, scenario, _, _, ctrl = case
     native = NativeController(ctrl)
     data = native.create_data()
     inp, out = native.create_input(data), native.create_output(data)
@@ -272,7 +247,7 @@ def test_reset_starts_the_same_run_again(case):
 
 
 def test_foreign_records_and_backward_time_are_refused(case):
-    name, scenario, arm, plant, ctrl = case
+    _, _, arm, _, ctrl = case
     native = NativeController(ctrl)
     data, other = native.create_data(), native.create_data()
     inp, out = native.create_input(data), native.create_output(data)
@@ -290,7 +265,7 @@ def test_foreign_records_and_backward_time_are_refused(case):
     inp.t, inp.fresh = np.float64(1.001), np.bool_(False)  # numpy scalars are taken as the Python ones
     assert native.update(data, inp, out) == out.status and out.t == 1.001
     inp.t = "soon"
-    with pytest.raises(InvalidParameter, match="inp.t"):
+    with pytest.raises(InvalidParameter, match=r"inp\.t"):
         native.update(data, inp, out)
     with pytest.raises(InvalidParameter, match="q0"):
         native.reset(data, [0.0] * (arm.n + 1))
@@ -300,9 +275,9 @@ def test_foreign_records_and_backward_time_are_refused(case):
 def test_saturation_singularity_and_clamping_agree(n_active, q0):
     """An arm started next to its stretched singularity, with effort limits below the holding torque and a gain
     schedule over a narrow range: the IK damps, the torques clip and the gains clamp, alike in both."""
-    from comanip.control import Controller, ControllerParams, ScheduleSpec
+    from comanip.control import ControllerModel, ControllerParams, ScheduleSpec
+    from comanip.model import PlanarArm
     from comanip.otg import OTGParams
-    from comanip.robot import PlanarArm
 
     arm = PlanarArm.from_xml(planar_chain_urdf(n_active, effort=40.0))
     n = arm.n
@@ -312,7 +287,7 @@ def test_saturation_singularity_and_clamping_agree(n_active, q0):
                               schedule=ScheduleSpec(points=2, lower=qa - 5e-4, upper=qa + 5e-4, tol=None))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ComanipWarning)
-        ctrl = Controller(arm, params, q0=q0)
+        ctrl = ControllerModel.build(arm, params, q0=q0, backend="python")
     py, nat, py_status, nat_status, _ = run_both(ctrl, arm, 4.475, 600)
     assert_same(py, nat, py_status, nat_status)
     seen = Status(int(np.bitwise_or.reduce(py_status)))

@@ -70,7 +70,8 @@ class Loop:
 
     def __init__(self, model):
         self.model = model
-        self.data, self.inp, self.out = model.create_data(), model.create_input(), model.create_output()
+        self.data = model.create_data()
+        self.inp, self.out = model.create_input(self.data), model.create_output(self.data)
 
     def update(self, t, q, v, force=None, fresh=True):
         self.inp.t, self.inp.fresh = t, fresh

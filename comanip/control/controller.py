@@ -317,10 +317,13 @@ class ControllerModel:
         self.reset(d)
         return d
 
-    def create_input(self) -> CycleInput:
+    def create_input(self, data: ControllerData) -> CycleInput:
+        """The input record of the run ``data`` (the same call on both backends: the native one's records view
+        its data's storage; this backend's are plain records)."""
         return CycleInput(self.n)
 
-    def create_output(self) -> CycleOutput:
+    def create_output(self, data: ControllerData) -> CycleOutput:
+        """The output record of the run ``data`` (see :meth:`create_input`)."""
         return CycleOutput(self.n, self.na, self.otg.dim)
 
     def reset(self, data: ControllerData, q0: Sequence[float] | None = None) -> None:

@@ -27,7 +27,8 @@ import numpy as np
 
 from comanip.compiled import NATIVE_AVAILABLE, arm_model, native_module
 from comanip.control.cycle import EVENT_DTYPE, CycleInput, CycleOutput, Status, TaskReference
-from comanip.control.ik import ArcIK, PlanarChain, PlanarIK2
+from comanip.control.ik import ArcIK, PlanarIK2
+from comanip.control.kinematics import PlanarChain, chain_geometry
 from comanip.exceptions import ComanipError, InvalidParameter
 
 __all__ = ["NativeController", "NativeControllerData", "NativeUnavailable"]
@@ -50,24 +51,25 @@ class NativeUnavailable(ComanipError):
 
 
 def _python_model_parts(model: Any) -> SimpleNamespace:
-    """What the native cycle needs from the Python controller model, read in this one place.
-
-    The model is today's :class:`comanip.control.Controller`: the attributes named here are its own (the
-    workspace guard's limits included), so that a change of the Python model changes only this function.
-    """
-    guard = model._guard if model._guard is not None else model._guard1
-    ik = model.ik
+    """What the native cycle needs from the Python controller model (:class:`comanip.control.ControllerModel`),
+    read in this one place: its public attributes and those of its IK and workspace guard."""
+    guard, ik = model.guard, model.ik
     kind = "arc" if isinstance(ik, ArcIK) else "two_link" if isinstance(ik, PlanarIK2) else "redundant"
     parts = SimpleNamespace(
         arm=model.arm, params=model.params, dt=model.dt, n=model.n, na=model.na, q0=model.q0,
-        schedule=model.schedule, ik=ik, ik_kind=kind, effort_limit=model._eff, hold=model._hold,
-        order=model._order, guard=guard is not None,
+        schedule=model.schedule, ik=ik, ik_kind=kind, effort_limit=model.effort_limit, hold=model.hold,
+        order=model.order, guard=guard is not None,
     )
+    if kind == "arc":  # the IP at centre + Rot(σθ) (dx, dy), radius r
+        (centre,), ip, (sign,) = chain_geometry(model.arm)
+        parts.arc = (float(sign), float(ip[0] - centre[0]), float(ip[1] - centre[1]), float(ik.r))
     if guard is not None:
-        parts.guard_schedule = guard._sched is not None
-        parts.guard_lo, parts.guard_hi, parts.guard_vmax = guard._lo, guard._hi, guard._vmax
-        parts.guard_look, parts.guard_v0, parts.guard_lam2, parts.guard_rate = (
-            guard._look, guard._v0, guard._lam2, guard._rate)
+        parts.guard_schedule = guard.schedule is not None
+        parts.guard_lo, parts.guard_hi, parts.guard_vmax = guard.lower, guard.upper, guard.max_speed
+        parts.guard_look, parts.guard_v0 = guard.look_ahead, guard.v0
+        # 2-D: the release test's damped least squares; 1-D: the joint speed of a push at V0
+        parts.guard_lam2 = guard.lam2 if guard.dim == 2 else 0.0
+        parts.guard_rate = guard.v0 / guard.chain.reach if guard.dim == 1 else math.inf
     return parts
 
 
@@ -97,7 +99,7 @@ def _settings(parts: SimpleNamespace) -> Any:
     ikp = params.ik
     if parts.ik_kind == "arc":
         s.ik = 0
-        s.arc_sign, s.arc_dx, s.arc_dy, s.arc_r = (float(x) for x in ik.geometry())
+        s.arc_sign, s.arc_dx, s.arc_dy, s.arc_r = parts.arc
     else:
         chain = PlanarChain(arm)
         s.chain = list(chain.chain)
@@ -146,8 +148,27 @@ def _settings(parts: SimpleNamespace) -> Any:
 class NativeControllerData:
     """The compiled data of one run (every buffer and state) and numpy views of its input and output."""
 
-    __slots__ = ("events", "native", "owner", "q", "v", "force", "tau", "u", "u_ff", "u_fb", "operator_torque",
-                 "q_ref", "v_ref", "error", "v_error", "position", "velocity", "acceleration", "dim")
+    __slots__ = (
+        "acceleration",
+        "dim",
+        "error",
+        "events",
+        "force",
+        "native",
+        "operator_torque",
+        "owner",
+        "position",
+        "q",
+        "q_ref",
+        "tau",
+        "u",
+        "u_fb",
+        "u_ff",
+        "v",
+        "v_error",
+        "v_ref",
+        "velocity",
+    )
 
     def __init__(self, owner: NativeController, native_model: Any) -> None:
         d = native_module().ControllerData(native_model)
@@ -178,6 +199,12 @@ class NativeController:
         if not NATIVE_AVAILABLE:
             raise NativeUnavailable()
         parts = _python_model_parts(python_model)
+        #: the Python model this one compiles: its description (gains, geometry, settings) is this model's
+        self.python = python_model
+        self.backend = "native"
+        self.params, self.schedule = parts.params, parts.schedule
+        self.state_names = tuple(python_model.state_names)
+        self.active, self.passive, self.order = python_model.active, python_model.passive, parts.order
         self.arm = parts.arm
         self.n, self.na = int(parts.n), int(parts.na)
         self.dim = 1 if self.na == 1 else 2

@@ -317,7 +317,8 @@ def simulate(
     from comanip.log import finish_on_signals
     from comanip.otg import events_of
 
-    cdata, cin, cmd = controller.create_data(), controller.create_input(), controller.create_output()
+    cdata = controller.create_data()
+    cin, cmd = controller.create_input(cdata), controller.create_output(cdata)
     task = cmd.task
     k = 0
     flushed = 0  # rows of the block handed to the log and the metrics
