@@ -98,8 +98,8 @@ def test_the_example_is_one_continuous_lqr_design_at_minus_45_degrees(paper):
     # the same gain wherever the arm is: no schedule
     for theta in (-1.2, -0.785, 0.0, 0.4):
         assert np.allclose(sched.gain([theta]), K, rtol=1e-12, atol=0.0)
-    assert ctrl.otg.params.thresholds.off_pos == ctrl.otg.params.thresholds.on_pos == 4.475
-    assert ctrl.otg.params.thresholds.off_neg == ctrl.otg.params.thresholds.on_neg == -4.45
+    assert ctrl.params.otg.thresholds.off_pos == ctrl.params.otg.thresholds.on_pos == 4.475
+    assert ctrl.params.otg.thresholds.off_neg == ctrl.params.otg.thresholds.on_neg == -4.45
 
 
 def test_switch_times_are_the_papers_plain_comparator(paper, paper_run):
