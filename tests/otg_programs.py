@@ -23,7 +23,8 @@ from typing import Protocol
 
 import numpy as np
 
-from comanip.control.cycle import Status, TaskInput, TaskReference
+from comanip.compiled import NATIVE_AVAILABLE
+from comanip.control.cycle import Status, TaskReference
 from comanip.otg import ALLOWED_TRANSITIONS, OTG1D, OTG2D, EventKind, Fault, OTGParams, Phase, Thresholds, events_of
 
 __all__ = [
@@ -48,7 +49,11 @@ __all__ = [
 MAX_CYCLES = 1500
 
 #: The implementations of the OTG contract the properties run on: name -> (1-D model class, 2-D model class).
-OTG_BACKENDS = {"python": (OTG1D, OTG2D)}
+OTG_BACKENDS: dict[str, tuple[type, type]] = {"python": (OTG1D, OTG2D)}
+if NATIVE_AVAILABLE:
+    from comanip.otg.native import NativeOTG1D, NativeOTG2D
+
+    OTG_BACKENDS["native"] = (NativeOTG1D, NativeOTG2D)
 SEGMENT_KINDS = ["level", "level", "noise", "noise", "ramp", "flip", "sine", "stale"]
 
 #: The invariants :func:`violations_1d` checks, by name.
@@ -95,8 +100,8 @@ class OTGRun:
     def __init__(self, model, position=None, heading: float = 0.0) -> None:
         self.model = model
         self.data = model.create_data(position, heading)
-        self.inp = TaskInput(model.dim)
-        self.out = TaskReference(model.dim)
+        self.inp = model.create_input()
+        self.out = model.create_output()
         self.events: tuple = ()
         self.status = Status.OK
 

@@ -22,7 +22,7 @@ from otg_programs import NumpyDraw, draw_program_1d, draw_program_2d
 from comanip.compiled import NATIVE_AVAILABLE
 from comanip.control.cycle import EVENT_DTYPE, MAX_EVENTS, Status, TaskInput, TaskReference
 from comanip.exceptions import InvalidParameter
-from comanip.otg import OTG1D, OTG2D, EventKind, Fault, OTGParams, Phase, Thresholds
+from comanip.otg import OTG1D, OTG2D, EventKind, Fault, OTGParams, Phase, Thresholds, events_of
 
 pytestmark = pytest.mark.skipif(not NATIVE_AVAILABLE, reason="comanip was installed without C++")
 
@@ -71,16 +71,8 @@ def _events(m: _Mismatch, k: int, out, events, dim: int) -> None:
 
 
 def python_1d(p: OTGParams, s0: float):
-    """The Python OTG1D as ``step(t, f, fresh) -> output`` with today's OTGOutput attributes (s, v, a, speed,
-    force, t, phase, state, fault, sense, events).
-
-    Both signatures are taken: ``OTG1D(params, s0).update(t, f, fresh)``, and the per-cycle contract
-    (``model.update(data, inp, out)``) that replaces it.
-    """
-    if not hasattr(OTG1D, "create_data"):
-        return OTG1D(p, s0).update
-    from comanip.otg import events_of
-
+    """The Python OTG1D (the specification) as ``step(t, f, fresh) -> output`` with named attributes (s, v, a,
+    speed, force, t, phase, state, fault, sense, events)."""
     model = OTG1D(p)
     data, inp, out = model.create_data((s0,)), TaskInput(1), TaskReference(1)
 
@@ -96,12 +88,7 @@ def python_1d(p: OTGParams, s0: float):
 
 
 def python_2d(p: OTGParams, x0: float, y0: float, heading: float):
-    """The Python OTG2D as ``step(t, fx, fy, fresh) -> output`` with today's OTGOutput2D attributes (both
-    signatures, as :func:`python_1d`)."""
-    if not hasattr(OTG2D, "create_data"):
-        return OTG2D(p, x0, y0, heading).update
-    from comanip.otg import events_of
-
+    """The Python OTG2D as ``step(t, fx, fy, fresh) -> output`` with named attributes (as :func:`python_1d`)."""
     model = OTG2D(p)
     data, inp, out = model.create_data((x0, y0), heading), TaskInput(2), TaskReference(2)
 

@@ -151,6 +151,15 @@ class OTGModel:
         return self._params
 
     # ------------------------------------------------------------------ the contract
+    def create_input(self) -> TaskInput:
+        """An input record for :meth:`update` (the same call on the native backend, whose records it reads
+        without a copy)."""
+        return TaskInput(self.dim)
+
+    def create_output(self) -> TaskReference:
+        """An output record for :meth:`update`."""
+        return TaskReference(self.dim)
+
     def create_data(self, position=None, heading: float = 0.0) -> OTGData:
         """A new run's state at STOP, at ``position`` ((s0,) in 1-D, (x0, y0) in 2-D; ``None``: 0)."""
         raise NotImplementedError
