@@ -34,7 +34,7 @@ import time
 
 from _common import write_json  # benchmarks/ is on sys.path when a script runs
 
-from comanip.control.cycle import TaskInput, TaskReference
+from comanip.cycle import TaskInput, TaskReference
 from comanip.otg import OTG1D, OTG2D, MotionState, OTGParams
 
 TARGET_RATIO = 1.5

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from comanip.control.cycle import TaskInput, TaskReference
+from comanip.cycle import TaskInput, TaskReference
 from comanip.otg import OTG1D, EventKind, OTGParams, Phase, Thresholds, events_of
 
 AMPLITUDE = 10.0  # [N], chosen

@@ -24,7 +24,7 @@ from typing import Protocol
 import numpy as np
 
 from comanip.compiled import NATIVE_AVAILABLE
-from comanip.control.cycle import Status, TaskReference
+from comanip.cycle import Status, TaskReference
 from comanip.otg import ALLOWED_TRANSITIONS, OTG1D, OTG2D, EventKind, Fault, OTGParams, Phase, Thresholds, events_of
 
 __all__ = [

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from comanip.compiled import NATIVE_AVAILABLE
-from comanip.control.cycle import Status
+from comanip.cycle import Status
 from comanip.data import example_robot_data_urdf
 from comanip.exceptions import ComanipWarning, InvalidParameter
 from comanip.model.chains import planar_chain_urdf

@@ -15,9 +15,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from comanip.control.cycle import FeedforwardOutput, JointReference, TaskInput, TaskReference
 from comanip.control.feedforward import Feedforward
 from comanip.control.linearize import linearize
+from comanip.cycle import FeedforwardOutput, JointReference, TaskInput, TaskReference
 from comanip.data import penducobot_urdf
 from comanip.exceptions import InvalidParameter
 from comanip.model import PlanarArm

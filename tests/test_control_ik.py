@@ -8,8 +8,8 @@ import warnings
 import numpy as np
 import pytest
 
-from comanip.control.cycle import JointReference, Status, TaskReference
 from comanip.control.ik import ArcIK, IKParams, PlanarChain, PlanarIK2, RedundantIK, UnsupportedKinematics, make_ik
+from comanip.cycle import JointReference, Status, TaskReference
 from comanip.data import example_robot_data_urdf, penducobot_urdf
 from comanip.exceptions import ComanipWarning, InvalidParameter
 from comanip.model import PlanarArm

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from comanip.control import GainSchedule, ScheduleSpec, linearize, lqr
-from comanip.control.cycle import Status
 from comanip.control.schedule import DEFAULT_RANGE
+from comanip.cycle import Status
 from comanip.data import example_robot_data_urdf, penducobot_urdf
 from comanip.exceptions import ComanipWarning, ControllabilityError, InvalidParameter
 from comanip.model import PlanarArm

@@ -246,8 +246,8 @@ def test_the_gain_schedule_grid_is_bounded_against_the_robot():
 # the OTG's constraints, checked up front by scenario key                       #
 # --------------------------------------------------------------------------- #
 def test_the_mirrored_otg_defaults_are_the_otgs():
-    from comanip.scenario import ranges as sc
     from comanip.otg import OTGParams, Thresholds
+    from comanip.scenario import ranges as sc
 
     assert sc.OTG_DEFAULT_HYSTERESIS == Thresholds().hysteresis
     assert sc.OTG_DEFAULT_FORCE_MAX == OTGParams().force_max

@@ -109,8 +109,11 @@ def _runtime_imports(path: Path) -> set[str]:
     for m in imported_modules(source, name, is_package=path.name == "__init__.py"):
         while m and m not in known:  # `from comanip.log import read_log` is the module comanip.log
             m = m.rpartition(".")[0]
-        if m and m != name:
-            out.add(m)
+        # importing comanip.control.cycle runs comanip/control/__init__.py first: the parent packages count too
+        while m:
+            if m != name and not name.startswith(m + "."):
+                out.add(m)
+            m = m.rpartition(".")[0]
     return out
 
 

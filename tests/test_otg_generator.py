@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from otg_programs import OTGRun
 
-from comanip.control.cycle import Status, TaskInput, TaskReference
+from comanip.cycle import Status, TaskInput, TaskReference
 from comanip.exceptions import ComanipError, InvalidParameter
 from comanip.otg import (
     ALLOWED_TRANSITIONS,

@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from otg_programs import NumpyDraw, draw_program_1d, draw_program_2d
 
 from comanip.compiled import NATIVE_AVAILABLE
-from comanip.control.cycle import EVENT_DTYPE, MAX_EVENTS, Status, TaskInput, TaskReference
+from comanip.cycle import EVENT_DTYPE, MAX_EVENTS, Status, TaskInput, TaskReference
 from comanip.exceptions import InvalidParameter
 from comanip.otg import OTG1D, OTG2D, EventKind, Fault, OTGParams, Phase, Thresholds, events_of
 

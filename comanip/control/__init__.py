@@ -2,21 +2,12 @@
 
 Pipeline of one control cycle (:class:`ControllerModel`): OTG → IK → inverse-dynamics feedforward → scheduled
 LQR, ``U = U_d + K (x − x_d)`` with ``x = (q_active…, q_passive, q̇_active…, q̇_passive)``. Every per-cycle
-component is on the contract of :mod:`comanip.control.cycle` (model, data, ``update(data, inp, out) -> Status``).
+component is on the contract of :mod:`comanip.cycle` (model, data, ``update(data, inp, out) -> Status``).
 """
 
 from __future__ import annotations
 
 from comanip.control.controller import BACKENDS, BackendUnavailable, Controller, ControllerModel, ControllerParams
-from comanip.control.cycle import (
-    CycleInput,
-    CycleOutput,
-    FeedforwardOutput,
-    JointReference,
-    Status,
-    TaskInput,
-    TaskReference,
-)
 from comanip.control.feedforward import Feedforward
 from comanip.control.ik import (
     ArcIK,
@@ -37,6 +28,15 @@ from comanip.control.linearize import (
 )
 from comanip.control.lqr import LQRDesignError, LQRResult, lqr
 from comanip.control.schedule import GainSchedule, ScheduleSpec
+from comanip.cycle import (
+    CycleInput,
+    CycleOutput,
+    FeedforwardOutput,
+    JointReference,
+    Status,
+    TaskInput,
+    TaskReference,
+)
 
 __all__ = [
     "BACKENDS",

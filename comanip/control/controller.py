@@ -1,7 +1,7 @@
 """The co-manipulation controller: OTG → IK → inverse-dynamics feedforward → scheduled LQR (paper Fig. 5).
 
 :meth:`ControllerModel.build` validates the parameters, designs the gain schedule and prepares the geometry,
-once; then, on the per-cycle contract of :mod:`comanip.control.cycle`, one
+once; then, on the per-cycle contract of :mod:`comanip.cycle`, one
 ``status = model.update(data, inp, out)`` per control period ``dt``:
 
 1. the operator's measured in-plane force ``F`` drives the online trajectory generator: with one active
@@ -39,13 +39,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from comanip.control.cycle import CycleInput, CycleOutput, FeedforwardOutput, JointReference, Status, TaskInput
 from comanip.control.feedforward import Feedforward
 from comanip.control.guard import WorkspaceGuard
 from comanip.control.ik import IKParams, make_ik
 from comanip.control.linearize import control_order, state_names
 from comanip.control.lqr import weight_matrix
 from comanip.control.schedule import GainSchedule, ScheduleSpec, default_points
+from comanip.cycle import CycleInput, CycleOutput, FeedforwardOutput, JointReference, Status, TaskInput
 from comanip.exceptions import ComanipError, ComanipWarning, InvalidParameter
 from comanip.model import PlanarArm
 from comanip.otg import OTG1D, OTG2D, OTGParams, Phase

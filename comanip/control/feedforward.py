@@ -45,7 +45,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from comanip.control.cycle import FeedforwardOutput, JointReference, Status
+from comanip.cycle import FeedforwardOutput, JointReference, Status
 from comanip.exceptions import InvalidParameter
 from comanip.model import PlanarArm
 

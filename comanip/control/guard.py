@@ -27,7 +27,7 @@ other way moves the arm again at once.
 With one active joint the force is the signed force along the handle's arc and a push of sense ``sign(f)``
 moves the joint at ``sign(f) · V₀ / r`` (``r`` the handle's radius).
 
-The guard is on the per-cycle contract (:mod:`comanip.control.cycle`): its latch lives in a
+The guard is on the per-cycle contract (:mod:`comanip.cycle`): its latch lives in a
 :class:`GuardData`, and :meth:`WorkspaceGuard.update` returns ``Status.WORKSPACE_LIMITED`` while it withholds
 the force.
 """
@@ -39,8 +39,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from comanip.control.cycle import Status
 from comanip.control.kinematics import PlanarChain, damped_pseudo_inverse
+from comanip.cycle import Status
 from comanip.model import PlanarArm
 
 if TYPE_CHECKING:

@@ -1,7 +1,7 @@
 """Inverse kinematics of the interaction point (IP): task-space reference → active-joint reference.
 
 The IP's position depends on the active joints only (paper eq. 1). Three models on the per-cycle contract of
-:mod:`comanip.control.cycle`, with one interface and one output shape::
+:mod:`comanip.cycle`, with one interface and one output shape::
 
     data = ik.create_data(q_active0)
     ik.reset(data, q_active0)
@@ -37,8 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from comanip.control.cycle import JointReference, Status, TaskReference
 from comanip.control.kinematics import PlanarChain, UnsupportedKinematics, chain_geometry, damped_pseudo_inverse
+from comanip.cycle import JointReference, Status, TaskReference
 from comanip.exceptions import InvalidParameter
 from comanip.model import PlanarArm
 

@@ -8,7 +8,7 @@ call of the compiled module::
     data = native.create_data()                 # every buffer, in the compiled data
     inp, out = native.create_input(data), native.create_output(data)   # numpy views of those buffers
     inp.t, inp.q[:], inp.v[:], inp.force[:] = t, q, v, force
-    status = native.update(data, inp, out)      # comanip.control.cycle.Status
+    status = native.update(data, inp, out)      # comanip.cycle.Status
 
 The arrays of ``inp`` and ``out`` are views of the compiled data's own storage, so ``update`` passes no
 array; an input or output that does not view ``data`` is refused (make them with ``create_input(data)`` and
@@ -26,9 +26,9 @@ from typing import Any
 import numpy as np
 
 from comanip.compiled import NATIVE_AVAILABLE, arm_model, native_module
-from comanip.control.cycle import EVENT_DTYPE, CycleInput, CycleOutput, Status, TaskReference
 from comanip.control.ik import ArcIK, PlanarIK2
 from comanip.control.kinematics import PlanarChain, chain_geometry
+from comanip.cycle import EVENT_DTYPE, CycleInput, CycleOutput, Status, TaskReference
 from comanip.exceptions import ComanipError, InvalidParameter
 
 __all__ = ["NativeController", "NativeControllerData", "NativeUnavailable"]

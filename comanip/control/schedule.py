@@ -41,7 +41,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from comanip.control.cycle import Status
 from comanip.control.linearize import (
     WARN_BELOW,
     check_controllability,
@@ -51,6 +50,7 @@ from comanip.control.linearize import (
     zoh,
 )
 from comanip.control.lqr import lqr_gain, weight_matrix
+from comanip.cycle import Status
 from comanip.exceptions import ComanipWarning, ControllabilityError, InvalidParameter
 from comanip.model import DEFAULT_RANGE, PlanarArm
 
@@ -167,7 +167,7 @@ class GainSchedule:
     """LQR gains on a tensor grid over the active joints (see the module docstring).
 
     Build it with :meth:`build`. In the control cycle, :meth:`update` (the per-cycle contract of
-    :mod:`comanip.control.cycle`, with a :class:`ScheduleData` from :meth:`create_data`) interpolates the gain at
+    :mod:`comanip.cycle`, with a :class:`ScheduleData` from :meth:`create_data`) interpolates the gain at
     the active reference; it never solves a Riccati equation.
 
     Sign convention: as :class:`~comanip.control.lqr.LQRResult`, ``U = U_d + K (x − x_d)`` on the control

@@ -81,7 +81,7 @@ struct ControllerSettings {
   double guard_look = 0.0, guard_v0 = 0.0, guard_lam2 = 0.0, guard_rate = 0.0;
 };
 
-// Input of one period (comanip.control.cycle.CycleInput).
+// Input of one period (comanip.cycle.CycleInput).
 struct CycleInput {
   double t = 0.0;
   Eigen::VectorXd q, v;            // measured state (n), model order
@@ -89,7 +89,7 @@ struct CycleInput {
   bool fresh = true;
 };
 
-// Output of one period (comanip.control.cycle.CycleOutput).
+// Output of one period (comanip.cycle.CycleOutput).
 struct CycleOutput {
   double t = 0.0;
   Eigen::VectorXd tau, u, u_ff, u_fb, operator_torque;  // (na)

@@ -1,4 +1,4 @@
-// The per-cycle contract in C++ (comanip/control/cycle.py is its Python statement): a model built once, its data
+// The per-cycle contract in C++ (comanip/cycle.py is its Python statement): a model built once, its data
 // holding every buffer, and `status = model.update(data, input, output)` once per control period, with no
 // allocation, no exception and no I/O inside `update`. The records below have the layout of the Python ones
 // (EVENT_DTYPE in particular), so that the bindings copy nothing but the arrays' pointers.
@@ -8,7 +8,7 @@
 
 namespace comanip {
 
-// Status flags of one period (comanip.control.cycle.Status).
+// Status flags of one period (comanip.cycle.Status).
 enum Status : std::uint32_t {
   OK = 0,
   FAULT = 1,
@@ -21,7 +21,7 @@ enum Status : std::uint32_t {
 
 constexpr int MAX_EVENTS = 8;
 
-// One event of the trajectory generator: the layout of comanip.control.cycle.EVENT_DTYPE (104 bytes, no padding).
+// One event of the trajectory generator: the layout of comanip.cycle.EVENT_DTYPE (104 bytes, no padding).
 struct Event {
   double t;
   std::int32_t kind, phase, previous, state, sense, fault;

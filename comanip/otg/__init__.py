@@ -5,9 +5,9 @@ and falling crossings switch an automaton between motion (RISE → CRUISE) and i
 (FALL → STOP); the speed follows the paper's quintic, continued from the current speed *and*
 acceleration at every event (:mod:`comanip.otg.profile`); the direction follows the force.
 :class:`OTG1D` works on the arc of the handle, :class:`OTG2D` in the plane; both follow the
-per-cycle contract of :mod:`comanip.control.cycle` (:mod:`comanip.otg.base`).
+per-cycle contract of :mod:`comanip.cycle` (:mod:`comanip.otg.base`).
 
->>> from comanip.control.cycle import TaskInput, TaskReference
+>>> from comanip.cycle import TaskInput, TaskReference
 >>> from comanip.otg import OTG1D, OTGParams, events_of
 >>> model = OTG1D(OTGParams(v0=0.2, eps_r=0.6, eps_f=0.3, dt=1e-3))
 >>> data, inp, out = model.create_data(), TaskInput(1), TaskReference(1)
@@ -35,7 +35,7 @@ from comanip.otg.profile import (
     smoothstep_integral,
 )
 
-# The generators load on first use: they import the per-cycle contract (comanip.control.cycle), hence the
+# The generators load on first use: they import the per-cycle contract (comanip.cycle), hence the
 # comanip.control package, whose controller imports this one; the parameters and the profile stay light.
 _LAZY = {
     "OTGData": "comanip.otg.base",

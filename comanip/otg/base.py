@@ -1,6 +1,6 @@
 """What the 1-D and the 2-D trajectory generators share: the per-cycle contract and the automaton.
 
-Both generators follow the per-cycle contract of :mod:`comanip.control.cycle`::
+Both generators follow the per-cycle contract of :mod:`comanip.cycle`::
 
     model = OTG1D(params)                      # or OTG2D(params): immutable, validated once
     data = model.create_data(position=None)    # every per-run state (one data per run)
@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 import sys
 
-from comanip.control.cycle import MAX_EVENTS, Status, TaskInput, TaskReference
+from comanip.cycle import MAX_EVENTS, Status, TaskInput, TaskReference
 from comanip.exceptions import InvalidParameter
 from comanip.otg.events import EventKind, Fault, OTGEvent, Phase
 from comanip.otg.params import OTGParams

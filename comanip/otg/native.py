@@ -10,8 +10,8 @@ repeats the Python's arithmetic in the same order), one compiled call per period
     inp.t, inp.force[:], inp.fresh = t, f, True
     status = model.update(data, inp, out)           # Status.FAULT while a fault is latched, else Status.OK
 
-The input and output are :class:`~comanip.control.cycle.TaskInput` and
-:class:`~comanip.control.cycle.TaskReference` whose arrays are views of compiled buffers: ``update`` passes
+The input and output are :class:`~comanip.cycle.TaskInput` and
+:class:`~comanip.cycle.TaskReference` whose arrays are views of compiled buffers: ``update`` passes
 those buffers to C++ and copies nothing. Hence ``update`` takes only the records of ``create_input()`` and
 ``create_output()`` (any data of the same model accepts them; another record raises
 :class:`~comanip.exceptions.InvalidParameter`), ``inp.force`` is written in place (``inp.force[:] = ...``, it
@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from comanip.compiled import native_module
-from comanip.control.cycle import EVENT_DTYPE, MAX_EVENTS, Status, TaskInput, TaskReference
+from comanip.cycle import EVENT_DTYPE, MAX_EVENTS, Status, TaskInput, TaskReference
 from comanip.exceptions import ComanipError, InvalidParameter
 from comanip.otg.events import Fault, MotionState, Phase
 from comanip.otg.params import OTGParams
@@ -68,7 +68,7 @@ def _native():
 
 
 class NativeTaskInput(TaskInput):
-    """A :class:`~comanip.control.cycle.TaskInput` whose ``force`` views a compiled buffer (write it in place)."""
+    """A :class:`~comanip.cycle.TaskInput` whose ``force`` views a compiled buffer (write it in place)."""
 
     __slots__ = ("_buffer", "_force")
 
@@ -91,7 +91,7 @@ class NativeTaskInput(TaskInput):
         )
 
     def copy(self) -> TaskInput:
-        """A plain :class:`~comanip.control.cycle.TaskInput` with the same values."""
+        """A plain :class:`~comanip.cycle.TaskInput` with the same values."""
         c = TaskInput(len(self._force))
         c.t, c.fresh = self.t, self.fresh
         c.force[:] = self._force
@@ -102,7 +102,7 @@ class NativeTaskInput(TaskInput):
 
 
 class NativeTaskReference(TaskReference):
-    """A :class:`~comanip.control.cycle.TaskReference` that views the compiled generator's output buffer.
+    """A :class:`~comanip.cycle.TaskReference` that views the compiled generator's output buffer.
 
     ``position``, ``velocity``, ``acceleration`` and ``events`` are read-only views; ``speed``, ``phase``,
     ``state``, ``fault`` and ``n_events`` read the buffer.
@@ -151,7 +151,7 @@ class NativeTaskReference(TaskReference):
         return self._buffer.n_events
 
     def copy(self) -> TaskReference:
-        """A plain :class:`~comanip.control.cycle.TaskReference` with the same values (kept by the next update)."""
+        """A plain :class:`~comanip.cycle.TaskReference` with the same values (kept by the next update)."""
         c = TaskReference(len(self.position))
         c.position[:] = self.position
         c.velocity[:] = self.velocity

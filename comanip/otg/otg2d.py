@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from comanip.control.cycle import TaskReference
+from comanip.cycle import TaskReference
 from comanip.exceptions import InvalidParameter
 from comanip.otg.base import OTGData, OTGModel
 from comanip.otg.events import EventKind, Phase

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from comanip.control.cycle import Status
+from comanip.cycle import Status
 from comanip.exceptions import ComanipError, DivergenceError, InvalidParameter
 from comanip.model import PlanarArm
 from comanip.scenario import Scenario, check_duration
