@@ -121,7 +121,7 @@ def measure(name, arm, Q, R, q0, spec, seconds: float, batch: int, backend: str)
         "backend": ctrl.backend,
         "joints": arm.n,
         "active": arm.n - 1,
-        "ik": type(ctrl.ik).__name__,
+        "ik": type(getattr(ctrl, "python", ctrl).ik).__name__,  # the native model compiles a Python one
         "schedule_points": ctrl.schedule.size,
         "cycles": steps,
         "phases": sorted(phases),

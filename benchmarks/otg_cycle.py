@@ -34,12 +34,17 @@ import time
 
 from _common import write_json  # benchmarks/ is on sys.path when a script runs
 
+from comanip.compiled import NATIVE_AVAILABLE
 from comanip.cycle import TaskInput, TaskReference
 from comanip.otg import OTG1D, OTG2D, MotionState, OTGParams
 
-TARGET_RATIO = 1.5
+TARGET_RATIO = 1.0  # the native backend's update against Ruckig's
 #: The implementations of the OTG contract, by name: (1-D model class, 2-D model class).
-BACKENDS = {"python": (OTG1D, OTG2D)}
+BACKENDS: dict[str, tuple[type, type]] = {"python": (OTG1D, OTG2D)}
+if NATIVE_AVAILABLE:
+    from comanip.otg.native import NativeOTG1D, NativeOTG2D
+
+    BACKENDS["native"] = (NativeOTG1D, NativeOTG2D)
 AMPLITUDE, PERIOD, DIRECTION = 10.0, 10.0, math.radians(30.0)
 
 
@@ -89,7 +94,7 @@ def scenario(case: str, params: OTGParams, seconds: float):
 
 def time_ours(backend: str, case: str, params: OTGParams, inputs, read: bool = False) -> float:
     model = make_model(backend, case, params)
-    data, inp, out = model.create_data(), TaskInput(model.dim), TaskReference(model.dim)
+    data, inp, out = model.create_data(), model.create_input(), model.create_output()
     upd = model.update
     force = inp.force
     t0 = time.perf_counter()
@@ -147,7 +152,8 @@ def time_ruckig(ruckig, dofs: int, params: OTGParams, schedule, read: bool = Fal
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--backend", choices=sorted(BACKENDS), default="python", help="the OTG implementation timed")
+    ap.add_argument("--backend", choices=sorted(BACKENDS), default="native" if NATIVE_AVAILABLE else "python",
+                    help="the OTG implementation timed (default: native where it is built)")
     ap.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     ap.add_argument("--repeat", type=int, default=15, help="interleaved runs per case (default 15)")
     ap.add_argument("--seconds", type=float, default=20.0, help="simulated time per run [s] (default 20)")

@@ -1,20 +1,21 @@
 """comanip's compiled per-period code (``comanip._native``, built from ``comanip/native/`` at install).
 
-Work whose cost in Python is mostly per-call overhead runs there:
+It holds the per-cycle code's compiled backend, bound with nanobind (the bindings hold no logic):
 
+- the control cycle (trajectory generator, IK, feedforward, gain schedule, LQR feedback, Jᵀ F, saturation,
+  workspace guard): :class:`comanip.control.native_backend.NativeController`, the ``native`` backend of
+  :class:`comanip.control.ControllerModel`, and the trajectory generator alone, :mod:`comanip.otg.native`;
 - the nonlinear plant's control period (RK4 on Pinocchio's C++ ABA): :class:`comanip.sim.plant.NonlinearPlant`;
-- the feedforward's inverse dynamics (RNEA and the passive joint's row of CRBA's mass matrix):
-  :class:`comanip.control.feedforward.Feedforward`;
 - the MCAP log's message texts (``format_rows``: printf's ``%.Ng`` by ``std::to_chars``):
   :class:`comanip.log.McapLogger`.
 
-The first two rebuild the arm's Pinocchio model in C++ from the Python model's joints, placements and
+The controller and the plant rebuild the arm's Pinocchio model in C++ from the Python model's joints, placements and
 inertias (comanip loads revolute joints only), against the headers of the same PyPI Pinocchio, and call the
 algorithms precompiled in its ``libpinocchio_default.so``. A module built against another Pinocchio version
 than the one installed is not used (a warning says how to rebuild it). Without a
 compiler at install (``SKBUILD_WHEEL_CMAKE=false pip install .``) the module is absent,
-:data:`NATIVE_AVAILABLE` is False and all three fall back to Python: the same results (to round-off for the
-dynamics, byte for byte for the log), slower.
+:data:`NATIVE_AVAILABLE` is False and each falls back to its Python backend (the specification): the same results
+(to round-off for the dynamics and the control cycle, byte for byte for the log), slower.
 """
 
 from __future__ import annotations

@@ -152,27 +152,3 @@ def test_backend_choice_is_checked(monkeypatch):
     with pytest.raises(InvalidParameter, match="reinstall with a C\\+\\+ compiler, or use 'python'"):
         NonlinearPlant(arm, 1e-3, backend="native")
     assert NonlinearPlant(arm, 1e-3).backend == "python"  # auto falls back
-
-
-def test_native_inverse_dynamics_is_pinocchios(arm):
-    """The feedforward's compiled RNEA and passive row of the mass matrix against Pinocchio's Python
-    ``rnea`` and ``crba`` at 50 random midpoint states: relative 1e-10."""
-    import pinocchio as pin
-
-    from comanip.compiled import arm_model, native_module
-
-    n, p = arm.n, arm.passive_index
-    nid = native_module().InverseDynamics(arm_model(arm.model), p)
-    data = arm.model.createData()
-    rng = np.random.default_rng(3)
-    out = np.zeros(2 * n)
-    for _ in range(50):
-        mid = np.concatenate([rng.uniform(-np.pi, np.pi, n), rng.normal(size=n), rng.normal(size=n) * 3])
-        nid.passive_row(mid, out)
-        tau = pin.rnea(arm.model, data, mid[:n], mid[n : 2 * n], mid[2 * n :])
-        M = pin.crba(arm.model, data, mid[:n])
-        M = np.triu(M) + np.triu(M, 1).T  # the upper triangle is CRBA's own
-        np.testing.assert_allclose(out[:n], tau, rtol=1e-10, atol=1e-10 * np.max(np.abs(tau)))
-        np.testing.assert_allclose(out[n:], M[p], rtol=1e-10, atol=1e-12 * np.max(np.abs(M)))
-    with pytest.raises(ValueError, match="mid needs 3n values"):
-        nid.passive_row(np.zeros(n), out)

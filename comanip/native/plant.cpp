@@ -1,5 +1,7 @@
-// comanip._native: per-period code in C++ on Pinocchio: the nonlinear plant's control period (ABA, RK4)
-// and the feedforward's inverse dynamics (RNEA and a row of CRBA's mass matrix).
+// comanip._native's plant part and the module definition: the nonlinear plant's control period (ABA, RK4), the
+// arm's compiled model (ArmModel, shared with the controller: arm_model.hpp) and the log's message texts. The
+// trajectory generator (otg*.cpp) and the control cycle (controller.cpp, ik.cpp, schedule.cpp) are bound in
+// their own files.
 //
 // The Python plant (comanip/sim/plant.py) spends most of a 1 ms period in interpreter overhead around four
 // `aba` calls; this module runs the same period in one call. The model is rebuilt here from the Python
@@ -107,43 +109,6 @@ comanip::ArmModel::ArmModel(
 namespace {
 
 using comanip::ArmModel;
-
-// The feedforward's two Pinocchio calls in one: RNEA at the period's midpoint and the passive joint's row
-// of the mass matrix (CRBA), written into a bound buffer.
-class InverseDynamics
-{
-public:
-  InverseDynamics(const ArmModel & arm, int passive)
-  : model_(arm.model), data_(model_), n_(model_.nv), p_(passive)
-  {
-    if (p_ < 0 || p_ >= n_)
-      throw std::invalid_argument("InverseDynamics: the passive index is out of range");
-  }
-
-  // `mid` = (q, v, a) at the midpoint (3n); writes (rnea(q, v, a), M[p, :]) into `out` (2n).
-  void passive_row(Vec mid, Vec out)
-  {
-    const std::size_t n = static_cast<std::size_t>(n_);
-    if (mid.shape(0) != 3 * n || out.shape(0) != 2 * n)
-      throw std::invalid_argument("InverseDynamics.passive_row: mid needs 3n values, out 2n");
-    const double * m = mid.data();
-    const CRef q(Eigen::Map<const VecX>(m, n_)), v(Eigen::Map<const VecX>(m + n_, n_)),
-      a(Eigen::Map<const VecX>(m + 2 * n_, n_));
-    const VecX & tau = pinocchio::rnea(model_, data_, q, v, a);
-    pinocchio::crba(model_, data_, q);  // fills the upper triangle of data_.M
-    double * o = out.data();
-    for (int j = 0; j < n_; ++j)
-    {
-      o[j] = tau[j];
-      o[n_ + j] = j <= p_ ? data_.M(j, p_) : data_.M(p_, j);
-    }
-  }
-
-private:
-  Model model_;
-  Data data_;
-  int n_, p_;
-};
 
 class Rk4Plant
 {
@@ -432,9 +397,6 @@ NB_MODULE(_native, m)
       nb::arg("parents"), nb::arg("kinds"), nb::arg("axes"), nb::arg("placements"), nb::arg("masses"),
       nb::arg("levers"), nb::arg("rotational_inertias"), nb::arg("armature"), nb::arg("gravity"))
     .def_prop_ro("n", &ArmModel::n);
-  nb::class_<InverseDynamics>(m, "InverseDynamics")
-    .def(nb::init<const ArmModel &, int>(), nb::arg("model"), nb::arg("passive"))
-    .def("passive_row", &InverseDynamics::passive_row, nb::arg("mid"), nb::arg("out"));
   nb::class_<Rk4Plant>(m, "Rk4Plant")
     .def(
       nb::init<
