@@ -64,14 +64,17 @@ def measure(n_active: int, workdir: Path, seconds: float, batch: int) -> dict:
     rec = res.recording
     rows = [(float(rec.t[k]), rec.q[k].copy(), rec.v[k].copy(), rec.force_meas[k].copy(), bool(rec.fresh[k]))
             for k in range(rec.count)]
-    ctrl.reset()
+    data = ctrl.create_data()
+    inp, out = ctrl.create_input(data), ctrl.create_output(data)
     update = ctrl.update
     per_update = []
     for s in range(0, len(rows) - batch + 1, batch):
         chunk = rows[s : s + batch]
         t1 = time.perf_counter()
-        for t, q, v, f, fresh in chunk:
-            update(t, q, v, f, fresh)
+        for t, q, v, f, fresh in chunk:  # the measured inputs written into the input record, one period
+            inp.t, inp.fresh = t, fresh
+            inp.q[:], inp.v[:], inp.force[:] = q, v, f
+            update(data, inp, out)
         per_update.append((time.perf_counter() - t1) / batch * 1e6)
     # bare aba and one plant step on the same model, at a state of the run
     model, data = arm.model, arm.model.createData()
@@ -96,7 +99,7 @@ def measure(n_active: int, workdir: Path, seconds: float, batch: int) -> dict:
     return {
         "active_joints": n_active,
         "joints": arm.n,
-        "ik": type(ctrl.ik).__name__,
+        "ik": type(getattr(ctrl, "python", ctrl).ik).__name__,  # the native model compiles a Python one
         "schedule_shape": list(ctrl.schedule.shape),
         "schedule_points": ctrl.schedule.size,
         "build_s": total - res.wall_time,

@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 from comanip.scenario import ScenarioError, load_scenario, paper_scenario_path
-from comanip.sweep.spec import SweepError, apply_values, load_sweep, parse_key, parse_sweep
+from comanip.sweep.parse import load_sweep, parse_sweep
+from comanip.sweep.spec import SweepError, apply_values, parse_key
 
 ROOT = Path(__file__).resolve().parents[1]
 

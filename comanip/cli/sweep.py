@@ -92,7 +92,7 @@ def _labelled(spec: SweepSpec) -> set[str]:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from comanip.sweep.spec import load_sweep
+    from comanip.sweep.parse import load_sweep
 
     spec = load_sweep(args.sweep)
     if args.backend is not None:  # not part of the run ids: both backends give the same results

@@ -9,6 +9,7 @@ one Parquet table (:mod:`comanip.sweep.results`). Importing this package does no
 
 from __future__ import annotations
 
+from comanip.sweep.parse import load_sweep, parse_sweep
 from comanip.sweep.results import plot_results, read_results, summary_table
 from comanip.sweep.runner import SweepInterrupted, SweepResult, run_one, run_sweep
 from comanip.sweep.spec import (
@@ -20,8 +21,6 @@ from comanip.sweep.spec import (
     SweepSpec,
     apply_values,
     default_run_timeout,
-    load_sweep,
-    parse_sweep,
 )
 
 __all__ = [
