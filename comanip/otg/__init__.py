@@ -20,9 +20,7 @@ per-cycle contract of :mod:`comanip.cycle` (:mod:`comanip.otg.base`).
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
-
+from comanip import _lazy_attributes
 from comanip.otg.events import ALLOWED_TRANSITIONS, EventKind, Fault, MotionState, OTGEvent, Phase
 from comanip.otg.params import ISO_HAND_GUIDING_SPEED, OTGParams, Thresholds
 from comanip.otg.profile import (
@@ -76,14 +74,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'comanip.otg' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = _lazy_attributes(__name__, _LAZY, globals())
