@@ -124,7 +124,36 @@ class OTGData:
         return self._speed
 
 
-class OTGModel:
+class ModelContract:
+    """What every generator of the contract shares, Python or native: its validated parameters and the records
+    that its ``update`` reads and writes (subclasses give ``dim`` and, if not plain, the record types)."""
+
+    #: 1 (arc length) or 2 (the motion plane).
+    dim: int
+    _input_type: type[TaskInput] = TaskInput
+    _output_type: type[TaskReference] = TaskReference
+
+    def __init__(self, params: OTGParams) -> None:
+        if not isinstance(params, OTGParams):
+            raise InvalidParameter("params", params, "must be an OTGParams(...) instance")
+        self._params = params
+
+    @property
+    def params(self) -> OTGParams:
+        """The parameters (validated, immutable)."""
+        return self._params
+
+    def create_input(self) -> TaskInput:
+        """An input record for :meth:`update` (on the native backend its arrays view the compiled buffers,
+        which ``update`` reads without a copy)."""
+        return self._input_type(self.dim)
+
+    def create_output(self) -> TaskReference:
+        """An output record for :meth:`update` (on the native backend, written without a copy)."""
+        return self._output_type(self.dim)
+
+
+class OTGModel(ModelContract):
     """Base of :class:`~comanip.otg.OTG1D` and :class:`~comanip.otg.OTG2D`: parameters, filter, faults, events.
 
     A model is immutable after construction; every per-run state lives in its data
@@ -133,33 +162,14 @@ class OTGModel:
     the evaluation of the reference and the publication of the events.
     """
 
-    #: 1 (arc length) or 2 (the motion plane).
-    dim: int
-
     def __init__(self, params: OTGParams) -> None:
-        if not isinstance(params, OTGParams):
-            raise InvalidParameter("params", params, "must be an OTGParams(...) instance")
-        self._params = params
+        super().__init__(params)
         tau = params.filter_tau
         self._filtering = tau > 0.0
         #: the filter's gain per period: y ← y + α (x − y), α = 1 − exp(−dt/τ) (exact for a held input)
         self._alpha = -math.expm1(-params.dt / tau) if tau > 0.0 else 1.0
 
-    @property
-    def params(self) -> OTGParams:
-        """The parameters (validated, immutable)."""
-        return self._params
-
     # ------------------------------------------------------------------ the contract
-    def create_input(self) -> TaskInput:
-        """An input record for :meth:`update` (the same call on the native backend, whose records it reads
-        without a copy)."""
-        return TaskInput(self.dim)
-
-    def create_output(self) -> TaskReference:
-        """An output record for :meth:`update`."""
-        return TaskReference(self.dim)
-
     def create_data(self, position=None, heading: float = 0.0) -> OTGData:
         """A new run's state at STOP, at ``position`` ((s0,) in 1-D, (x0, y0) in 2-D; ``None``: 0)."""
         raise NotImplementedError
@@ -289,6 +299,15 @@ class OTGModel:
             profile.plan(t, True)
             self._record(data, t, EventKind.PHASE, phase)
 
+    def _write(self, data: OTGData, out: TaskReference) -> None:
+        """The reference of ``data`` into ``out``: the motion (per model), the speed, phase, state and fault."""
+        self._write_motion(data, out)
+        out.speed = data._speed
+        phase = data.profile.phase
+        out.phase = phase
+        out.state = phase.state
+        out.fault = data._fault
+
     def _record(self, data: OTGData, t: float, kind: EventKind, previous: Phase, sense: int = 0,
                 fault: Fault = Fault.NONE) -> None:
         """Keep an event with the profile's state at t (its position and direction are added at publication)."""
@@ -322,8 +341,8 @@ class OTGModel:
         """The reference at t into ``data`` (step 6)."""
         raise NotImplementedError
 
-    def _write(self, data: OTGData, out: TaskReference) -> None:
-        """The reference of ``data`` into ``out``."""
+    def _write_motion(self, data: OTGData, out: TaskReference) -> None:
+        """The position, velocity and acceleration of ``data`` into ``out``."""
         raise NotImplementedError
 
     def _publish(self, data: OTGData, out: TaskReference) -> None:

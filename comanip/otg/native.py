@@ -29,6 +29,7 @@ import numpy as np
 from comanip.compiled import native_module
 from comanip.cycle import EVENT_DTYPE, MAX_EVENTS, Status, TaskInput, TaskReference
 from comanip.exceptions import ComanipError, InvalidParameter
+from comanip.otg.base import ModelContract
 from comanip.otg.events import Fault, MotionState, Phase
 from comanip.otg.params import OTGParams
 
@@ -165,6 +166,14 @@ class NativeTaskReference(TaskReference):
         return repr(self.copy()).replace("TaskReference(", "NativeTaskReference(", 1)
 
 
+def _forwarded(name: str, doc: str, codes: tuple | None = None) -> property:
+    """A read-only property of a run's data: the compiled generator's ``name`` (an enum member by its code
+    in ``codes``, if given)."""
+    if codes is None:
+        return property(lambda self: getattr(self._otg, name), doc=doc)
+    return property(lambda self: codes[getattr(self._otg, name)], doc=doc)
+
+
 class _NativeData:
     """The compiled generator of one run (created by ``create_data``; read-only from outside)."""
 
@@ -178,30 +187,11 @@ class _NativeData:
         """An independent copy of this run's state (``update`` on either leaves the other as it is)."""
         return type(self)(type(self._otg)(self._otg))
 
-    @property
-    def t(self) -> float:
-        """Time of the last update [s] (−inf before the first)."""
-        return self._otg.time
-
-    @property
-    def phase(self) -> Phase:
-        """The phase of the speed profile."""
-        return _PHASES[self._otg.phase]
-
-    @property
-    def speed(self) -> float:
-        """The speed V_p ≥ 0 of the reference [m/s]."""
-        return self._otg.speed
-
-    @property
-    def fault(self) -> Fault:
-        """The latched fault (``Fault.NONE`` if none); cleared by ``reset``."""
-        return _FAULTS[self._otg.fault]
-
-    @property
-    def speed_rate(self) -> float:
-        """dV_p/dt [m/s²]."""
-        return self._otg.speed_rate
+    t = _forwarded("time", "Time of the last update [s] (−inf before the first).")
+    phase = _forwarded("phase", "The phase of the speed profile.", _PHASES)
+    speed = _forwarded("speed", "The speed V_p ≥ 0 of the reference [m/s].")
+    fault = _forwarded("fault", "The latched fault (``Fault.NONE`` if none); cleared by ``reset``.", _FAULTS)
+    speed_rate = _forwarded("speed_rate", "dV_p/dt [m/s²].")
 
 
 class NativeOTG1DData(_NativeData):
@@ -209,15 +199,8 @@ class NativeOTG1DData(_NativeData):
 
     __slots__ = ()
 
-    @property
-    def force(self) -> float:
-        """The filtered force the thresholds compare [N]."""
-        return self._otg.force
-
-    @property
-    def sense(self) -> int:
-        """+1 / −1: the sense of the current or last motion."""
-        return self._otg.sense
+    force = _forwarded("force", "The filtered force the thresholds compare [N].")
+    sense = _forwarded("sense", "+1 / −1: the sense of the current or last motion.")
 
 
 class NativeOTG2DData(_NativeData):
@@ -232,32 +215,20 @@ class NativeOTG2DData(_NativeData):
         f.flags.writeable = False
         return f
 
-    @property
-    def heading(self) -> float:
-        """The direction ψ of the velocity [rad], in (−π, π]."""
-        return self._otg.heading
-
-    @property
-    def turn_rate(self) -> float:
-        """ψ̇ [rad/s]."""
-        return self._otg.turn_rate
-
-    @property
-    def path_length(self) -> float:
-        """The path length travelled since the last reset [m]."""
-        return self._otg.path_length
+    heading = _forwarded("heading", "The direction ψ of the velocity [rad], in (−π, π].")
+    turn_rate = _forwarded("turn_rate", "ψ̇ [rad/s].")
+    path_length = _forwarded("path_length", "The path length travelled since the last reset [m].")
 
 
-class _NativeOTG:
+class _NativeOTG(ModelContract):
     """What both native generators share: the settings, the records, ``update`` (one compiled call)."""
 
-    dim: int
     _data_type: type[_NativeData]
+    _input_type = NativeTaskInput
+    _output_type = NativeTaskReference
 
     def __init__(self, params: OTGParams) -> None:
-        if not isinstance(params, OTGParams):
-            raise InvalidParameter("params", params, "must be an OTGParams(...) instance")
-        self._params = params
+        super().__init__(params)
         th = params.thresholds
         settings = _native().OTGSettings()
         for name in ("v0", "eps_r", "eps_f", "dt", "filter_tau", "stale_timeout", "force_max", "turn_rate_max",
@@ -266,19 +237,6 @@ class _NativeOTG:
         for name in ("on_pos", "on_neg", "off_pos", "off_neg"):
             setattr(settings, name, getattr(th, name))
         self._settings = settings
-
-    @property
-    def params(self) -> OTGParams:
-        """The parameters (validated, immutable)."""
-        return self._params
-
-    def create_input(self) -> NativeTaskInput:
-        """An input record that ``update`` reads without a copy."""
-        return NativeTaskInput(self.dim)
-
-    def create_output(self) -> NativeTaskReference:
-        """An output record that ``update`` writes without a copy."""
-        return NativeTaskReference(self.dim)
 
     def create_data(self, position=None, heading: float = 0.0) -> _NativeData:
         """A new run at STOP at ``position`` ((s0,) in 1-D, (x0, y0) in 2-D; ``None``: 0), ``heading`` ψ [rad] in 2-D

@@ -132,15 +132,10 @@ class OTG1D(OTGModel):
         data._v = sense * speed
         data._a = sense * rate
 
-    def _write(self, data: OTG1DData, out: TaskReference) -> None:
+    def _write_motion(self, data: OTG1DData, out: TaskReference) -> None:
         out.position[0] = data._s
         out.velocity[0] = data._v
         out.acceleration[0] = data._a
-        out.speed = data._speed
-        phase = data.profile.phase
-        out.phase = phase
-        out.state = phase.state
-        out.fault = data._fault
 
     def _publish(self, data: OTG1DData, out: TaskReference) -> None:
         force = data._filtered[0]

@@ -340,18 +340,13 @@ class OTG2D(OTGModel):
         data._anchor_x = data._x - data._path_length * c
         data._anchor_y = data._y - data._path_length * sn
 
-    def _write(self, data: OTG2DData, out: TaskReference) -> None:
+    def _write_motion(self, data: OTG2DData, out: TaskReference) -> None:
         out.position[0] = data._x
         out.position[1] = data._y
         out.velocity[0] = data._vx
         out.velocity[1] = data._vy
         out.acceleration[0] = data._ax
         out.acceleration[1] = data._ay
-        out.speed = data._speed
-        phase = data.profile.phase
-        out.phase = phase
-        out.state = phase.state
-        out.fault = data._fault
 
     def _publish(self, data: OTG2DData, out: TaskReference) -> None:
         fx, fy = data._filtered
