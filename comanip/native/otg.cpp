@@ -270,6 +270,95 @@ void OTG::latch(std::int32_t fault) {
   fmax2_ = -1.0;
 }
 
+// Ends of transients up to t and their events; a reversal through STOP restarts at the instant of standstill.
+// (2-D requests are 0 or 1 and its sense stays +1, so the 1-D tests below are the 2-D ones too.)
+void OTG::advance(double t, int req, int nreq) {
+  double te;
+  int old, now;
+  while (t >= t1_) {
+    if (!core_step(te, old, now)) continue;
+    record(te, PHASE, old, 0, NONE);
+    if (now == STOP && req && nreq == req) {
+      restart(req);
+      core_plan(te, true);
+      record(te, PHASE, STOP, 0, NONE);
+    }
+  }
+}
+
+// A new request (or a fault) at t: its events, then the transient it starts (paper Figure 3).
+void OTG::apply(double t, int req, int nreq, std::int32_t nfault) {
+  int ph = phase_;
+  if (nfault) {
+    latch(nfault);
+    record(t, OTGEventKind::FAULT, ph, 0, nfault);
+  } else if (req && nreq != req) {
+    record(t, OTGEventKind::FALLING, ph, req, NONE);
+  }
+  if (nreq && nreq != req) record(t, OTGEventKind::RISING, ph, nreq, NONE);
+  req_ = nreq;
+  if (ph == RISE || ph == CRUISE) {
+    if (nreq != sg_) {
+      core_plan(t, false);
+      record(t, PHASE, ph, 0, NONE);
+    }
+  } else if (ph == FALL) {
+    if (nreq && resumes(nreq)) {  // FALL → RISE shortcut
+      core_plan(t, true);
+      record(t, PHASE, ph, 0, NONE);
+    }
+  } else if (nreq) {  // STOP → RISE
+    aim(nreq);
+    core_plan(t, true);
+    record(t, PHASE, ph, 0, NONE);
+  }
+}
+
+void OTG::record(double t, std::int32_t kind, int prev, int sense, std::int32_t fault) {
+  if (dim_ == 1)
+    event1(t, kind, prev, sense, fault);
+  else
+    raw(t, kind, prev, fault);
+}
+
+void OTG::aim(int req) {
+  if (dim_ == 1) {
+    sg_ = req;
+  } else {  // along the force
+    tgt_ = std::atan2(fxy_[1], fxy_[0]);
+    snap();
+  }
+}
+
+void OTG::restart(int req) {
+  if (dim_ == 1)
+    sg_ = req;  // the sense of the request
+  else
+    snap();  // along the force
+}
+
+bool OTG::resumes(int req) {
+  if (dim_ == 1) return req == sg_;  // same sense only; a reversal goes through STOP
+  tgt_ = std::atan2(fxy_[1], fxy_[0]);
+  return std::cos(tgt_ - psi_) >= cosrev_;  // within reverse_angle
+}
+
+Event& OTG::add_event(double t, std::int32_t kind, std::int32_t phase, std::int32_t prev, std::int32_t sense,
+                      std::int32_t fault, double speed, double rate, double force) {
+  Event& e = events_[n_events_++];
+  e.t = t;
+  e.kind = kind;
+  e.phase = phase;
+  e.previous = prev;
+  e.state = OTGPhase::state(phase);
+  e.sense = sense;
+  e.fault = fault;
+  e.speed = speed;
+  e.speed_rate = rate;
+  e.force = force;
+  return e;
+}
+
 std::uint32_t OTG::update(const TaskInput& in, TaskReference& out) {
   double t = in.t;
   if (!(t_ <= t && t <= DBL_LARGEST)) return OTG_INVALID_TIME;  // time goes forward; refuses inf and NaN
@@ -368,8 +457,8 @@ void OTG::slow1(double t, std::int32_t nfault) {
   } else if (y <= p_.on_neg) {
     nreq = -1;
   }
-  if (t >= t1_) advance1(t, req, nreq);
-  if (nreq != req || nfault) apply1(t, req, nreq, nfault);
+  if (t >= t1_) advance(t, req, nreq);
+  if (nreq != req || nfault) apply(t, req, nreq, nfault);
   if (seg_ == REST) {
     s_ = s0_ + cs_ * (t - t0_);
     v_ = cs_;
@@ -383,62 +472,11 @@ void OTG::event1(double t, std::int32_t kind, int prev, int sense, std::int32_t 
   if (n_events_ >= MAX_EVENTS) return;
   double z, w, speed, rate, s;
   core_eval(t, z, w, speed, rate, s);
-  Event& e = events_[n_events_++];
-  e.t = t;
-  e.kind = kind;
-  e.phase = phase_;
-  e.previous = prev;
-  e.state = OTGPhase::state(phase_);
-  e.sense = sense ? sense : sg_;
-  e.fault = fault;
-  e.speed = speed;
-  e.speed_rate = rate;
-  e.force = f_;
+  Event& e = add_event(t, kind, phase_, prev, sense ? sense : sg_, fault, speed, rate, f_);
   e.position[0] = s;
   e.velocity[0] = sg_ * speed;
   e.acceleration[0] = sg_ * rate;
   e.position[1] = e.velocity[1] = e.acceleration[1] = 0.0;
-}
-
-void OTG::advance1(double t, int req, int nreq) {
-  double te;
-  int old, now;
-  while (t >= t1_) {
-    if (!core_step(te, old, now)) continue;
-    event1(te, PHASE, old, 0, NONE);
-    if (now == STOP && req && nreq == req) {
-      // reversal of sense through STOP: restart at the instant of standstill
-      sg_ = req;
-      core_plan(te, true);
-      event1(te, PHASE, STOP, 0, NONE);
-    }
-  }
-}
-
-void OTG::apply1(double t, int req, int nreq, std::int32_t nfault) {
-  int ph = phase_;
-  if (nfault) {
-    latch(nfault);
-    event1(t, OTGEventKind::FAULT, ph, 0, nfault);
-  }
-  if (req && nreq != req && !nfault) event1(t, OTGEventKind::FALLING, ph, req, NONE);
-  if (nreq && nreq != req) event1(t, OTGEventKind::RISING, ph, nreq, NONE);
-  req_ = nreq;
-  if (ph == RISE || ph == CRUISE) {
-    if (nreq != sg_) {
-      core_plan(t, false);
-      event1(t, PHASE, ph, 0, NONE);
-    }
-  } else if (ph == FALL) {
-    if (nreq == sg_) {  // FALL → RISE shortcut, same sense
-      core_plan(t, true);
-      event1(t, PHASE, ph, 0, NONE);
-    }
-  } else if (nreq) {  // STOP → RISE
-    sg_ = nreq;
-    core_plan(t, true);
-    event1(t, PHASE, ph, 0, NONE);
-  }
 }
 
 }  // namespace comanip

@@ -92,25 +92,32 @@ class OTG {
   void start_lin(double t, double z, double s);
   int core_plan(double t, bool up);
 
-  // shared by both generators
+  // shared by both generators (the automaton of comanip.otg.base: ends of transients, new requests, events)
   void clear(double s);
   bool is_stale(double t);
   void latch(std::int32_t fault);
+  void advance(double t, int req, int nreq);
+  void apply(double t, int req, int nreq, std::int32_t nfault);
+  // what each generator does there: record an event (1-D at once, 2-D pending until the cycle's end), start a
+  // motion from STOP, restart it at the end of a fall, resume it during a FALL
+  void record(double t, std::int32_t kind, int prev, int sense, std::int32_t fault);
+  void aim(int req);
+  void restart(int req);
+  bool resumes(int req);
+  // the scalar fields of an event record (its motion fields are per generator)
+  Event& add_event(double t, std::int32_t kind, std::int32_t phase, std::int32_t prev, std::int32_t sense,
+                   std::int32_t fault, double speed, double rate, double force);
 
   // 1-D
   void update1(double t, double f, bool fresh);
   void slow1(double t, std::int32_t nfault);
   void event1(double t, std::int32_t kind, int prev, int sense, std::int32_t fault);
-  void advance1(double t, int req, int nreq);
-  void apply1(double t, int req, int nreq, std::int32_t nfault);
 
   // 2-D
   void reset2(const double* position, double heading);
   void update2(double t, double fx, double fy, bool fresh);
   void slow2(double t, std::int32_t nfault);
   void raw(double t, std::int32_t kind, int prev, std::int32_t fault);
-  void advance2(double t, int req, int nreq);
-  void apply2(double t, int req, int nreq, std::int32_t nfault);
   void reverse(double t);
   void snap();
   void turn();

@@ -10,9 +10,8 @@ namespace {
 
 constexpr double PI = 3.141592653589793;
 constexpr double TWO_PI = 2.0 * PI;
-constexpr std::int32_t STOP = OTGPhase::STOP, RISE = OTGPhase::RISE, CRUISE = OTGPhase::CRUISE,
-                       FALL = OTGPhase::FALL;
-constexpr std::int32_t PHASE = OTGEventKind::PHASE, NONE = OTGFault::NONE;
+constexpr std::int32_t STOP = OTGPhase::STOP, FALL = OTGPhase::FALL, PHASE = OTGEventKind::PHASE,
+                       NONE = OTGFault::NONE;
 
 }  // namespace
 
@@ -241,8 +240,8 @@ void OTG::slow2(double t, std::int32_t nfault) {
     nreq = m2 < offp2_ ? 0 : 1;
   else
     nreq = m2 >= onp2_ ? 1 : 0;
-  if (t >= t1_) advance2(t, req, nreq);
-  if (nreq != req || nfault) apply2(t, req, nreq, nfault);
+  if (t >= t1_) advance(t, req, nreq);
+  if (nreq != req || nfault) apply(t, req, nreq, nfault);
   has_pend_ = true;
   if (seg_ == REST) {
     if (z0_ == 0.0) {  // STOP: the state at rest, once
@@ -274,48 +273,6 @@ void OTG::raw(double t, std::int32_t kind, int prev, std::int32_t fault) {
   pend_[n_pend_++] = Raw{t, kind, phase_, prev, fault, speed, rate, s};
 }
 
-void OTG::advance2(double t, int req, int nreq) {
-  double te;
-  int old, now;
-  while (t >= t1_) {
-    if (!core_step(te, old, now)) continue;
-    raw(te, PHASE, old, NONE);
-    if (now == STOP && req && nreq) {  // reversal through STOP: restart along the force
-      snap();
-      core_plan(te, true);
-      raw(te, PHASE, STOP, NONE);
-    }
-  }
-}
-
-void OTG::apply2(double t, int req, int nreq, std::int32_t nfault) {
-  int ph = phase_;
-  if (nfault) {
-    latch(nfault);
-    raw(t, OTGEventKind::FAULT, ph, nfault);
-  } else if (req && !nreq) {
-    raw(t, OTGEventKind::FALLING, ph, NONE);
-  }
-  if (nreq && !req) raw(t, OTGEventKind::RISING, ph, NONE);
-  req_ = nreq;
-  if (ph == RISE || ph == CRUISE) {
-    if (!nreq) {
-      core_plan(t, false);
-      raw(t, PHASE, ph, NONE);
-    }
-  } else if (nreq) {
-    tgt_ = std::atan2(fxy_[1], fxy_[0]);
-    if (ph == STOP) {
-      snap();
-      core_plan(t, true);
-      raw(t, PHASE, ph, NONE);
-    } else if (std::cos(tgt_ - psi_) >= cosrev_) {  // FALL → RISE within reverse_angle
-      core_plan(t, true);
-      raw(t, PHASE, ph, NONE);
-    }
-  }
-}
-
 void OTG::reverse(double t) {
   int ph = phase_;
   raw(t, OTGEventKind::REVERSAL, ph, NONE);
@@ -333,17 +290,7 @@ void OTG::publish() {
     const Raw& r = pend_[i];
     double back = s_ - r.s;
     double cross = r.speed * om;
-    Event& e = events_[n_events_++];
-    e.t = r.t;
-    e.kind = r.kind;
-    e.phase = r.phase;
-    e.previous = r.previous;
-    e.state = OTGPhase::state(r.phase);
-    e.sense = 0;
-    e.fault = r.fault;
-    e.speed = r.speed;
-    e.speed_rate = r.rate;
-    e.force = force;
+    Event& e = add_event(r.t, r.kind, r.phase, r.previous, 0, r.fault, r.speed, r.rate, force);
     e.position[0] = x_ - back * c;
     e.position[1] = y_ - back * sn;
     e.velocity[0] = r.speed * c;
