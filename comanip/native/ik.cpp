@@ -18,6 +18,17 @@ double wrap_near(double angle, double ref)
   return angle + TWO_PI * std::nearbyint((ref - angle) / TWO_PI);
 }
 
+// (x, y) scaled down to the norm `limit` if it is longer (the task errors' bound)
+void clamp_norm(double& x, double& y, double limit)
+{
+  const double norm = std::hypot(x, y);
+  if (norm > limit)
+  {
+    x = x * (limit / norm);
+    y = y * (limit / norm);
+  }
+}
+
 }  // namespace
 
 void ControllerModel::solve_ik(ControllerData & d, const TaskReference & task) const
@@ -158,18 +169,8 @@ void ControllerModel::solve_redundant(ControllerData & d, const TaskReference & 
   // task errors, clamped so that an unreachable target or a jump gives a bounded, smooth command
   double ex = task.position[0] - px, ey = task.position[1] - py;
   double evx = task.velocity[0] - jvx, evy = task.velocity[1] - jvy;
-  const double err = std::hypot(ex, ey);
-  if (err > s_.emax)
-  {
-    ex = ex * (s_.emax / err);
-    ey = ey * (s_.emax / err);
-  }
-  const double everr = std::hypot(evx, evy);
-  if (everr > s_.vmax_task)
-  {
-    evx = evx * (s_.vmax_task / everr);
-    evy = evy * (s_.vmax_task / everr);
-  }
+  clamp_norm(ex, ey, s_.emax);
+  clamp_norm(evx, evy, s_.vmax_task);
   const double rx = task.acceleration[0] + s_.kd * evx + s_.kp * ex - dx0 - ptx;
   const double ry = task.acceleration[1] + s_.kd * evy + s_.kp * ey - dy0 - pty;
   // the damped inverse of J J^T (2 x 2), damped when its smallest singular value is below sig0
