@@ -122,6 +122,7 @@ class OTG {
   void snap();
   void turn();
   void set_sign();
+  void place(double s, double c, double sn);
   void publish();
 
   void write(TaskReference& out) const;

@@ -110,8 +110,7 @@ void OTG::update2(double t, double fx, double fy, bool fresh) {
     core_eval(t, z, w, speed, rate, s);
     if (seg_ == REST && !turning && !turned_) {
       // straight CRUISE: only the position moves (the velocity was written at the segment's start)
-      x_ = xb_ + s * c;
-      y_ = yb_ + s * sn;
+      place(s, c, sn);
       s_ = s;
       t_ = t;
       if (has_pend_) publish();
@@ -140,8 +139,7 @@ void OTG::update2(double t, double fx, double fy, bool fresh) {
       heading_ = psi_;
       turn_rate_ = om;
     } else {
-      x_ = xb_ + s * c;
-      y_ = yb_ + s * sn;
+      place(s, c, sn);
     }
     s_ = s;
     vx_ = vx;
@@ -224,6 +222,12 @@ void OTG::turn() {
   yb_ = y_ - s_ * sn_;
 }
 
+// The position at path length s on the straight line of the anchor (xb, yb) along (c, sn) = (cos ψ, sin ψ).
+void OTG::place(double s, double c, double sn) {
+  x_ = xb_ + s * c;
+  y_ = yb_ + s * sn;
+}
+
 // For the collinearity test: the larger component of (cos ψ, sin ψ) gives the sense.
 void OTG::set_sign() {
   kx_ = std::fabs(c_) >= std::fabs(sn_);
@@ -246,8 +250,7 @@ void OTG::slow2(double t, std::int32_t nfault) {
   if (seg_ == REST) {
     if (z0_ == 0.0) {  // STOP: the state at rest, once
       double s = s0_;
-      x_ = xb_ + s * c_;
-      y_ = yb_ + s * sn_;
+      place(s, c_, sn_);
       turned_ = false;
       om_ = 0.0;  // no turning at a standstill
       s_ = s;
