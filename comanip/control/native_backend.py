@@ -137,9 +137,8 @@ def _settings(parts: SimpleNamespace) -> Any:
     s.guard = parts.guard
     if parts.guard:
         s.guard_schedule = bool(parts.guard_schedule)
-        s.guard_lo = [float(x) for x in parts.guard_lo]
-        s.guard_hi = [float(x) for x in parts.guard_hi]
-        s.guard_vmax = [float(x) for x in parts.guard_vmax]
+        for name in ("guard_lo", "guard_hi", "guard_vmax"):  # per active joint
+            setattr(s, name, [float(x) for x in getattr(parts, name)])
         s.guard_look, s.guard_v0, s.guard_lam2, s.guard_rate = (
             float(parts.guard_look), float(parts.guard_v0), float(parts.guard_lam2), float(parts.guard_rate))
     return s
