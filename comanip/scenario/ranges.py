@@ -5,17 +5,11 @@ from __future__ import annotations
 
 import math
 import re
-import sys
 import typing
 from dataclasses import dataclass
 from typing import Any
 
 from comanip.exceptions import InvalidParameter
-
-if sys.version_info >= (3, 11):
-    pass
-else:  # pragma: no cover
-    pass
 
 
 class ScenarioError(InvalidParameter):

@@ -7,7 +7,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import sys
 import textwrap
 import types
 import typing
@@ -24,11 +23,6 @@ from comanip.scenario.ranges import (
     angle_value,
     check_range,
 )
-
-if sys.version_info >= (3, 11):
-    pass
-else:  # pragma: no cover
-    pass
 
 
 # --------------------------------------------------------------------------- #
