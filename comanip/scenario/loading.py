@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -113,13 +114,21 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError("(file)", str(p), f"UTF-8 text (a TOML scenario), but byte 0x{raw[e.start]:02x} at "
                             f"offset {e.start} is not UTF-8: check that this is the scenario file") from None
     try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError("(syntax)", str(p), f"valid TOML: {e}") from e
+        data = parse_toml(text, str(p))
     except RecursionError:
         raise ScenarioError("(syntax)", str(p), "TOML whose arrays and tables are nested at most a few hundred "
                             "deep (a scenario needs two levels)") from None
     return parse_scenario(data, base_dir=p.parent.resolve(), source=str(p))
+
+
+def parse_toml(text: str, source: str,
+               error: Callable[[str, object, str], Exception] = ScenarioError) -> dict[str, Any]:
+    """``text`` parsed as TOML; a syntax error raises ``error("(syntax)", source, "valid TOML: ...")`` (a scenario
+    file's, or a sweep file's, error)."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise error("(syntax)", source, f"valid TOML: {e}") from e
 
 
 def paper_scenario_path() -> Path:

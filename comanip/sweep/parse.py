@@ -5,18 +5,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 from pathlib import Path
 from typing import Any
 
 from comanip.exceptions import ComanipError
 from comanip.scenario import load_scenario, paper_scenario_path
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
+from comanip.scenario.loading import parse_toml
 from comanip.sweep.spec import (
     DIST_KEYS,
     DISTRIBUTIONS,
@@ -299,8 +293,5 @@ def load_sweep(path: str | Path) -> SweepSpec:
     if not p.is_file():
         raise ComanipError(f"sweep file not found: {str(path)!r}; check the path (e.g. examples/sweep_load_mass.toml)")
     text = p.read_text(encoding="utf-8")
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise SweepError("(syntax)", str(p), f"valid TOML: {e}") from e
+    data = parse_toml(text, str(p), SweepError)
     return parse_sweep(data, base_dir=p.parent.resolve(), source=str(p), text=text)
