@@ -75,6 +75,19 @@ def _pass_on(signum: int, handler: Any, frame: Any) -> None:
         os.kill(os.getpid(), signum)
 
 
+def _install(handler: Any, stop: StopRequest, signals: tuple[int, ...]) -> None:
+    """Install ``handler`` for ``signals``, marked with its ``stop`` (nested blocks find it)."""
+    handler.comanip_stop = stop
+    for s in signals:
+        signal.signal(s, handler)
+
+
+def _reinstate(previous: dict[int, Any]) -> None:
+    """Put the handlers ``previous`` back (the default action for one not installed from Python)."""
+    for s, h in previous.items():
+        signal.signal(s, h if h is not None else signal.SIG_DFL)
+
+
 @contextlib.contextmanager
 def finish_on_signals(
     logger: McapLogger | None = None, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)
@@ -110,8 +123,7 @@ def finish_on_signals(
         if restored or threading.current_thread() is not threading.main_thread():
             return  # closed in another thread: the handler passes the next signal on and restores then
         restored = True
-        for s, h in previous.items():
-            signal.signal(s, h if h is not None else signal.SIG_DFL)
+        _reinstate(previous)
 
     def handler(signum: int, frame: Any) -> None:
         if logger is not None and logger.closed and finishing:  # finished, but not restored yet
@@ -129,9 +141,7 @@ def finish_on_signals(
             return
         _report_ignored(signum, logger)
 
-    handler.comanip_stop = stop  # type: ignore[attr-defined]  # nested blocks find it
-    for s in signals:
-        signal.signal(s, handler)
+    _install(handler, stop, signals)
     try:
         yield stop
     finally:
@@ -169,12 +179,9 @@ def ignore_signals_after_stop(signals: tuple[int, ...] = (signal.SIGINT, signal.
             os.kill(os.getpid(), signum)
             signal.signal(signum, handler)  # a signal whose default action is not to end the process
 
-    handler.comanip_stop = stop  # type: ignore[attr-defined]
-    for s in signals:
-        signal.signal(s, handler)
+    _install(handler, stop, signals)
     try:
         yield stop
     finally:
-        for s, h in previous.items():
-            signal.signal(s, h if h is not None else signal.SIG_DFL)
+        _reinstate(previous)
 
