@@ -11,8 +11,8 @@ import dataclasses
 import json
 import math
 import sys
-from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, TypeVar
 
 from comanip.cli.args import add_backend_argument
 from comanip.exceptions import ComanipError
@@ -23,25 +23,27 @@ if TYPE_CHECKING:
 
 __all__ = ["main", "register"]
 
+T = TypeVar("T", int, float)
+
+
+def _number(text: str, convert: Callable[[str], T], what: str, ok: Callable[[T], bool], rule: str) -> T:
+    """An argparse type: ``text`` as ``convert`` reads it ("not {what}" else), and ``ok`` of it (``rule`` else)."""
+    try:
+        x = convert(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not {what}: {text!r}") from None
+    if not ok(x):
+        raise argparse.ArgumentTypeError(rule)
+    return x
+
 
 def _non_negative(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if n < 0:
-        raise argparse.ArgumentTypeError("must be ≥ 0 (0: serially, in this process)")
-    return n
+    return _number(text, int, "an integer", lambda n: n >= 0, "must be ≥ 0 (0: serially, in this process)")
 
 
 def _seconds(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
-    if not (x >= 0 and math.isfinite(x)):
-        raise argparse.ArgumentTypeError("must be a finite number of seconds ≥ 0 (0: no limit)")
-    return x
+    return _number(text, float, "a number of seconds", lambda x: x >= 0 and math.isfinite(x),
+                   "must be a finite number of seconds ≥ 0 (0: no limit)")
 
 
 def register(sub: Subcommands) -> None:
