@@ -137,6 +137,17 @@ def _columns(batch: dict[str, np.ndarray], one: bool, j: int) -> np.ndarray:
                             np.degrees(batch["q_err"])])
 
 
+def _binning(names: tuple[str, ...], active: tuple[str, ...], n: int, bins: int, t0: float,
+             t1: float) -> tuple[tuple[str, ...], tuple[str, ...], bool, int, MinMaxBins]:
+    """For a log of ``n`` joints: its joint names (q0, q1, ... if it has none), its active ones (the first joint
+    if none), whether one joint is active, the index of the first active one among the names, and the
+    :class:`MinMaxBins` that its state rows from ``t0`` to ``t1`` go into."""
+    names = names or tuple(f"q{i}" for i in range(n))
+    active = active or names[:1]
+    j = names.index(active[0]) if active[0] in names else 0
+    return names, active, len(active) == 1, j, MinMaxBins(bins, t0, t1, 2 + 3 * n)
+
+
 def plot_log(log: LogData | str | os.PathLike[str], out: str | os.PathLike[str], *, dpi: int = 120) -> Path:
     """Draw the Figure 7–9 style plots of a log into ``out`` (PNG, or any format matplotlib knows from the
     extension). ``log``: a log's path, read in one streaming pass (any size), or a :class:`LogData` already in
@@ -150,12 +161,8 @@ def plot_log(log: LogData | str | os.PathLike[str], out: str | os.PathLike[str],
         count = len(st.get("t", ()))
         names, active = log.joint_names, log.active_names
         if count >= 2:
-            n = st["q"].shape[1]
-            names = names or tuple(f"q{i}" for i in range(n))
-            active = active or names[:1]
-            one = len(active) == 1
-            j = names.index(active[0]) if active[0] in names else 0
-            dec = MinMaxBins(bins, float(st["t"].min()), float(st["t"].max()), 2 + 3 * n)
+            names, active, one, j, dec = _binning(names, active, st["q"].shape[1], bins,
+                                                  float(st["t"].min()), float(st["t"].max()))
             dec.add(st["t"], _columns(st, one, j), st["phase_name"])
         info = (log.path, log.scenario or {}, log.status, log.metrics or {})
     else:
@@ -163,16 +170,11 @@ def plot_log(log: LogData | str | os.PathLike[str], out: str | os.PathLike[str],
             count = stream.state_count
             names, active = stream.joint_names, stream.active_names
             if count >= 2:
-                n = len(names) if names else None
                 dec = None
                 for batch in stream.state_batches(_fields(len(active) <= 1)):
                     if dec is None:
-                        n = batch["q"].shape[1]
-                        names = names or tuple(f"q{i}" for i in range(n))
-                        active = active or names[:1]
-                        one = len(active) == 1
-                        j = names.index(active[0]) if active[0] in names else 0
-                        dec = MinMaxBins(bins, stream.span[0], stream.span[1], 2 + 3 * n)
+                        names, active, one, j, dec = _binning(names, active, batch["q"].shape[1], bins,
+                                                              stream.span[0], stream.span[1])
                     dec.add(batch["t"], _columns(batch, one, j), batch["phase_name"])
                 count = dec.rows if dec is not None else 0
             info = (stream.path, stream.scenario or {}, stream.status, stream.metrics or {})
