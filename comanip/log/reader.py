@@ -201,6 +201,18 @@ def run_start_ns(info: dict[str, str]) -> int:
     return value if 0 <= value < 2**63 else 0
 
 
+def _scenario(m: dict[str, Any], where: str) -> dict[str, Any]:
+    """The scenario a /comanip/scenario message ``m`` holds as JSON text; a LogError at ``where`` if it does not."""
+    text = m.get("json")
+    try:
+        sc = json.loads(text, parse_constant=_no_constant) if isinstance(text, str) else None
+    except (ValueError, RecursionError):
+        sc = None
+    if not isinstance(sc, dict):
+        raise LogError(f"{where}: its field 'json' is not the scenario as JSON text: {_REWRITE}")
+    return sc
+
+
 def _names(path: str | os.PathLike[str], where: str, key: str, text: str | None) -> tuple[str, ...]:
     """A list of joint names kept as JSON text in a metadata map; a LogError naming it when it is not one."""
     if text is None:
@@ -336,14 +348,7 @@ class LogData:
         if not msgs:
             return None
         ns, m = msgs[0]
-        try:
-            sc = json.loads(m["json"], parse_constant=_no_constant) if isinstance(m.get("json"), str) else None
-        except (ValueError, RecursionError):
-            sc = None
-        if not isinstance(sc, dict):
-            raise LogError(f"{_where(self.path, SCENARIO_TOPIC, ns + self.start_ns, self.start_ns)}: its field "
-                           f"'json' is not the scenario as JSON text: {_REWRITE}")
-        return sc
+        return _scenario(m, _where(self.path, SCENARIO_TOPIC, ns + self.start_ns, self.start_ns))
 
     @property
     def metrics(self) -> dict[str, Any] | None:
@@ -527,15 +532,7 @@ class LogStream:
                     yield _state_columns(path, msgs, times, t0, fields, sizes)
                     msgs, times = [], []
             elif topic == SCENARIO_TOPIC:
-                text = m.get("json")
-                try:
-                    sc = json.loads(text, parse_constant=_no_constant) if isinstance(text, str) else None
-                except (ValueError, RecursionError):
-                    sc = None
-                if not isinstance(sc, dict):
-                    raise LogError(f"{_where(path, topic, msg.log_time, t0)}: its field 'json' is not the "
-                                   f"scenario as JSON text: {_REWRITE}")
-                self.scenario = sc
+                self.scenario = _scenario(m, _where(path, topic, msg.log_time, t0))
             elif not is_running_metrics(m):
                 self.metrics = m
         if msgs:
