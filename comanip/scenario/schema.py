@@ -261,6 +261,10 @@ class Scenario:
 # --------------------------------------------------------------------------- #
 # parsing                                                                      #
 # --------------------------------------------------------------------------- #
+#: The plain types a key may have, and what a value of each must be.
+_PLAIN: dict[type, str] = {int: "an integer", bool: "true or false", str: "a string"}
+
+
 def _describe(tp: Any) -> str:
     origin = typing.get_origin(tp)
     if tp is Angle:
@@ -271,7 +275,7 @@ def _describe(tp: Any) -> str:
         return f"a list of {_describe(typing.get_args(tp)[0]).removeprefix('a ').removeprefix('an ')}s"
     if origin is dict:
         return "a table of name = number"
-    return {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(tp, str(tp))
+    return {float: "a number", **_PLAIN}.get(tp, str(tp))
 
 
 def _coerce(key: str, value: Any, tp: Any) -> Any:
@@ -307,17 +311,9 @@ def _coerce(key: str, value: Any, tp: Any) -> Any:
         if math.isnan(x):
             raise ScenarioError(key, value, "a number (not NaN)")
         return x
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(key, value, "an integer")
-        return value
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ScenarioError(key, value, "true or false")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            raise ScenarioError(key, value, "a string")
+    if isinstance(tp, type) and tp in _PLAIN:
+        if not isinstance(value, tp) or (tp is int and isinstance(value, bool)):  # true is not an integer here
+            raise ScenarioError(key, value, _PLAIN[tp])
         return value
     if typing.get_origin(tp) is None and tp is Any:
         return value
