@@ -61,28 +61,40 @@ def _space(key: str, kind: str, raw: Any, source: str) -> list[float]:
     return out
 
 
+def _check_table(raw: Any, where: str, what: str, allowed: set[str] | None, source: str) -> None:
+    """Refuse ``raw`` (the sweep file's ``where``) unless it is a ``what`` table whose keys are all ``allowed``
+    (any keys: ``allowed`` None)."""
+    if not isinstance(raw, dict):
+        raise SweepError(where, raw, f"a {what} table", source)
+    for k in raw:
+        if allowed is not None and k not in allowed:
+            raise SweepError(f"{where}.{k}", raw[k], f"unknown key; {what} accepts {', '.join(sorted(allowed))}",
+                             source)
+
+
+def _claim_key(key: Any, where: str, seen: set[str], source: str) -> None:
+    """Check that ``key`` (of the entry ``where``) is a scenario key that no other entry sweeps, and note it in
+    ``seen``."""
+    try:
+        parse_key(key)
+    except SweepError as e:
+        raise SweepError(f"{where}.key", key, e.expected, source) from None
+    if key in seen:
+        raise SweepError(f"{where}.key", key, "already swept by another [[grid]] or [[random]] entry", source)
+    seen.add(key)
+
+
 def _parse_axis(i: int, raw: Any, source: str, seen: set[str]) -> GridAxis:
     where = f"grid[{i}]"
-    if not isinstance(raw, dict):
-        raise SweepError(where, raw, "a [[grid]] table", source)
-    allowed = {"key", "keys", "name", "values", "linspace", "logspace", "geomspace", "labels"}
-    for k in raw:
-        if k not in allowed:
-            raise SweepError(f"{where}.{k}", raw[k], f"unknown key; [[grid]] accepts {', '.join(sorted(allowed))}",
-                             source)
+    _check_table(raw, where, "[[grid]]", {"key", "keys", "name", "values", "linspace", "logspace", "geomspace",
+                                          "labels"}, source)
     if ("key" in raw) == ("keys" in raw):
         raise SweepError(where, raw, "exactly one of key = 'section.name' or keys = [...]", source)
     keys = [raw["key"]] if "key" in raw else raw["keys"]
     if not isinstance(keys, list) or not keys:
         raise SweepError(f"{where}.keys", keys, "a non-empty list of keys", source)
     for k in keys:
-        try:
-            parse_key(k)
-        except SweepError as e:
-            raise SweepError(f"{where}.key", k, e.expected, source) from None
-        if k in seen:
-            raise SweepError(f"{where}.key", k, "already swept by another [[grid]] or [[random]] entry", source)
-        seen.add(k)
+        _claim_key(k, where, seen, source)
     forms = [f for f in ("values", "linspace", "logspace", "geomspace") if f in raw]
     if len(forms) != 1:
         raise SweepError(where, raw, "exactly one of values = [...], linspace, logspace or geomspace = "
@@ -123,16 +135,9 @@ def _parse_axis(i: int, raw: Any, source: str, seen: set[str]) -> GridAxis:
 
 def _parse_random(i: int, raw: Any, source: str, seen: set[str]) -> RandomDraw:
     where = f"random[{i}]"
-    if not isinstance(raw, dict):
-        raise SweepError(where, raw, "a [[random]] table", source)
+    _check_table(raw, where, "[[random]]", None, source)  # its keys depend on its distribution
     key = raw.get("key")
-    try:
-        parse_key(key)  # type: ignore[arg-type]
-    except SweepError as e:
-        raise SweepError(f"{where}.key", key, e.expected, source) from None
-    if key in seen:
-        raise SweepError(f"{where}.key", key, "already swept by another [[grid]] or [[random]] entry", source)
-    seen.add(key)  # type: ignore[arg-type]
+    _claim_key(key, where, seen, source)
     dist = raw.get("distribution")
     if dist not in DISTRIBUTIONS:
         raise SweepError(f"{where}.distribution", dist, f"one of {', '.join(map(repr, DISTRIBUTIONS))}", source)
@@ -168,12 +173,7 @@ def _metric_names() -> set[str]:
 
 
 def _parse_plot(raw: Any, keys: tuple[str, ...], source: str) -> PlotSpec:
-    if not isinstance(raw, dict):
-        raise SweepError("plot", raw, "a [plot] table", source)
-    allowed = {"x", "x_scale", "x_label", "metrics"}
-    for k in raw:
-        if k not in allowed:
-            raise SweepError(f"plot.{k}", raw[k], f"unknown key; [plot] accepts {', '.join(sorted(allowed))}", source)
+    _check_table(raw, "plot", "[plot]", {"x", "x_scale", "x_label", "metrics"}, source)
     x = raw.get("x")
     if x is not None and x not in keys:
         raise SweepError("plot.x", x, f"one of the swept keys ({', '.join(keys) or 'none'})", source)
