@@ -48,6 +48,7 @@ import numpy as np
 
 from comanip.exceptions import InvalidParameter, MalformedURDF, URDFFileNotFound
 from comanip.log.schemas import MESHES_TOPIC
+from comanip.model.urdf import urdf_tree
 
 __all__ = [
     "DEFAULT_MAX_BYTES",
@@ -334,10 +335,7 @@ def mesh_scene(
         if not (isinstance(value, int | np.integer) and not isinstance(value, bool) and value >= 0):
             raise InvalidParameter(name, value, "an integer >= 0")
     xml, source, folder = _read_urdf(urdf)
-    try:
-        root = ET.fromstring(xml)
-    except ET.ParseError as e:
-        raise MalformedURDF(source, f"XML syntax error: {e}") from e
+    root = urdf_tree(xml, source)
     if root.find("link/visual/geometry/mesh") is None:
         return None  # before importing yourdfpy and trimesh, which take seconds
     import yourdfpy

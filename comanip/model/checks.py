@@ -27,7 +27,7 @@ from comanip.exceptions import (
     UnsupportedJoint,
 )
 from comanip.model.plane import Plane, readonly
-from comanip.model.urdf import check_urdf_values, screen_urdf
+from comanip.model.urdf import check_urdf_values, screen_urdf, urdf_tree
 
 __all__ = [
     "body_name",
@@ -71,10 +71,7 @@ def prepare_urdf_xml(xml: str, source: str) -> tuple[str, ET.Element]:
     if not isinstance(xml, str):
         raise MalformedURDF(source, f"the URDF must be text (str), not {type(xml).__name__}")
     screen_urdf(xml, source)
-    try:
-        root = ET.fromstring(xml)
-    except ET.ParseError as e:
-        raise MalformedURDF(source, f"XML syntax error: {e}") from e
+    root = urdf_tree(xml, source)
     if root.tag != "robot":
         raise MalformedURDF(source, f"the root element is <{root.tag}>, not <robot>")
     check_urdf_values(root, source)

@@ -63,6 +63,7 @@ __all__ = [
     "check_urdf_values",
     "parse_urdf",
     "screen_urdf",
+    "urdf_tree",
 ]
 
 #: moving (non-fixed) joints: Pinocchio's Data takes ≈ 0.1 GB at 64, 1.1 GB at 256, 12 GB at 512 (measured).
@@ -97,6 +98,14 @@ _MOVING = frozenset({"revolute", "continuous", "prismatic", "floating", "planar"
 # --------------------------------------------------------------------------- #
 class _DoctypeFound(Exception):
     pass
+
+
+def urdf_tree(xml: str, source: str) -> ET.Element:
+    """The XML tree of the URDF text ``xml``; :class:`MalformedURDF` naming ``source`` on an XML syntax error."""
+    try:
+        return ET.fromstring(xml)
+    except ET.ParseError as e:
+        raise MalformedURDF(source, f"XML syntax error: {e}") from e
 
 
 def screen_urdf(xml: str, source: str) -> None:
