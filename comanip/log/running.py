@@ -11,7 +11,17 @@ from comanip.log.texts import finite_numbers, json_text
 from comanip.sim.metrics import RowTotals
 from comanip.sim.recording import Recording
 
-__all__ = ["RunningMetrics"]
+__all__ = ["RunningMetrics", "slot_starts"]
+
+
+def slot_starts(t: np.ndarray, rate: float, last: int | None) -> tuple[np.ndarray, int]:
+    """Which rows of the times ``t`` [s] are the first of a ``1/rate`` slot of simulated time (``last``: the slot
+    of the row before ``t[0]``, None when there is none), and the slot of the last row."""
+    slot = np.floor(t * rate + 1e-6).astype(np.int64)
+    prev = np.empty_like(slot)
+    prev[0] = last if last is not None else slot[0] - 1
+    prev[1:] = slot[:-1]
+    return slot != prev, int(slot[-1])
 
 
 class RunningMetrics:
@@ -51,16 +61,12 @@ class RunningMetrics:
             ok = finite[lo:hi]
             tot.add(err[lo:hi][ok], speed[lo:hi][ok], tau[lo:hi][ok], power[lo:hi][ok], np.count_nonzero(sat[lo:hi]))
 
-        slot = np.floor(t * self.rate + 1e-6).astype(np.int64)
-        prev = np.empty_like(slot)
-        prev[0] = self._last_slot if self._last_slot is not None else slot[0] - 1
-        prev[1:] = slot[:-1]
-        self._last_slot = int(slot[-1])
+        starts, self._last_slot = slot_starts(t, self.rate, self._last_slot)
         keys = sorted(events)
         counts = np.cumsum([len(events[k]) for k in keys]) if keys else np.zeros(0, dtype=np.int64)
         out: dict[int, bytes] = {}
         done = 0
-        for i in np.flatnonzero(slot != prev).tolist():
+        for i in np.flatnonzero(starts).tolist():
             feed(done, i + 1)
             done = i + 1
             j = int(np.searchsorted(keys, i, side="right"))  # this segment's events before row i + 1

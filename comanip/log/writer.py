@@ -80,7 +80,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from comanip import __version__
 from comanip.exceptions import ComanipError, InvalidParameter
 from comanip.log.files import LogError, open_locked, part_path
-from comanip.log.running import RunningMetrics
+from comanip.log.running import RunningMetrics, slot_starts
 from comanip.log.schemas import (
     ARROWS_TOPIC,
     EVENTS_TOPIC,
@@ -438,12 +438,8 @@ class McapLogger:
         datas, finite = self._texts.state_messages(rec, a, b)
         ns = self._start_ns + np.rint(np.maximum(t, 0.0) * 1e9).astype(np.int64)
         # /tf instants: the first row of each 1/tf_rate slot of simulated time
-        slot = np.floor(t * self.tf_rate + 1e-6).astype(np.int64)
-        prev = np.empty_like(slot)
-        prev[0] = self._last_tf_k if self._last_tf_k is not None else slot[0] - 1
-        prev[1:] = slot[:-1]
-        tf_rows = np.flatnonzero((slot != prev) & np.isfinite(q).all(axis=1))
-        self._last_tf_k = int(slot[-1])
+        starts, self._last_tf_k = slot_starts(t, self.tf_rate, self._last_tf_k)
+        tf_rows = np.flatnonzero(starts & np.isfinite(q).all(axis=1))
         tf_at: dict[int, tuple[list[bytes], tuple[bytes, bytes]]] = {}
         if len(tf_rows):
             tfs = self._texts.transforms(q[tf_rows])
