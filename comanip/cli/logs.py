@@ -109,12 +109,17 @@ def _recover(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_log_file(p: argparse.ArgumentParser) -> None:
+    """The FILE argument of ``inspect``, ``plot`` and ``layout``."""
+    p.add_argument("file", metavar="FILE", help="an MCAP log written by comanip")
+
+
 def register(subparsers: Subcommands) -> None:
     """Add ``inspect``, ``plot``, ``recover`` and ``layout`` to the ``comanip`` command line."""
     p = subparsers.add_parser("inspect", help="topics, schemas, message counts, duration and metrics of a log",
                               description="Show what an MCAP log holds: topics with their schemas and message "
                                           "counts, the time span, the run's status and metrics.")
-    p.add_argument("file", metavar="FILE", help="an MCAP log written by comanip")
+    _add_log_file(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_inspect)
 
@@ -122,7 +127,7 @@ def register(subparsers: Subcommands) -> None:
                               description="Regenerate the Figure 7 (force, reference velocity, thresholds, "
                                           "phases) and Figures 8-9 (tracking) plots from a log, without "
                                           "running anything.")
-    p.add_argument("file", metavar="FILE", help="an MCAP log written by comanip")
+    _add_log_file(p)
     p.add_argument("-o", "--output", metavar="PNG", required=True, help="the image to write (PNG, SVG, PDF)")
     p.add_argument("--dpi", type=int, default=120, help="resolution of raster images (default: 120)")
     p.set_defaults(func=_plot)
@@ -141,7 +146,7 @@ def register(subparsers: Subcommands) -> None:
                                           "FILE logged: the 3D view, force, speed, OTG phase and state, every "
                                           "joint's angle, every active joint's tracking error and torque, the "
                                           "load's error, the events and the metrics.")
-    p.add_argument("file", metavar="FILE", help="an MCAP log written by comanip")
+    _add_log_file(p)
     p.add_argument("-o", "--output", metavar="JSON",
                    help="the layout file to write (default: FILE with .layout.json instead of .mcap; - for stdout)")
     p.set_defaults(func=_layout)
