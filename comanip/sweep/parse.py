@@ -72,13 +72,18 @@ def _check_table(raw: Any, where: str, what: str, allowed: set[str] | None, sour
                              source)
 
 
-def _claim_key(key: Any, where: str, seen: set[str], source: str) -> None:
-    """Check that ``key`` (of the entry ``where``) is a scenario key that no other entry sweeps, and note it in
-    ``seen``."""
+def _check_key(key: Any, where: str, value: Any, source: str) -> None:
+    """Refuse ``key`` unless it is a scenario key (``section.name``); the error names ``where`` and ``value``."""
     try:
         parse_key(key)
     except SweepError as e:
-        raise SweepError(f"{where}.key", key, e.expected, source) from None
+        raise SweepError(where, value, e.expected, source) from None
+
+
+def _claim_key(key: Any, where: str, seen: set[str], source: str) -> None:
+    """Check that ``key`` (of the entry ``where``) is a scenario key that no other entry sweeps, and note it in
+    ``seen``."""
+    _check_key(key, f"{where}.key", key, source)
     if key in seen:
         raise SweepError(f"{where}.key", key, "already swept by another [[grid]] or [[random]] entry", source)
     seen.add(key)
@@ -219,10 +224,7 @@ def parse_sweep(data: dict[str, Any], *, base_dir: Path | None = None, source: s
                          source)
     set_values = _flatten_set(set_values)
     for k, v in set_values.items():
-        try:
-            parse_key(k)
-        except SweepError as e:
-            raise SweepError(f"set.{k}", v, e.expected, source) from None
+        _check_key(k, f"set.{k}", v, source)
     try:
         scenario = apply_values(scenario, set_values)
     except ComanipError as e:
