@@ -197,6 +197,14 @@ def _parse_plot(raw: Any, keys: tuple[str, ...], source: str) -> PlotSpec:
     return PlotSpec(x, scale, label, tuple(metrics))
 
 
+def _tables(data: dict[str, Any], name: str, source: str) -> list[Any]:
+    """The sweep file's ``[[name]]`` entries (none when it has no ``name``); refused unless an array of tables."""
+    raw = data.get(name, [])
+    if not isinstance(raw, list):
+        raise SweepError(name, raw, f"an array of tables [[{name}]]", source)
+    return raw
+
+
 def parse_sweep(data: dict[str, Any], *, base_dir: Path | None = None, source: str = "<dict>",
                 text: str = "") -> SweepSpec:
     """Validate sweep data (as read from TOML); relative scenario paths are resolved from ``base_dir``."""
@@ -230,14 +238,8 @@ def parse_sweep(data: dict[str, Any], *, base_dir: Path | None = None, source: s
     except ComanipError as e:
         raise SweepError("set", set_values, f"the base scenario refuses it: {e}", source) from None
     seen: set[str] = set()
-    grid_raw = data.get("grid", [])
-    if not isinstance(grid_raw, list):
-        raise SweepError("grid", grid_raw, "an array of tables [[grid]]", source)
-    grid = tuple(_parse_axis(i, g, source, seen) for i, g in enumerate(grid_raw))
-    random_raw = data.get("random", [])
-    if not isinstance(random_raw, list):
-        raise SweepError("random", random_raw, "an array of tables [[random]]", source)
-    draws = tuple(_parse_random(i, r, source, seen) for i, r in enumerate(random_raw))
+    grid = tuple(_parse_axis(i, g, source, seen) for i, g in enumerate(_tables(data, "grid", source)))
+    draws = tuple(_parse_random(i, r, source, seen) for i, r in enumerate(_tables(data, "random", source)))
     seed = _number("seed", data.get("seed", 0), source, integer=True)
     if seed < 0:
         raise SweepError("seed", seed, "an integer ≥ 0", source)
