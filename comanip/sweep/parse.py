@@ -5,18 +5,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 from pathlib import Path
 from typing import Any
 
 from comanip.exceptions import ComanipError
 from comanip.scenario import load_scenario, paper_scenario_path
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
+from comanip.scenario.loading import parse_toml
 from comanip.sweep.spec import (
     DIST_KEYS,
     DISTRIBUTIONS,
@@ -67,28 +61,45 @@ def _space(key: str, kind: str, raw: Any, source: str) -> list[float]:
     return out
 
 
+def _check_table(raw: Any, where: str, what: str, allowed: set[str] | None, source: str) -> None:
+    """Refuse ``raw`` (the sweep file's ``where``) unless it is a ``what`` table whose keys are all ``allowed``
+    (any keys: ``allowed`` None)."""
+    if not isinstance(raw, dict):
+        raise SweepError(where, raw, f"a {what} table", source)
+    for k in raw:
+        if allowed is not None and k not in allowed:
+            raise SweepError(f"{where}.{k}", raw[k], f"unknown key; {what} accepts {', '.join(sorted(allowed))}",
+                             source)
+
+
+def _check_key(key: Any, where: str, value: Any, source: str) -> None:
+    """Refuse ``key`` unless it is a scenario key (``section.name``); the error names ``where`` and ``value``."""
+    try:
+        parse_key(key)
+    except SweepError as e:
+        raise SweepError(where, value, e.expected, source) from None
+
+
+def _claim_key(key: Any, where: str, seen: set[str], source: str) -> None:
+    """Check that ``key`` (of the entry ``where``) is a scenario key that no other entry sweeps, and note it in
+    ``seen``."""
+    _check_key(key, f"{where}.key", key, source)
+    if key in seen:
+        raise SweepError(f"{where}.key", key, "already swept by another [[grid]] or [[random]] entry", source)
+    seen.add(key)
+
+
 def _parse_axis(i: int, raw: Any, source: str, seen: set[str]) -> GridAxis:
     where = f"grid[{i}]"
-    if not isinstance(raw, dict):
-        raise SweepError(where, raw, "a [[grid]] table", source)
-    allowed = {"key", "keys", "name", "values", "linspace", "logspace", "geomspace", "labels"}
-    for k in raw:
-        if k not in allowed:
-            raise SweepError(f"{where}.{k}", raw[k], f"unknown key; [[grid]] accepts {', '.join(sorted(allowed))}",
-                             source)
+    _check_table(raw, where, "[[grid]]", {"key", "keys", "name", "values", "linspace", "logspace", "geomspace",
+                                          "labels"}, source)
     if ("key" in raw) == ("keys" in raw):
         raise SweepError(where, raw, "exactly one of key = 'section.name' or keys = [...]", source)
     keys = [raw["key"]] if "key" in raw else raw["keys"]
     if not isinstance(keys, list) or not keys:
         raise SweepError(f"{where}.keys", keys, "a non-empty list of keys", source)
     for k in keys:
-        try:
-            parse_key(k)
-        except SweepError as e:
-            raise SweepError(f"{where}.key", k, e.expected, source) from None
-        if k in seen:
-            raise SweepError(f"{where}.key", k, "already swept by another [[grid]] or [[random]] entry", source)
-        seen.add(k)
+        _claim_key(k, where, seen, source)
     forms = [f for f in ("values", "linspace", "logspace", "geomspace") if f in raw]
     if len(forms) != 1:
         raise SweepError(where, raw, "exactly one of values = [...], linspace, logspace or geomspace = "
@@ -129,16 +140,9 @@ def _parse_axis(i: int, raw: Any, source: str, seen: set[str]) -> GridAxis:
 
 def _parse_random(i: int, raw: Any, source: str, seen: set[str]) -> RandomDraw:
     where = f"random[{i}]"
-    if not isinstance(raw, dict):
-        raise SweepError(where, raw, "a [[random]] table", source)
+    _check_table(raw, where, "[[random]]", None, source)  # its keys depend on its distribution
     key = raw.get("key")
-    try:
-        parse_key(key)  # type: ignore[arg-type]
-    except SweepError as e:
-        raise SweepError(f"{where}.key", key, e.expected, source) from None
-    if key in seen:
-        raise SweepError(f"{where}.key", key, "already swept by another [[grid]] or [[random]] entry", source)
-    seen.add(key)  # type: ignore[arg-type]
+    _claim_key(key, where, seen, source)
     dist = raw.get("distribution")
     if dist not in DISTRIBUTIONS:
         raise SweepError(f"{where}.distribution", dist, f"one of {', '.join(map(repr, DISTRIBUTIONS))}", source)
@@ -174,12 +178,7 @@ def _metric_names() -> set[str]:
 
 
 def _parse_plot(raw: Any, keys: tuple[str, ...], source: str) -> PlotSpec:
-    if not isinstance(raw, dict):
-        raise SweepError("plot", raw, "a [plot] table", source)
-    allowed = {"x", "x_scale", "x_label", "metrics"}
-    for k in raw:
-        if k not in allowed:
-            raise SweepError(f"plot.{k}", raw[k], f"unknown key; [plot] accepts {', '.join(sorted(allowed))}", source)
+    _check_table(raw, "plot", "[plot]", {"x", "x_scale", "x_label", "metrics"}, source)
     x = raw.get("x")
     if x is not None and x not in keys:
         raise SweepError("plot.x", x, f"one of the swept keys ({', '.join(keys) or 'none'})", source)
@@ -196,6 +195,14 @@ def _parse_plot(raw: Any, keys: tuple[str, ...], source: str) -> PlotSpec:
             raise SweepError("plot.metrics", m, f"a metric, one of {', '.join(sorted(known))} (list metrics take an "
                              "optional [joint] or [index])", source)
     return PlotSpec(x, scale, label, tuple(metrics))
+
+
+def _tables(data: dict[str, Any], name: str, source: str) -> list[Any]:
+    """The sweep file's ``[[name]]`` entries (none when it has no ``name``); refused unless an array of tables."""
+    raw = data.get(name, [])
+    if not isinstance(raw, list):
+        raise SweepError(name, raw, f"an array of tables [[{name}]]", source)
+    return raw
 
 
 def parse_sweep(data: dict[str, Any], *, base_dir: Path | None = None, source: str = "<dict>",
@@ -225,23 +232,14 @@ def parse_sweep(data: dict[str, Any], *, base_dir: Path | None = None, source: s
                          source)
     set_values = _flatten_set(set_values)
     for k, v in set_values.items():
-        try:
-            parse_key(k)
-        except SweepError as e:
-            raise SweepError(f"set.{k}", v, e.expected, source) from None
+        _check_key(k, f"set.{k}", v, source)
     try:
         scenario = apply_values(scenario, set_values)
     except ComanipError as e:
         raise SweepError("set", set_values, f"the base scenario refuses it: {e}", source) from None
     seen: set[str] = set()
-    grid_raw = data.get("grid", [])
-    if not isinstance(grid_raw, list):
-        raise SweepError("grid", grid_raw, "an array of tables [[grid]]", source)
-    grid = tuple(_parse_axis(i, g, source, seen) for i, g in enumerate(grid_raw))
-    random_raw = data.get("random", [])
-    if not isinstance(random_raw, list):
-        raise SweepError("random", random_raw, "an array of tables [[random]]", source)
-    draws = tuple(_parse_random(i, r, source, seen) for i, r in enumerate(random_raw))
+    grid = tuple(_parse_axis(i, g, source, seen) for i, g in enumerate(_tables(data, "grid", source)))
+    draws = tuple(_parse_random(i, r, source, seen) for i, r in enumerate(_tables(data, "random", source)))
     seed = _number("seed", data.get("seed", 0), source, integer=True)
     if seed < 0:
         raise SweepError("seed", seed, "an integer ≥ 0", source)
@@ -299,8 +297,5 @@ def load_sweep(path: str | Path) -> SweepSpec:
     if not p.is_file():
         raise ComanipError(f"sweep file not found: {str(path)!r}; check the path (e.g. examples/sweep_load_mass.toml)")
     text = p.read_text(encoding="utf-8")
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise SweepError("(syntax)", str(p), f"valid TOML: {e}") from e
+    data = parse_toml(text, str(p), SweepError)
     return parse_sweep(data, base_dir=p.parent.resolve(), source=str(p), text=text)
