@@ -15,9 +15,9 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings
 from otg_programs import NumpyDraw, draw_program_1d, draw_program_2d
+from otg_strategies import SETTINGS, program_1d, program_2d
 
 from comanip.compiled import NATIVE_AVAILABLE
 from comanip.cycle import EVENT_DTYPE, MAX_EVENTS, Status, TaskInput, TaskReference
@@ -31,7 +31,6 @@ if NATIVE_AVAILABLE:
     from comanip.otg.native import NativeOTG1D, NativeOTG2D, NativeTaskInput, NativeTaskReference
 
 TOL = 1e-12
-SETTINGS = {"deadline": None, "suppress_health_check": [HealthCheck.too_slow, HealthCheck.data_too_large]}
 #: event kinds as record codes: their order of declaration
 KIND_CODE = {kind: code for code, kind in enumerate(EventKind)}
 
@@ -164,30 +163,6 @@ def run_2d(p: OTGParams, fx, fy, fresh, x0: float = 0.0, y0: float = 0.0, headin
 
 
 # --------------------------------------------------------------------------- the programs
-class HypothesisDraw:
-    """The draw interface of ``otg_programs`` on hypothesis' ``draw`` (so that failures shrink)."""
-
-    def __init__(self, draw) -> None:
-        self.draw = draw
-
-    def choice(self, options):
-        return self.draw(st.sampled_from(options))
-
-    def floats(self, lo, hi):
-        return self.draw(st.floats(lo, hi))
-
-    def integers(self, lo, hi):
-        return self.draw(st.integers(lo, hi))
-
-
-@st.composite
-def program_1d(draw):
-    return draw_program_1d(HypothesisDraw(draw))
-
-
-@st.composite
-def program_2d(draw):
-    return draw_program_2d(HypothesisDraw(draw))
 
 
 @settings(max_examples=60, **SETTINGS)

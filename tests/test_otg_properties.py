@@ -16,37 +16,9 @@ the OTG contract). The suite runs these derandomised (the ``ci`` profile of ``te
 from __future__ import annotations
 
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-from otg_programs import OTG_BACKENDS, draw_program_1d, draw_program_2d, violations_1d, violations_2d
-
-SETTINGS = {"deadline": None, "suppress_health_check": [HealthCheck.too_slow, HealthCheck.data_too_large]}
-
-
-class HypothesisDraw:
-    """The draw interface of ``otg_programs`` on hypothesis' ``draw`` (so that failures shrink)."""
-
-    def __init__(self, draw) -> None:
-        self.draw = draw
-
-    def choice(self, options):
-        return self.draw(st.sampled_from(options))
-
-    def floats(self, lo, hi):
-        return self.draw(st.floats(lo, hi))
-
-    def integers(self, lo, hi):
-        return self.draw(st.integers(lo, hi))
-
-
-@st.composite
-def program_1d(draw):
-    return draw_program_1d(HypothesisDraw(draw))
-
-
-@st.composite
-def program_2d(draw):
-    return draw_program_2d(HypothesisDraw(draw))
+from hypothesis import given, settings
+from otg_programs import OTG_BACKENDS, violations_1d, violations_2d
+from otg_strategies import SETTINGS, program_1d, program_2d
 
 
 @pytest.mark.parametrize("backend", sorted(OTG_BACKENDS))

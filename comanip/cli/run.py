@@ -187,6 +187,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
         _write_json(json_path, payload, json_opt)
     return exit_code(result.status, result.stop_signal)
 
+
 def register(sub: Subcommands) -> None:
     p = sub.add_parser(
         "check",
