@@ -46,8 +46,9 @@ from typing import Any
 
 import numpy as np
 
-from comanip.exceptions import InvalidParameter, MalformedURDF, URDFFileNotFound
+from comanip.exceptions import ComanipError, InvalidParameter, MalformedURDF, URDFFileNotFound
 from comanip.log.schemas import MESHES_TOPIC
+from comanip.model import PlanarArm
 from comanip.model.urdf import urdf_tree
 
 __all__ = [
@@ -56,6 +57,7 @@ __all__ = [
     "MESHES_TOPIC",
     "MeshModel",
     "MeshScene",
+    "arm_mesh_scene",
     "mesh_scene",
     "resolve_mesh_filename",
 ]
@@ -416,3 +418,18 @@ def mesh_scene(
                                     media_type=GLB_MEDIA_TYPE, vertices=n_vertices, faces=n_faces, size=len(data)))
     return MeshScene(update={"deletions": [], "entities": entities}, models=tuple(models),
                      warnings=tuple(warnings))
+
+
+def arm_mesh_scene(arm: PlanarArm, stamp_ns: int = 0) -> tuple[dict[str, Any] | None, list[str]]:
+    """The arm's URDF mesh visuals as one ``foxglove.SceneUpdate`` message (None without any that loads), and the
+    warnings about those left out. A visual never fails a run: an unreadable URDF is one more warning."""
+    if arm.urdf is None:
+        return None, []
+    base = arm.urdf_path.parent if arm.urdf_path is not None else None
+    try:
+        scene = mesh_scene(arm.urdf, base_dir=base, stamp_ns=stamp_ns)
+    except ComanipError as e:
+        return None, [f"the URDF's mesh visuals are not embedded: {e}"]
+    if scene is None:
+        return None, []
+    return (scene.update if scene.count else None), list(scene.warnings)

@@ -44,9 +44,10 @@ JSON never contains NaN or Infinity: a non-finite measured force (a sensor NaN f
 (±∞) with ``finite: false``.
 
 The file is written by foxglove-sdk's MCAP writer (``foxglove.open_mcap`` on the locked file, zstd level 1,
-compressed in the calling thread, each chunk written whole) through one ``foxglove.Context`` per logger, so
-that two loggers in one process never share a channel; the SDK writes a channel's record with its first
-message, so a topic that got no message (no scenario, no event) is not in the file.
+each chunk written whole) through one ``foxglove.Context`` per logger, so that two loggers in one process never
+share a channel; the SDK writes a channel's record with its first message, so a topic that got no message is not
+in the file. The rows are formatted, compressed and written by the log's own thread
+(:class:`~comanip.log.background.WriterThread`), so that the run loop does not wait for them.
 
 One writer per file: :meth:`McapLogger.start` takes an exclusive ``flock`` on ``<path>.part`` (Linux, macOS) and
 refuses at once, naming the holder's PID, when another process is writing the same log; an existing ``path`` is
@@ -78,8 +79,10 @@ import numpy as np
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from comanip import __version__
-from comanip.exceptions import ComanipError, InvalidParameter
+from comanip.exceptions import InvalidParameter
+from comanip.log.background import WriterThread, copy_rows
 from comanip.log.files import LogError, open_locked, part_path
+from comanip.log.meshes import arm_mesh_scene
 from comanip.log.running import RunningMetrics, slot_starts
 from comanip.log.schemas import (
     ARROWS_TOPIC,
@@ -104,15 +107,13 @@ from comanip.log.texts import (
     metrics_message,
 )
 from comanip.model import PlanarArm
-from comanip.sim.recording import Recording
+from comanip.sim.recording import Event, Recording
 
 __all__ = ["McapLogger"]
 
 _log = logging.getLogger("comanip")
 
-# zstd level 1 rather than the library's default 3: twice as fast on the log's messages and smaller on them too
-# (measured on the paper run with mcap's Python writer: 6.5 ms against 12.7 ms per simulated second, 295 kB
-# against 334 kB)
+# zstd level 1 rather than the library's default 3: twice as fast on the log's messages, and smaller on them
 _ZSTD_LEVEL = 1
 
 
@@ -184,9 +185,11 @@ class McapLogger:
         self._writer: Any = None
         self._context: foxglove.Context | None = None  # this log's channels, apart from any other logger's
         self._ch: dict[str, foxglove.Channel] = {}
-        self._rec: Recording | None = None
-        self._next_row = 0
-        self._next_event = 0
+        self._rec: Recording | None = None  # the last recording handed over (abort() writes its other rows)
+        self._shipped_row = 0  # the run's rows [0, _shipped_row) and events [0, _shipped_event) are handed over
+        self._shipped_event = 0
+        self._thread: WriterThread | None = None  # writes the blocks handed over (started by start())
+        self._pending: list[Event] = []  # events handed over, not written yet (after the rows written so far)
         self._last_tf_k: int | None = None
         self._start_ns = 0  # the log time of simulated time 0, set by start()
         self._last_ns = 0
@@ -262,7 +265,7 @@ class McapLogger:
         schemas = {name: foxglove.Schema(name=name, encoding="jsonschema", data=json_text(s).encode())
                    for name, s in all_schemas.items()}
         arm = self.arm
-        meshes, mesh_warnings = self._mesh_scene()
+        meshes, mesh_warnings = arm_mesh_scene(arm, self._start_ns)
         names_meta = {"joint_names": json_text(list(arm.joint_names)),
                       "active_names": json_text(list(arm.active_names))}
         for topic, schema in TOPICS.items():
@@ -317,23 +320,7 @@ class McapLogger:
                 "name": str(sc.get("name", "")), "description": str(sc.get("description", "")),
                 "json": json_text(sc)}))
         self._flush()
-
-    def _mesh_scene(self) -> tuple[dict[str, Any] | None, list[str]]:
-        """The URDF's mesh visuals as one ``foxglove.SceneUpdate`` (None without any that loads), and the
-        warnings about those left out. A visual never fails a run: an unreadable URDF is one more warning."""
-        from comanip.log.meshes import mesh_scene
-
-        arm = self.arm
-        if arm.urdf is None:
-            return None, []
-        base = arm.urdf_path.parent if arm.urdf_path is not None else None
-        try:
-            scene = mesh_scene(arm.urdf, base_dir=base, stamp_ns=self._start_ns)
-        except ComanipError as e:
-            return None, [f"the URDF's mesh visuals are not embedded: {e}"]
-        if scene is None:
-            return None, []
-        return (scene.update if scene.count else None), list(scene.warnings)
+        self._thread = WriterThread(self._write_block)
 
     def _add(self, topic: str, ns: int, text: str) -> None:
         self._ch[topic].log(text.encode(), log_time=ns)
@@ -385,6 +372,8 @@ class McapLogger:
 
     def _release(self) -> None:
         """Close the writer (as far as it still can write), the channels and the file, without raising."""
+        with contextlib.suppress(Exception):
+            self._end_thread()
         if self._writer is not None:
             with contextlib.suppress(Exception):
                 self._writer.close()
@@ -403,32 +392,50 @@ class McapLogger:
     # ------------------------------------------------------------------ #
     # rows                                                                #
     # ------------------------------------------------------------------ #
-    def write_rows(self, rec: Recording, start: int, stop: int) -> None:
+    def write_rows(self, rec: Recording, start: int, stop: int, *, wait: bool = True) -> None:
         """Write rows ``[start, stop)`` of ``rec`` (state, /tf and arrows at ``tf_rate``, the events up to the
-        last row's period), then flush. Rows already written are skipped; rows must be complete (below
+        last row's period), then flush. Rows already handed over are skipped; rows must be complete (below
         ``rec.count``). ``rec`` may be a block that is reused (:meth:`Recording.recycle`): the rows are counted
-        from its ``first_row``, its events from its ``first_event``."""
-        if self._state != "open":
+        from its ``first_row``, its events from its ``first_event``.
+
+        The rows are copied and written by the log's writer thread. With ``wait`` (the default) this returns
+        once they are flushed; with ``wait=False`` (the run loop's way) at once, so that the loop goes on while
+        they are formatted, compressed and written (at most two blocks wait; a third waits here). An error
+        of the writer is raised by the next call, or by :meth:`finish`."""
+        if self._state != "open" or self._thread is None:
             raise LogError(f"the log {str(self.path)!r} is not open (call start() first; after finish() or "
                            "abort() nothing more can be written)")
         if rec.joint_names != self.arm.joint_names:
             raise LogError(f"the recording's joints {list(rec.joint_names)} are not the logged arm's "
                            f"{list(self.arm.joint_names)}")
         self._rec = rec
-        start = max(int(start), self._next_row - rec.first_row)
+        start = max(int(start), self._shipped_row - rec.first_row)
         stop = min(int(stop), rec.count)
+        if stop > start:
+            self._thread.put(self._hand_over(rec, start, stop))
+        if wait:
+            self._thread.wait()
+
+    def _hand_over(self, rec: Recording, start: int, stop: int) -> Recording:
+        """Rows ``[start, stop)`` of ``rec`` and its events not handed over yet, as a copy for the writer."""
+        block = copy_rows(rec, start, stop, rec.events[max(self._shipped_event - rec.first_event, 0):])
+        self._shipped_row = rec.first_row + stop
+        self._shipped_event = rec.first_event + len(rec.events)
+        return block
+
+    def _write_block(self, block: Recording) -> None:
+        """Write a block handed over (in the writer thread), one segment of at most ``flush_every`` simulated
+        seconds at a time, each flushed."""
+        self._pending.extend(block.events)
         try:
-            t = rec.t
-            i = start
+            t = block.t
+            i, stop = 0, block.count
             while i < stop:
                 limit = t[i] + self.flush_every * (1.0 - 1e-9)
-                j = i + int(np.searchsorted(t[i:stop], limit, side="left"))
-                j = max(j, i + 1)
-                self._segment(rec, i, j)
+                j = max(i + int(np.searchsorted(t[i:stop], limit, side="left")), i + 1)
+                self._segment(block, i, j)
                 self._flush()
                 i = j
-            if stop > start:
-                self._next_row = rec.first_row + stop
         except OSError as e:
             raise LogError(f"cannot write the log {str(self.part)!r}: {e.strerror or e}") from e
 
@@ -448,12 +455,12 @@ class McapLogger:
         # events up to this segment's end (before the next row's time)
         t_end = rec.t[b] if b < rec.count else t[-1] + rec.dt * (1.0 - 1e-9)
         events: dict[int, list[Any]] = {}
-        evs, e0 = rec.events, rec.first_event
-        self._next_event = max(self._next_event, e0)
-        while self._next_event - e0 < len(evs) and evs[self._next_event - e0].t < t_end:
-            ev = evs[self._next_event - e0]
-            events.setdefault(int(np.searchsorted(t, ev.t, side="right")), []).append(ev)
-            self._next_event += 1
+        pending = self._pending
+        k = 0
+        while k < len(pending) and pending[k].t < t_end:
+            events.setdefault(int(np.searchsorted(t, pending[k].t, side="right")), []).append(pending[k])
+            k += 1
+        del pending[:k]
         metrics_at = self._metrics.segment(rec, a, b, q - qr, hv, f, finite, events)
 
         times = ns.tolist()
@@ -494,13 +501,18 @@ class McapLogger:
     # the end                                                             #
     # ------------------------------------------------------------------ #
     def _write_remaining_events(self) -> None:
+        """The events handed over and not written yet, and the last recording's events not handed over."""
         rec = self._rec
-        if rec is None:
-            return
-        evs, e0 = rec.events, rec.first_event
-        rest = evs[max(self._next_event - e0, 0):]
-        self._next_event = e0 + len(evs)
+        if rec is not None:
+            self._pending.extend(rec.events[max(self._shipped_event - rec.first_event, 0):])
+            self._shipped_event = rec.first_event + len(rec.events)
+        rest, self._pending = self._pending, []
         self._write_events(rest)
+
+    def _end_thread(self) -> None:
+        """Write what the writer thread still has, then end it (its error, if any, stays in ``error``)."""
+        if self._thread is not None:
+            self._thread.close()
 
     def _close(self, status: str, extra: Mapping[str, str] | None = None) -> None:
         info = {"status": str(status), "rows": str(self._rows), "t_end_ns": str(self._last_ns)}
@@ -526,6 +538,9 @@ class McapLogger:
         if self._state != "open":
             raise LogError(f"the log {str(self.path)!r} was never started")
         try:
+            self._end_thread()
+            if self._thread is not None:
+                self._thread.check()
             self._write_remaining_events()
             if metrics is not None:  # after the running metrics, at the last row's time
                 self._add(METRICS_TOPIC, self._last_ns, json_text(metrics_message(metrics)))
@@ -546,6 +561,7 @@ class McapLogger:
         release it; an existing ``path`` is left as it was. Does nothing once the log is finished."""
         if self._state != "open":
             return
+        self._end_thread()
         with contextlib.suppress(OSError):
             self.part.unlink()
         self._release()
@@ -558,11 +574,11 @@ class McapLogger:
         if self._state != "open":
             return self.path if self._state == "closed" else None
         try:
+            self._end_thread()
             rec = self._rec
-            if rec is not None and rec.first_row + rec.count > self._next_row:
+            if rec is not None and rec.first_row + rec.count > self._shipped_row:
                 with contextlib.suppress(Exception):
-                    self._segment(rec, max(self._next_row - rec.first_row, 0), rec.count)
-                    self._next_row = rec.first_row + rec.count
+                    self._write_block(self._hand_over(rec, max(self._shipped_row - rec.first_row, 0), rec.count))
             self._write_remaining_events()
             self._log_event(self._last_ns, "log_aborted", f"the log ends here: {reason}", 3)
             self._close("aborted", {"reason": str(reason)})
