@@ -109,5 +109,5 @@ def test_abort_writes_the_blocks_still_queued_and_the_rows_not_handed_over(tmp_p
         raise RuntimeError("boom")
     data = read_log(path)
     assert len(data.state["t"]) == 2500
-    np.testing.assert_array_equal(data.state["t"], rec.t[:2500])
+    np.testing.assert_allclose(data.state["t"], rec.t[:2500], rtol=0, atol=1e-12)  # log times are whole ns
     assert data.status["status"] == "aborted" and data.events[-1]["name"] == "log_aborted"
