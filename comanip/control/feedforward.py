@@ -14,8 +14,7 @@ passive reference ``q_p,d``, and the active rows give the torque consistent with
 and the plant applies ``U_d`` with a zero-order hold. Evaluating the inverse dynamics at the sample
 ``t_k`` and holding it over ``[t_k, t_k + dt]`` lags the reference by half a period: the plant then drifts
 from the reference by ``~ q̇ dt / 2`` (5e-5 rad for the penducobot at 0.1 rad/s, 1 ms). This module uses
-instead the **midpoint ZOH scheme**, second order, with *one* evaluation of the dynamics per period (one
-``rnea`` and one ``crba``):
+instead the **midpoint ZOH scheme**, second order, with *one* evaluation of the dynamics per period:
 
 1. the active reference is extrapolated to the middle of the period, ``t_k + dt/2``, by its Taylor
    expansion with the jerk ``(q̈_a[k] − q̈_a[k−1]) / dt`` (taken as 0 at the first cycle and after
@@ -24,6 +23,7 @@ instead the **midpoint ZOH scheme**, second order, with *one* evaluation of the 
 2. the passive state is extrapolated to the middle with the previous period's passive acceleration (at
    the first cycle, with the result of a first evaluation: two evaluations, once);
 3. ``q̈_p`` and ``U_d`` are computed there (the hold then supplies the period's mean torque to second order);
+   both need of the mass matrix only its passive column ``M[:, p]`` (``M_ap`` and ``M_pp``);
 4. the passive reference is advanced over the period with that constant acceleration:
    ``q_p += dt q̇_p + dt²/2 q̈_p``, ``q̇_p += dt q̈_p``.
 
@@ -35,7 +35,17 @@ the arm and 3.0e-7 rad on the load. The sample-point (Euler) variant misses by 2
 harder synthetic profile (0.5 m/s), a one-step RK4 prediction of the passive joint gets 7e-8 rad instead of
 6e-7 rad but costs four more ``aba`` calls per period. The error is O(dt²): four times larger at 2 ms.
 
-The scheme is written once, in numpy, with Pinocchio's ``rnea`` and ``crba``: two calls per period.
+**The evaluation, in O(n).** The inverse dynamics is affine in the acceleration,
+``rnea(q, q̇, q̈ + a e_p) = rnea(q, q̇, q̈) + a M[:, p]`` with ``e_p`` the passive joint's unit vector, and the
+column itself is the inverse dynamics of a gravity-free copy of the arm at rest with the unit acceleration
+``e_p``: ``M[:, p] = rnea_0(q, 0, e_p)``. So with ``τ = rnea(q_m, q̇_m, q̈_m) + D q̇_m`` at the midpoint (the
+passive entry of ``q̈_m`` zero):
+
+    q̈_p = −τ_p / M_pp,    U_d = (τ + M[:, p] q̈_p)_active,
+
+two ``rnea`` calls per period, each O(n) in the number of joints (a full ``crba`` would be O(n²)).
+
+The scheme is written once, in numpy, with Pinocchio's ``rnea``.
 """
 
 from __future__ import annotations
@@ -54,7 +64,7 @@ __all__ = ["Feedforward", "FeedforwardData"]
 
 class FeedforwardData:
     """The state of one feedforward run: the passive reference, the history of the midpoint scheme, Pinocchio's
-    data and the midpoint's buffers.
+    data (of the arm and of its gravity-free copy) and the midpoint's buffers.
 
     Attributes:
         q_passive, v_passive: the passive reference [rad, rad/s] at the next sample.
@@ -63,11 +73,12 @@ class FeedforwardData:
         first: no previous sample (no jerk estimate, no previous passive acceleration).
     """
 
-    __slots__ = ("a_active", "a_passive", "first", "mid", "pin_data", "q_passive", "v_passive")
+    __slots__ = ("a_active", "a_passive", "first", "mid", "pin_data", "pin_data_0", "q_passive", "v_passive")
 
-    def __init__(self, arm: PlanarArm) -> None:
+    def __init__(self, arm: PlanarArm, model_0: pin.Model) -> None:
         n = arm.n
         self.pin_data = arm.model.createData()
+        self.pin_data_0 = model_0.createData()
         self.mid = np.zeros((3, n))  # (q, q̇, q̈) at the period's midpoint; the passive q̈ stays 0 (rnea's input)
         self.a_active = np.zeros(n - 1)
         self.q_passive = self.v_passive = self.a_passive = 0.0
@@ -91,13 +102,19 @@ class Feedforward:
         self.passive = arm.passive_index
         self.active = np.asarray(arm.active_indices, dtype=int)
         self.damping = np.array(arm.damping, dtype=float)
+        # the arm without gravity, at rest with a unit passive acceleration: rnea gives the column M[:, p]
+        self.model_0 = pin.Model(arm.model)
+        self.model_0.gravity = pin.Motion.Zero()
+        self.rest = np.zeros(self.n)
+        self.unit_passive = np.zeros(self.n)
+        self.unit_passive[self.passive] = 1.0
         h = 0.5 * self.dt
         # (q, q̇, q̈) at t + h from (q, q̇, q̈, jerk) at t: the Taylor expansion of step 1
         self.taylor = np.array([[1.0, h, 0.5 * h * h, 0.0], [0.0, 1.0, h, 0.5 * h * h], [0.0, 0.0, 1.0, h]])
 
     def create_data(self, q_passive: float = 0.0, v_passive: float = 0.0) -> FeedforwardData:
         """A new run's state, the passive reference starting at ``q_passive`` [rad], ``v_passive`` [rad/s]."""
-        data = FeedforwardData(self.arm)
+        data = FeedforwardData(self.arm, self.model_0)
         self.reset(data, q_passive, v_passive)
         return data
 
@@ -116,7 +133,7 @@ class Feedforward:
         docstring); ``out`` gets the reference at this sample and ``U_d``."""
         dt, h = self.dt, 0.5 * self.dt
         act, p = self.active, self.passive
-        model, pdata = self.arm.model, data.pin_data
+        model, pdata, model_0, pdata_0 = self.arm.model, data.pin_data, self.model_0, data.pin_data_0
         # 1. the active reference at the midpoint by its Taylor expansion (no jerk without a previous sample)
         jerk = np.zeros(len(act)) if data.first else (ref.a - data.a_active) / dt
         data.a_active[:] = ref.a
@@ -130,10 +147,10 @@ class Feedforward:
             qm[p] = qp + h * vp + 0.5 * h * h * data.a_passive
             vm[p] = vp + h * data.a_passive
             tau = pin.rnea(model, pdata, qm, vm, am) + self.damping * vm
-            M = pin.crba(model, pdata, qm)
-            data.a_passive = ap = float(-tau[p] / M[p, p])
+            m_p = pin.rnea(model_0, pdata_0, qm, self.rest, self.unit_passive)  # M[:, p]
+            data.a_passive = ap = float(-tau[p] / m_p[p])
         data.first = False
-        out.u[:] = (tau + M[:, p] * ap)[act]  # M[a, p] = M[p, a]
+        out.u[:] = (tau + m_p * ap)[act]
         out.q_ref[act] = ref.q
         out.v_ref[act] = ref.v
         out.q_ref[p] = qp

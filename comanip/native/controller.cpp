@@ -4,7 +4,6 @@
 #include "controller.hpp"
 
 #include <pinocchio/multibody.hpp>
-#include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
 
 #include "arm_model.hpp"
@@ -16,13 +15,24 @@
 
 namespace comanip {
 
+// The arm and its gravity-free copy: the copy's rnea at rest with a unit passive acceleration is the passive
+// column of the mass matrix (the feedforward's M_ap and M_pp in O(n), without a full crba).
 struct ArmDynamics {
-  pinocchio::Model model;
+  explicit ArmDynamics(const pinocchio::Model & arm) : model(arm), model_0(arm)
+  {
+    model_0.gravity.setZero();
+  }
+  pinocchio::Model model, model_0;
 };
 
 struct ArmDynamicsData {
-  explicit ArmDynamicsData(const pinocchio::Model & model) : data(model) {}
-  pinocchio::Data data;
+  explicit ArmDynamicsData(const ArmDynamics & dynamics)
+  : data(dynamics.model), data_0(dynamics.model_0), rest(Eigen::VectorXd::Zero(dynamics.model.nv)),
+    unit_passive(Eigen::VectorXd::Zero(dynamics.model.nv))
+  {
+  }
+  pinocchio::Data data, data_0;
+  Eigen::VectorXd rest, unit_passive;  // q' = 0 and e_p, the column's inputs
 };
 
 namespace {
@@ -49,7 +59,7 @@ void require(bool ok, const std::string & what)
 }  // namespace
 
 ControllerData::ControllerData(const ControllerModel & model)
-: owner(&model), dynamics(std::make_shared<ArmDynamicsData>(model.dynamics().model)),
+: owner(&model), dynamics(std::make_shared<ArmDynamicsData>(model.dynamics())),
   otg(model.otg_settings(), model.dim())
 {
   const int n = model.n(), na = model.na();
@@ -64,13 +74,14 @@ ControllerData::ControllerData(const ControllerModel & model)
     *x = Eigen::VectorXd::Zero(na);
   for (auto * x : {&qm, &vm, &am})
     *x = Eigen::VectorXd::Zero(n);
+  dynamics->unit_passive[model.settings().passive] = 1.0;
   K = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>::Zero(na, 2 * n);
   weights = Eigen::VectorXd::Zero(1 << model.settings().axes.size());
   x_error = Eigen::VectorXd::Zero(2 * n);
 }
 
 ControllerModel::ControllerModel(const ArmModel & arm, const ControllerSettings & s, const OTGSettings & otg)
-: dynamics_(std::make_shared<const ArmDynamics>(ArmDynamics{arm.model})), s_(s), otg_(otg)
+: dynamics_(std::make_shared<const ArmDynamics>(arm.model)), s_(s), otg_(otg)
 {
   n_ = dynamics_->model.nv;
   na_ = n_ - 1;
@@ -327,8 +338,9 @@ void ControllerModel::feedforward(
   // the midpoint scheme of comanip/control/feedforward.py: the active reference extrapolated to the middle of
   // the period with the jerk (a[k] - a[k-1]) / dt (0 at the first period), the passive state with the previous
   // passive acceleration (at the first period: with the result of a first evaluation); there
-  // a_p = -(rnea_p + d_p v_p) / M_pp and U_d = rnea_a + D_a v_a + M_ap a_p; then the passive reference is
-  // advanced over the period with that constant acceleration
+  // a_p = -(rnea_p + d_p v_p) / M_pp and U_d = rnea_a + D_a v_a + M_ap a_p, with M[:, p] the gravity-free
+  // arm's rnea at rest with a unit passive acceleration; then the passive reference is advanced over the
+  // period with that constant acceleration
   const double dt = s_.dt, h = 0.5 * dt, hh = 0.5 * h * h;
   const int p = s_.passive;
   // no previous acceleration at the first period: no jerk, and one more evaluation for the passive one
@@ -346,7 +358,8 @@ void ControllerModel::feedforward(
   }
   d.am[p] = 0.0;
   const pinocchio::Model & model = dynamics_->model;
-  pinocchio::Data & pin = d.dynamics->data;
+  ArmDynamicsData & dyn = *d.dynamics;
+  const Eigen::VectorXd & tau = dyn.data.tau, & m_p = dyn.data_0.tau;  // rnea's results, M[:, p]
   const double qp = d.qp, vp = d.vp;
   double ap = 0.0;
   for (int pass = 0; pass < passes; ++pass)
@@ -354,16 +367,15 @@ void ControllerModel::feedforward(
     const double ap0 = d.ap_prev;
     d.qm[p] = qp + h * vp + hh * ap0;
     d.vm[p] = vp + h * ap0;
-    pinocchio::rnea(model, pin, CRef(d.qm), CRef(d.vm), CRef(d.am));
-    pinocchio::crba(model, pin, CRef(d.qm));  // the upper triangle of pin.M
-    ap = -(pin.tau[p] + s_.damping[p] * d.vm[p]) / pin.M(p, p);
+    pinocchio::rnea(model, dyn.data, CRef(d.qm), CRef(d.vm), CRef(d.am));
+    pinocchio::rnea(dynamics_->model_0, dyn.data_0, CRef(d.qm), CRef(dyn.rest), CRef(dyn.unit_passive));
+    ap = -(tau[p] + s_.damping[p] * d.vm[p]) / m_p[p];
     d.ap_prev = ap;
   }
   for (int k = 0; k < na_; ++k)
   {
     const int i = s_.active[k];
-    const double m_ip = i <= p ? pin.M(i, p) : pin.M(p, i);
-    u_ff[k] = pin.tau[i] + s_.damping[i] * d.vm[i] + m_ip * ap;
+    u_ff[k] = tau[i] + s_.damping[i] * d.vm[i] + m_p[i] * ap;
     q_ref[i] = d.qa[k];
     v_ref[i] = d.va[k];
   }
