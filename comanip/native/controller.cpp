@@ -15,24 +15,41 @@
 
 namespace comanip {
 
-// The arm and its gravity-free copy: the copy's rnea at rest with a unit passive acceleration is the passive
-// column of the mass matrix (the feedforward's M_ap and M_pp in O(n), without a full crba).
+// The arm's Pinocchio model and what the feedforward's passive column of M needs of it: the joint that carries
+// the passive coordinate, the joints of its subtree and each joint's motion subspace (a constant unit motion:
+// the arm has revolute joints only, one coordinate each).
 struct ArmDynamics {
-  explicit ArmDynamics(const pinocchio::Model & arm) : model(arm), model_0(arm)
+  ArmDynamics(const pinocchio::Model & arm, int passive) : model(arm), in_subtree(arm.njoints, false)
   {
-    model_0.gravity.setZero();
+    const pinocchio::Data data(model);
+    subspace.resize(model.njoints, pinocchio::Motion::Zero());
+    for (int j = 1; j < model.njoints; ++j)
+    {
+      if (model.nvs[j] != 1)
+        throw std::invalid_argument("ControllerModel: every joint of the arm must have one coordinate (revolute)");
+      subspace[j] = pinocchio::Motion(data.joints[j].S().matrix().col(0));
+      if (model.idx_vs[j] == passive)
+        passive_joint = j;
+      in_subtree[j] = j == passive_joint || (j > passive_joint && in_subtree[model.parents[j]]);
+    }
   }
-  pinocchio::Model model, model_0;
+  pinocchio::Model model;
+  int passive_joint = 0;
+  std::vector<bool> in_subtree;  // per joint: in the passive joint's subtree (the passive one included)
+  PINOCCHIO_ALIGNED_STD_VECTOR(pinocchio::Motion) subspace;
 };
 
 struct ArmDynamicsData {
   explicit ArmDynamicsData(const ArmDynamics & dynamics)
-  : data(dynamics.model), data_0(dynamics.model_0), rest(Eigen::VectorXd::Zero(dynamics.model.nv)),
-    unit_passive(Eigen::VectorXd::Zero(dynamics.model.nv))
+  : data(dynamics.model), acceleration(dynamics.model.njoints, pinocchio::Motion::Zero()),
+    force(dynamics.model.njoints, pinocchio::Force::Zero()), m_p(Eigen::VectorXd::Zero(dynamics.model.nv))
   {
   }
-  pinocchio::Data data, data_0;
-  Eigen::VectorXd rest, unit_passive;  // q' = 0 and e_p, the column's inputs
+  pinocchio::Data data;
+  // the passive column's recursion: per joint the acceleration and force, and the column M[:, p]
+  PINOCCHIO_ALIGNED_STD_VECTOR(pinocchio::Motion) acceleration;
+  PINOCCHIO_ALIGNED_STD_VECTOR(pinocchio::Force) force;
+  Eigen::VectorXd m_p;
 };
 
 namespace {
@@ -56,6 +73,33 @@ void require(bool ok, const std::string & what)
     throw std::invalid_argument("ControllerModel: " + what);
 }
 
+// The passive column of the mass matrix, M[:, p]: what rnea computes for the arm without gravity, at rest
+// (q' = 0), with the unit acceleration of the passive joint alone (comanip/control/feedforward.py), on the joint
+// placements data.liMi of the rnea just run at the same q. At rest the velocity terms vanish and outside the
+// passive joint's subtree the accelerations are zero, so the forward pass runs over that subtree only and the
+// backward pass is the force's transport to the root: O(n), without the kinematics of a second rnea.
+void passive_column(const ArmDynamics & dynamics, const pinocchio::Data & data, ArmDynamicsData & w)
+{
+  const pinocchio::Model & model = dynamics.model;
+  const int p = dynamics.passive_joint;
+  for (int j = 1; j < model.njoints; ++j)
+  {
+    if (!dynamics.in_subtree[j])
+    {
+      w.force[j].setZero();
+      continue;
+    }
+    w.acceleration[j] = j == p ? dynamics.subspace[j] : data.liMi[j].actInv(w.acceleration[model.parents[j]]);
+    w.force[j] = model.inertias[j] * w.acceleration[j];
+  }
+  for (int j = model.njoints - 1; j >= 1; --j)
+  {
+    w.m_p[model.idx_vs[j]] = dynamics.subspace[j].dot(w.force[j]);
+    if (model.parents[j] > 0)
+      w.force[model.parents[j]] += data.liMi[j].act(w.force[j]);
+  }
+}
+
 }  // namespace
 
 ControllerData::ControllerData(const ControllerModel & model)
@@ -74,14 +118,13 @@ ControllerData::ControllerData(const ControllerModel & model)
     *x = Eigen::VectorXd::Zero(na);
   for (auto * x : {&qm, &vm, &am})
     *x = Eigen::VectorXd::Zero(n);
-  dynamics->unit_passive[model.settings().passive] = 1.0;
   K = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>::Zero(na, 2 * n);
   weights = Eigen::VectorXd::Zero(1 << model.settings().axes.size());
   x_error = Eigen::VectorXd::Zero(2 * n);
 }
 
 ControllerModel::ControllerModel(const ArmModel & arm, const ControllerSettings & s, const OTGSettings & otg)
-: dynamics_(std::make_shared<const ArmDynamics>(arm.model)), s_(s), otg_(otg)
+: dynamics_(std::make_shared<const ArmDynamics>(arm.model, s.passive)), s_(s), otg_(otg)
 {
   n_ = dynamics_->model.nv;
   na_ = n_ - 1;
@@ -338,9 +381,8 @@ void ControllerModel::feedforward(
   // the midpoint scheme of comanip/control/feedforward.py: the active reference extrapolated to the middle of
   // the period with the jerk (a[k] - a[k-1]) / dt (0 at the first period), the passive state with the previous
   // passive acceleration (at the first period: with the result of a first evaluation); there
-  // a_p = -(rnea_p + d_p v_p) / M_pp and U_d = rnea_a + D_a v_a + M_ap a_p, with M[:, p] the gravity-free
-  // arm's rnea at rest with a unit passive acceleration; then the passive reference is advanced over the
-  // period with that constant acceleration
+  // a_p = -(rnea_p + d_p v_p) / M_pp and U_d = rnea_a + D_a v_a + M_ap a_p, with the column M[:, p] of
+  // passive_column; then the passive reference is advanced over the period with that constant acceleration
   const double dt = s_.dt, h = 0.5 * dt, hh = 0.5 * h * h;
   const int p = s_.passive;
   // no previous acceleration at the first period: no jerk, and one more evaluation for the passive one
@@ -359,7 +401,7 @@ void ControllerModel::feedforward(
   d.am[p] = 0.0;
   const pinocchio::Model & model = dynamics_->model;
   ArmDynamicsData & dyn = *d.dynamics;
-  const Eigen::VectorXd & tau = dyn.data.tau, & m_p = dyn.data_0.tau;  // rnea's results, M[:, p]
+  const Eigen::VectorXd & tau = dyn.data.tau, & m_p = dyn.m_p;
   const double qp = d.qp, vp = d.vp;
   double ap = 0.0;
   for (int pass = 0; pass < passes; ++pass)
@@ -368,7 +410,7 @@ void ControllerModel::feedforward(
     d.qm[p] = qp + h * vp + hh * ap0;
     d.vm[p] = vp + h * ap0;
     pinocchio::rnea(model, dyn.data, CRef(d.qm), CRef(d.vm), CRef(d.am));
-    pinocchio::rnea(dynamics_->model_0, dyn.data_0, CRef(d.qm), CRef(dyn.rest), CRef(dyn.unit_passive));
+    passive_column(*dynamics_, dyn.data, dyn);
     ap = -(tau[p] + s_.damping[p] * d.vm[p]) / m_p[p];
     d.ap_prev = ap;
   }

@@ -9,7 +9,7 @@
 //   2. the trajectory generator (comanip::OTG, otg.hpp);
 //   3. the IK (arc; exact two-link; redundant with a null-space posture task);
 //   4. the feedforward: the passive joint's reference integrated by the midpoint scheme, U_d from the active
-//      rows (two rnea per period: the arm's, and its gravity-free copy's for the passive column of M);
+//      rows (one rnea per period and, on its joint placements, the passive column of M: O(n));
 //   5. the gain, interpolated multilinearly on the schedule's grid (clamped) and held until the reference has
 //      moved by the hold step;
 //   6. U = U_d + K (x - x_d) with wrapped position errors, (J^T F)_active at the measured configuration,
