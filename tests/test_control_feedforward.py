@@ -10,6 +10,7 @@ shows up as drift.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pinocchio as pin
@@ -19,7 +20,7 @@ from comanip.control.feedforward import Feedforward
 from comanip.control.linearize import linearize
 from comanip.cycle import FeedforwardOutput, JointReference, TaskInput, TaskReference
 from comanip.data import penducobot_urdf
-from comanip.exceptions import InvalidParameter
+from comanip.exceptions import ComanipWarning, InvalidParameter
 from comanip.model import PlanarArm
 from comanip.model.chains import planar_chain_urdf
 from comanip.otg import OTG1D, OTGParams, Phase
@@ -148,3 +149,86 @@ def test_holding_torque_at_rest():
 def test_invalid_period():
     with pytest.raises(InvalidParameter):
         Feedforward(PlanarArm.from_urdf(penducobot_urdf()), 0.0)
+
+
+def _arm_passive_mid_chain() -> PlanarArm:
+    """Three active links and the load, with the *third* link's joint passive and the handle on the second link:
+    the passive joint carries an active one (the load's joint), so the passive column of M has entries below
+    the passive joint as well as above it."""
+    xml = planar_chain_urdf(3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ComanipWarning)  # the load joint, now active, has no effort limit
+        return PlanarArm.from_xml(xml, passive="joint3", handle="link2")
+
+
+@pytest.mark.parametrize("which", ["penducobot", "chain3", "passive_mid_chain"])
+def test_each_period_satisfies_the_inverse_dynamics_at_its_midpoint(which):
+    """Against the whole mass matrix (crba) and the nonlinear effects: at the period's midpoint, with the passive
+    acceleration the feedforward chose, the passive row of the damped dynamics has zero torque and the active
+    rows are U_d (relative 1e-10)."""
+    arm = {
+        "penducobot": lambda: PlanarArm.from_urdf(penducobot_urdf()),
+        "chain3": lambda: PlanarArm.from_xml(planar_chain_urdf(3)),
+        "passive_mid_chain": _arm_passive_mid_chain,
+    }[which]()
+    model, pdata = arm.model, arm.model.createData()
+    act, p, D = list(arm.active_indices), arm.passive_index, np.asarray(arm.damping)
+    na, h = arm.n - 1, 0.5 * DT
+    ff = Feedforward(arm, DT)
+    data = ff.create_data(0.2, -0.1)
+    joint, out = JointReference(na), FeedforwardOutput(arm.n)
+    rng = np.random.default_rng(7)
+    amp, w, q0 = rng.uniform(0.1, 0.4, na), rng.uniform(0.5, 2.0, na), rng.uniform(-1.0, 1.0, na)
+    a_prev_active = None
+    for k in range(300):
+        t = k * DT
+        joint.q[:], joint.v[:], joint.a[:] = q0 + amp * np.sin(w * t), amp * w * np.cos(w * t), -amp * w * w * np.sin(w * t)
+        qp, vp, ap_prev, first = data.q_passive, data.v_passive, data.a_passive, data.first
+        ff.update(data, joint, out)
+        ap = data.a_passive
+        jerk = np.zeros(na) if first else (joint.a - a_prev_active) / DT
+        a_prev_active = joint.a.copy()
+        qm, vm, am = np.zeros(arm.n), np.zeros(arm.n), np.zeros(arm.n)
+        qm[act] = joint.q + h * joint.v + 0.5 * h * h * joint.a
+        vm[act] = joint.v + h * joint.a + 0.5 * h * h * jerk
+        am[act] = joint.a + h * jerk
+        if not first:  # the first period's midpoint passive state comes from its own first evaluation
+            qm[p], vm[p] = qp + h * vp + 0.5 * h * h * ap_prev, vp + h * ap_prev
+            am[p] = ap
+            M = pin.crba(model, pdata, qm)
+            M = np.triu(M) + np.triu(M, 1).T
+            tau = M @ am + pin.nonLinearEffects(model, pdata, qm, vm) + D * vm
+            scale = np.max(np.abs(tau)) + 1.0
+            assert abs(tau[p]) <= 1e-10 * scale
+            np.testing.assert_allclose(out.u, tau[act], rtol=0, atol=1e-10 * scale)
+        assert out.q_ref[p] == qp and out.v_ref[p] == vp
+
+
+def test_native_feedforward_agrees_where_the_passive_joint_carries_an_active_one():
+    """The native backend's passive column of M (rnea's recursion on the passive joint's subtree) against the
+    Python backend's (the gravity-free rnea), on an arm whose passive joint carries an active one: the same U_d,
+    references and torques to 1e-9 of their magnitude over 500 periods."""
+    from comanip.control import ControllerModel, ControllerParams, ScheduleSpec
+    from comanip.otg import OTGParams
+
+    pytest.importorskip("comanip._native")
+    arm = _arm_passive_mid_chain()
+    q = np.array([-0.3, 0.2, 0.1, 0.3])
+    params = ControllerParams(otg=OTGParams(v0=0.2), Q=[1.0] * 8, R=[1.0] * 3, schedule=ScheduleSpec.single())
+    runs = {}
+    for backend in ("python", "native"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ComanipWarning)
+            ctrl = ControllerModel.build(arm, params, q0=q, backend=backend)
+        data = ctrl.create_data()
+        inp, out = ctrl.create_input(data), ctrl.create_output(data)
+        rows = []
+        for k in range(500):
+            inp.t, inp.fresh = k * DT, True
+            inp.q[:], inp.v[:], inp.force[:] = q + 0.01 * math.sin(k * DT), 0.0, (0.0, 8.0)
+            ctrl.update(data, inp, out)
+            rows.append(np.concatenate([out.u_ff, out.q_ref, out.v_ref, out.tau]))
+        runs[backend] = np.array(rows)
+    py, nat = runs["python"], runs["native"]
+    assert np.ptp(py[:, 3 + 2]) > 1e-3  # the passive reference moves (rad)
+    np.testing.assert_allclose(nat, py, rtol=0, atol=1e-9 * (np.max(np.abs(py)) + 1.0))
