@@ -23,6 +23,7 @@ them into :class:`~comanip.otg.OTGEvent`).
 from __future__ import annotations
 
 import math
+from typing import NoReturn
 
 import numpy as np
 
@@ -266,15 +267,23 @@ class _NativeOTG(ModelContract):
 
     def update(self, data: _NativeData, inp: NativeTaskInput, out: NativeTaskReference) -> Status:
         """One control period: the sample ``inp`` at ``inp.t`` [s]; writes the reference into ``out``."""
+        # the compiled call's code indexes the status; a code past the table (OTG_INVALID_TIME) is a refused time
         try:
-            code = data._update(inp._buffer, out._buffer, inp.t, inp.fresh)
+            return _STATUS[data._update(inp._buffer, out._buffer, inp.t, inp.fresh)]
+        except IndexError:
+            self._refuse_time(data, inp)
         except (AttributeError, TypeError, ValueError):
             code = self._update_checked(data, inp, out)
-        if code > 1:  # a time that goes backwards or is not finite: nothing was changed
-            raise InvalidParameter(
-                "t", inp.t, f"must be finite and ≥ the previous update's t = {data.t!r} (call reset() to restart)"
-            )
-        return _STATUS[code]
+            if code >= len(_STATUS):
+                self._refuse_time(data, inp)
+            return _STATUS[code]
+
+    @staticmethod
+    def _refuse_time(data: _NativeData, inp: NativeTaskInput) -> NoReturn:
+        """A time that goes backwards or is not finite: the compiled generator changed nothing."""
+        raise InvalidParameter(
+            "t", inp.t, f"must be finite and ≥ the previous update's t = {data.t!r} (call reset() to restart)"
+        )
 
     def _update_checked(self, data: object, inp: object, out: object) -> int:
         """The compiled call refused its arguments: name the record it cannot use, or call it again with
