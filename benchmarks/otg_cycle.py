@@ -19,7 +19,7 @@ when the caller also reads the reference (position, velocity, acceleration), as 
 ``out.position[0]`` etc. (1-D), ``out.position.tolist()`` etc. (2-D) for the OTG,
 ``new_position``/``new_velocity``/``new_acceleration`` (lists built on access) for Ruckig.
 
-Target: ``ratio`` = OTG / Ruckig ≤ 1.5 (both 1-D and 2-D: the larger is reported); stretch < 1.
+Target: ``ratio`` = OTG / Ruckig ≤ 1.0 (both 1-D and 2-D: the larger is reported), native backend.
 Ruckig is optional: ``pip install 'comanip[bench]'``.
 """
 
