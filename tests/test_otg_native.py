@@ -323,6 +323,10 @@ def test_update_refuses_records_it_cannot_read_and_a_time_that_goes_back():
     assert data.t == 1.0
     inp.t, inp.fresh = np.float64(2.0), np.bool_(True)  # numbers of other types are converted
     assert model1.update(data, inp, out) is Status.OK and data.t == 2.0
+    inp.t = np.float64(1.5)  # converted, then refused as a time that goes back
+    with pytest.raises(InvalidParameter, match=r"previous update's t = 2\.0"):
+        model1.update(data, inp, out)
+    assert data.t == 2.0
     inp.t = "3 s"
     with pytest.raises(InvalidParameter, match=r"inp\.t"):
         model1.update(data, inp, out)
