@@ -43,7 +43,9 @@ passive entry of ``q̈_m`` zero):
 
     q̈_p = −τ_p / M_pp,    U_d = (τ + M[:, p] q̈_p)_active,
 
-two ``rnea`` calls per period, each O(n) in the number of joints (a full ``crba`` would be O(n²)).
+two ``rnea`` calls per period, each O(n) in the number of joints (a full ``crba`` would be O(n²)). The native
+backend computes the same column by the second call's recursion on the joint placements of the first: at rest
+and without gravity, only the passive joint's subtree accelerates, and its forces are carried to the root.
 
 The scheme is written once, in numpy, with Pinocchio's ``rnea``.
 """
