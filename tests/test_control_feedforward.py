@@ -16,6 +16,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from comanip.compiled import NATIVE_AVAILABLE
 from comanip.control.feedforward import Feedforward
 from comanip.control.linearize import linearize
 from comanip.cycle import FeedforwardOutput, JointReference, TaskInput, TaskReference
@@ -204,6 +205,7 @@ def test_each_period_satisfies_the_inverse_dynamics_at_its_midpoint(which):
         assert out.q_ref[p] == qp and out.v_ref[p] == vp
 
 
+@pytest.mark.skipif(not NATIVE_AVAILABLE, reason="comanip was installed without C++")
 def test_native_feedforward_agrees_where_the_passive_joint_carries_an_active_one():
     """The native backend's passive column of M (rnea's recursion on the passive joint's subtree) against the
     Python backend's (the gravity-free rnea), on an arm whose passive joint carries an active one: the same U_d,
@@ -211,7 +213,6 @@ def test_native_feedforward_agrees_where_the_passive_joint_carries_an_active_one
     from comanip.control import ControllerModel, ControllerParams, ScheduleSpec
     from comanip.otg import OTGParams
 
-    pytest.importorskip("comanip._native")
     arm = _arm_passive_mid_chain()
     q = np.array([-0.3, 0.2, 0.1, 0.3])
     params = ControllerParams(otg=OTGParams(v0=0.2), Q=[1.0] * 8, R=[1.0] * 3, schedule=ScheduleSpec.single())
