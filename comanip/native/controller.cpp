@@ -4,7 +4,6 @@
 #include "controller.hpp"
 
 #include <pinocchio/multibody.hpp>
-#include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
 
 #include "arm_model.hpp"
@@ -16,13 +15,41 @@
 
 namespace comanip {
 
+// The arm's Pinocchio model and what the feedforward's passive column of M needs of it: the joint that carries
+// the passive coordinate, the joints of its subtree and each joint's motion subspace (a constant unit motion:
+// the arm has revolute joints only, one coordinate each).
 struct ArmDynamics {
+  ArmDynamics(const pinocchio::Model & arm, int passive) : model(arm), in_subtree(arm.njoints, false)
+  {
+    const pinocchio::Data data(model);
+    subspace.resize(model.njoints, pinocchio::Motion::Zero());
+    for (int j = 1; j < model.njoints; ++j)
+    {
+      if (model.nvs[j] != 1)
+        throw std::invalid_argument("ControllerModel: every joint of the arm must have one coordinate (revolute)");
+      subspace[j] = pinocchio::Motion(data.joints[j].S().matrix().col(0));
+      if (model.idx_vs[j] == passive)
+        passive_joint = j;
+      in_subtree[j] = j == passive_joint || (j > passive_joint && in_subtree[model.parents[j]]);
+    }
+  }
   pinocchio::Model model;
+  int passive_joint = 0;
+  std::vector<bool> in_subtree;  // per joint: in the passive joint's subtree (the passive one included)
+  PINOCCHIO_ALIGNED_STD_VECTOR(pinocchio::Motion) subspace;
 };
 
 struct ArmDynamicsData {
-  explicit ArmDynamicsData(const pinocchio::Model & model) : data(model) {}
+  explicit ArmDynamicsData(const ArmDynamics & dynamics)
+  : data(dynamics.model), acceleration(dynamics.model.njoints, pinocchio::Motion::Zero()),
+    force(dynamics.model.njoints, pinocchio::Force::Zero()), m_p(Eigen::VectorXd::Zero(dynamics.model.nv))
+  {
+  }
   pinocchio::Data data;
+  // the passive column's recursion: per joint the acceleration and force, and the column M[:, p]
+  PINOCCHIO_ALIGNED_STD_VECTOR(pinocchio::Motion) acceleration;
+  PINOCCHIO_ALIGNED_STD_VECTOR(pinocchio::Force) force;
+  Eigen::VectorXd m_p;
 };
 
 namespace {
@@ -46,10 +73,37 @@ void require(bool ok, const std::string & what)
     throw std::invalid_argument("ControllerModel: " + what);
 }
 
+// The passive column of the mass matrix, M[:, p]: what rnea computes for the arm without gravity, at rest
+// (q' = 0), with the unit acceleration of the passive joint alone (comanip/control/feedforward.py), on the joint
+// placements data.liMi of the rnea just run at the same q. At rest the velocity terms vanish and outside the
+// passive joint's subtree the accelerations are zero, so the forward pass runs over that subtree only and the
+// backward pass is the force's transport to the root: O(n), without the kinematics of a second rnea.
+void passive_column(const ArmDynamics & dynamics, const pinocchio::Data & data, ArmDynamicsData & w)
+{
+  const pinocchio::Model & model = dynamics.model;
+  const int p = dynamics.passive_joint;
+  for (int j = 1; j < model.njoints; ++j)
+  {
+    if (!dynamics.in_subtree[j])
+    {
+      w.force[j].setZero();
+      continue;
+    }
+    w.acceleration[j] = j == p ? dynamics.subspace[j] : data.liMi[j].actInv(w.acceleration[model.parents[j]]);
+    w.force[j] = model.inertias[j] * w.acceleration[j];
+  }
+  for (int j = model.njoints - 1; j >= 1; --j)
+  {
+    w.m_p[model.idx_vs[j]] = dynamics.subspace[j].dot(w.force[j]);
+    if (model.parents[j] > 0)
+      w.force[model.parents[j]] += data.liMi[j].act(w.force[j]);
+  }
+}
+
 }  // namespace
 
 ControllerData::ControllerData(const ControllerModel & model)
-: owner(&model), dynamics(std::make_shared<ArmDynamicsData>(model.dynamics().model)),
+: owner(&model), dynamics(std::make_shared<ArmDynamicsData>(model.dynamics())),
   otg(model.otg_settings(), model.dim())
 {
   const int n = model.n(), na = model.na();
@@ -70,7 +124,7 @@ ControllerData::ControllerData(const ControllerModel & model)
 }
 
 ControllerModel::ControllerModel(const ArmModel & arm, const ControllerSettings & s, const OTGSettings & otg)
-: dynamics_(std::make_shared<const ArmDynamics>(ArmDynamics{arm.model})), s_(s), otg_(otg)
+: dynamics_(std::make_shared<const ArmDynamics>(arm.model, s.passive)), s_(s), otg_(otg)
 {
   n_ = dynamics_->model.nv;
   na_ = n_ - 1;
@@ -327,8 +381,8 @@ void ControllerModel::feedforward(
   // the midpoint scheme of comanip/control/feedforward.py: the active reference extrapolated to the middle of
   // the period with the jerk (a[k] - a[k-1]) / dt (0 at the first period), the passive state with the previous
   // passive acceleration (at the first period: with the result of a first evaluation); there
-  // a_p = -(rnea_p + d_p v_p) / M_pp and U_d = rnea_a + D_a v_a + M_ap a_p; then the passive reference is
-  // advanced over the period with that constant acceleration
+  // a_p = -(rnea_p + d_p v_p) / M_pp and U_d = rnea_a + D_a v_a + M_ap a_p, with the column M[:, p] of
+  // passive_column; then the passive reference is advanced over the period with that constant acceleration
   const double dt = s_.dt, h = 0.5 * dt, hh = 0.5 * h * h;
   const int p = s_.passive;
   // no previous acceleration at the first period: no jerk, and one more evaluation for the passive one
@@ -346,7 +400,8 @@ void ControllerModel::feedforward(
   }
   d.am[p] = 0.0;
   const pinocchio::Model & model = dynamics_->model;
-  pinocchio::Data & pin = d.dynamics->data;
+  ArmDynamicsData & dyn = *d.dynamics;
+  const Eigen::VectorXd & tau = dyn.data.tau, & m_p = dyn.m_p;
   const double qp = d.qp, vp = d.vp;
   double ap = 0.0;
   for (int pass = 0; pass < passes; ++pass)
@@ -354,16 +409,15 @@ void ControllerModel::feedforward(
     const double ap0 = d.ap_prev;
     d.qm[p] = qp + h * vp + hh * ap0;
     d.vm[p] = vp + h * ap0;
-    pinocchio::rnea(model, pin, CRef(d.qm), CRef(d.vm), CRef(d.am));
-    pinocchio::crba(model, pin, CRef(d.qm));  // the upper triangle of pin.M
-    ap = -(pin.tau[p] + s_.damping[p] * d.vm[p]) / pin.M(p, p);
+    pinocchio::rnea(model, dyn.data, CRef(d.qm), CRef(d.vm), CRef(d.am));
+    passive_column(*dynamics_, dyn.data, dyn);
+    ap = -(tau[p] + s_.damping[p] * d.vm[p]) / m_p[p];
     d.ap_prev = ap;
   }
   for (int k = 0; k < na_; ++k)
   {
     const int i = s_.active[k];
-    const double m_ip = i <= p ? pin.M(i, p) : pin.M(p, i);
-    u_ff[k] = pin.tau[i] + s_.damping[i] * d.vm[i] + m_ip * ap;
+    u_ff[k] = tau[i] + s_.damping[i] * d.vm[i] + m_p[i] * ap;
     q_ref[i] = d.qa[k];
     v_ref[i] = d.va[k];
   }
