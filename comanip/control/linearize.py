@@ -38,6 +38,7 @@ import scipy.linalg
 
 from comanip.exceptions import ComanipWarning, InvalidParameter
 from comanip.model import PlanarArm, as_vector
+from comanip.model.plane import freeze_arrays
 
 __all__ = [
     "Controllability",
@@ -52,13 +53,6 @@ __all__ = [
 WARN_BELOW = 1e-3  # default controllability margin under which a warning is issued
 RANK_TOL = 1e-9  # margin under which a mode is counted as uncontrollable
 _EQ_TOL = 1e-9  # |g_passive| / (weight · size) above which a given q_passive is not an equilibrium
-
-
-def readonly(a: np.ndarray) -> np.ndarray:
-    """A read-only copy of ``a`` (the arrays of frozen results)."""
-    a = np.array(a, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 def control_order(arm: PlanarArm) -> np.ndarray:
@@ -163,6 +157,9 @@ class Linearization:
     Ad: np.ndarray | None = None
     Bd: np.ndarray | None = None
 
+    def __post_init__(self) -> None:
+        freeze_arrays(self, "A", "B", "q0", "u0", "order", "Ad", "Bd")
+
     @property
     def n_state(self) -> int:
         return self.A.shape[0]
@@ -177,7 +174,7 @@ class Linearization:
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
             raise InvalidParameter("dt", dt, "a control period > 0 [s]")
         Ad, Bd = zoh(self.A, self.B, float(dt))
-        return replace(self, dt=float(dt), Ad=readonly(Ad), Bd=readonly(Bd))
+        return replace(self, dt=float(dt), Ad=Ad, Bd=Bd)
 
     def to_control(self, x_model: np.ndarray) -> np.ndarray:
         """A model-order state ``(q, q̇)`` (2n,) in control order."""
@@ -286,17 +283,8 @@ def linearize(
     where = describe_configuration(arm, q0)
     if ctrb.margin < warn_below:
         warnings.warn(controllability_message(arm, where, ctrb, warn_below), ComanipWarning, stacklevel=2)
-    lin = Linearization(
-        A=readonly(A),
-        B=readonly(B),
-        q0=readonly(q0),
-        u0=readonly(u0),
-        order=control_order(arm),
-        state_names=state_names(arm),
-        controllability=ctrb,
-        stable_equilibrium=stable,
-        where=where,
-    )
+    lin = Linearization(A=A, B=B, q0=q0, u0=u0, order=control_order(arm), state_names=state_names(arm),
+                        controllability=ctrb, stable_equilibrium=stable, where=where)
     return lin.discretize(dt) if dt is not None else lin
 
 

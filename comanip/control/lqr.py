@@ -21,8 +21,9 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from comanip.control.linearize import Linearization, readonly
+from comanip.control.linearize import Linearization
 from comanip.exceptions import ComanipError, ControllabilityError, InvalidParameter
+from comanip.model.plane import freeze_arrays
 
 __all__ = ["LQRDesignError", "LQRResult", "lqr", "lqr_gain", "weight_matrix"]
 
@@ -98,6 +99,9 @@ class LQRResult:
     dt: float | None
     state_names: tuple[str, ...]
     linearization: Linearization
+
+    def __post_init__(self) -> None:
+        freeze_arrays(self, "K", "P", "poles", "Q", "R")
 
     @property
     def K_lqr(self) -> np.ndarray:
@@ -190,17 +194,8 @@ def lqr(
         )
     A, B = (lin.Ad, lin.Bd) if discrete else (lin.A, lin.B)
     K, P, poles = lqr_gain(A, B, Qm, Rm, discrete=discrete, where=lin.where)
-    res = LQRResult(
-        K=readonly(K),
-        P=readonly(P),
-        poles=readonly(poles),
-        Q=readonly(Qm),
-        R=readonly(Rm),
-        discrete=bool(discrete),
-        dt=lin.dt if discrete else None,
-        state_names=lin.state_names,
-        linearization=lin,
-    )
+    res = LQRResult(K=K, P=P, poles=poles, Q=Qm, R=Rm, discrete=bool(discrete), dt=lin.dt if discrete else None,
+                    state_names=lin.state_names, linearization=lin)
     if not res.is_stabilizing():
         raise LQRDesignError(lin.where, f"the closed loop is not stable (poles {np.round(poles, 6)})")
     return res

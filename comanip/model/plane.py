@@ -12,17 +12,35 @@ from numpy.typing import ArrayLike
 
 from comanip.exceptions import InvalidParameter
 
-__all__ = ["DEFAULT_RANGE", "MAX_RANGE_WIDTH", "Equilibrium", "Plane", "as_vector", "readonly", "usable_range"]
+__all__ = [
+    "DEFAULT_RANGE",
+    "MAX_RANGE_WIDTH",
+    "Equilibrium",
+    "Plane",
+    "as_vector",
+    "freeze_arrays",
+    "readonly",
+    "usable_range",
+]
 
 DEFAULT_RANGE = (-math.pi, math.pi)  # [rad] a joint's range where its URDF limits give none
 MAX_RANGE_WIDTH = 4.0 * math.pi  # [rad] wider limits bound nothing usable (a continuous joint is written ±1e10)
 
 
-def readonly(a: ArrayLike) -> np.ndarray:
-    """A read-only float64 copy of ``a``."""
-    a = np.array(a, dtype=float, copy=True)
+def readonly(a: ArrayLike, dtype: type | None = float) -> np.ndarray:
+    """A read-only copy of ``a``, as float64 (``dtype=None``: of its own dtype, e.g. complex poles)."""
+    a = np.array(a, dtype=dtype, copy=True)
     a.setflags(write=False)
     return a
+
+
+def freeze_arrays(result: object, *names: str) -> None:
+    """Make the array fields ``names`` of a frozen dataclass read-only copies of their own dtype (``None`` stays
+    ``None``): called from its ``__post_init__``, so that a result cannot be changed once it is made."""
+    for name in names:
+        value = getattr(result, name)
+        if value is not None:
+            object.__setattr__(result, name, readonly(value, dtype=None))
 
 
 def as_vector(x: ArrayLike, n: int, name: str, what: str) -> np.ndarray:
