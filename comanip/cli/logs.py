@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -12,7 +13,7 @@ from comanip.log.reader import summarize_log
 from comanip.log.recover import recover
 
 if TYPE_CHECKING:
-    from comanip.cli import Subcommands
+    from comanip.cli import CommandParser, Subcommands
 
 __all__ = ["register"]
 
@@ -34,6 +35,8 @@ def _value(v: Any) -> str:
 
 
 def _inspect(args: argparse.Namespace) -> int:
+    """Show what an MCAP log holds: topics with their schemas and message counts, the time span, the run's status
+    and metrics."""
     s = summarize_log(args.file)
     if args.json:
         print(json.dumps(s.to_dict(), indent=2, allow_nan=False))
@@ -82,6 +85,9 @@ def _default_layout_path(log: Path) -> Path:
 
 
 def _layout(args: argparse.Namespace) -> int:
+    """Write the layout (classic configById/layout JSON) for the robot that FILE logged: the 3D view, force,
+    speed, OTG phase and state, every joint's angle, every active joint's tracking error and torque, the load's
+    error, the events and the metrics."""
     from comanip.log.layout import layout_text, log_layout
 
     if args.output == "-":
@@ -96,6 +102,8 @@ def _layout(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
+    """Regenerate the Figure 7 (force, reference velocity, thresholds, phases) and Figures 8-9 (tracking) plots
+    from a log, without running anything."""
     from comanip.log.plot import plot_log
 
     out = plot_log(args.file, args.output, dpi=args.dpi)  # one streaming pass: any log size
@@ -104,49 +112,39 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _recover(args: argparse.Namespace) -> int:
+    """Read BROKEN from its start, keep every complete message (and its schemas, channels, metadata), and write
+    them into OUT, a finished and indexed MCAP file. Says how many messages it kept."""
     report = recover(args.broken, args.out)
     print(report.summary())
     return 0
 
 
-def _add_log_file(p: argparse.ArgumentParser) -> None:
-    """The FILE argument of ``inspect``, ``plot`` and ``layout``."""
-    p.add_argument("file", metavar="FILE", help="an MCAP log written by comanip")
+def _command(subparsers: Subcommands, name: str, func: Callable[[argparse.Namespace], int], help: str,
+             *, reads_log: bool = True) -> CommandParser:
+    """The subcommand ``name`` that runs ``func``, described by ``func``'s docstring; ``reads_log``: it reads one
+    log, FILE (``inspect``, ``plot`` and ``layout``)."""
+    p = subparsers.add_parser(name, help=help, description=func.__doc__)
+    if reads_log:
+        p.add_argument("file", metavar="FILE", help="an MCAP log written by comanip")
+    p.set_defaults(func=func)
+    return p
 
 
 def register(subparsers: Subcommands) -> None:
     """Add ``inspect``, ``plot``, ``recover`` and ``layout`` to the ``comanip`` command line."""
-    p = subparsers.add_parser("inspect", help="topics, schemas, message counts, duration and metrics of a log",
-                              description="Show what an MCAP log holds: topics with their schemas and message "
-                                          "counts, the time span, the run's status and metrics.")
-    _add_log_file(p)
+    p = _command(subparsers, "inspect", _inspect, "topics, schemas, message counts, duration and metrics of a log")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.set_defaults(func=_inspect)
 
-    p = subparsers.add_parser("plot", help="the paper's Figure 7-9 plots from a log alone (needs matplotlib)",
-                              description="Regenerate the Figure 7 (force, reference velocity, thresholds, "
-                                          "phases) and Figures 8-9 (tracking) plots from a log, without "
-                                          "running anything.")
-    _add_log_file(p)
+    p = _command(subparsers, "plot", _plot, "the paper's Figure 7-9 plots from a log alone (needs matplotlib)")
     p.add_argument("-o", "--output", metavar="PNG", required=True, help="the image to write (PNG, SVG, PDF)")
     p.add_argument("--dpi", type=int, default=120, help="resolution of raster images (default: 120)")
-    p.set_defaults(func=_plot)
 
-    p = subparsers.add_parser("recover", help="rewrite a truncated or unfinished log into a valid indexed file",
-                              description="Read BROKEN from its start, keep every complete message (and its "
-                                          "schemas, channels, metadata), and write them into OUT, a finished "
-                                          "and indexed MCAP file. Says how many messages it kept.")
+    p = _command(subparsers, "recover", _recover, "rewrite a truncated or unfinished log into a valid indexed file",
+                 reads_log=False)
     p.add_argument("broken", metavar="BROKEN", help="the unfinished file (e.g. run.mcap.part)")
     p.add_argument("out", metavar="OUT", help="the file to write (not BROKEN itself, not a directory); an "
                                               "existing one is replaced only by a complete file")
-    p.set_defaults(func=_recover)
 
-    p = subparsers.add_parser("layout", help="a Foxglove / Lichtblick layout for the robot of a log",
-                              description="Write the layout (classic configById/layout JSON) for the robot that "
-                                          "FILE logged: the 3D view, force, speed, OTG phase and state, every "
-                                          "joint's angle, every active joint's tracking error and torque, the "
-                                          "load's error, the events and the metrics.")
-    _add_log_file(p)
+    p = _command(subparsers, "layout", _layout, "a Foxglove / Lichtblick layout for the robot of a log")
     p.add_argument("-o", "--output", metavar="JSON",
                    help="the layout file to write (default: FILE with .layout.json instead of .mcap; - for stdout)")
-    p.set_defaults(func=_layout)
