@@ -75,11 +75,21 @@ def _pass_on(signum: int, handler: Any, frame: Any) -> None:
         os.kill(os.getpid(), signum)
 
 
-def _install(handler: Any, stop: StopRequest, signals: tuple[int, ...]) -> None:
-    """Install ``handler`` for ``signals``, marked with its ``stop`` (nested blocks find it)."""
+def _current_handlers(signals: tuple[int, ...]) -> dict[int, Any]:
+    """The handlers of ``signals`` now, to put back when a block ends; none outside the main thread, where Python
+    cannot install handlers (a block there installs nothing)."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {s: signal.getsignal(s) for s in signals}
+
+
+def _install(handler: Any, stop: StopRequest, previous: dict[int, Any]) -> StopRequest:
+    """Install ``handler`` for the signals of ``previous``, marked with its ``stop`` (nested blocks find it), and
+    return ``stop``: called inside the block's ``try``, so that handlers installed before a failure are put back."""
     handler.comanip_stop = stop
-    for s in signals:
+    for s in previous:
         signal.signal(s, handler)
+    return stop
 
 
 def _reinstate(previous: dict[int, Any]) -> None:
@@ -110,10 +120,7 @@ def finish_on_signals(
     ``requested`` stays false.
     """
     stop = StopRequest(_logger=logger)
-    if threading.current_thread() is not threading.main_thread():
-        yield stop
-        return
-    previous = {s: signal.getsignal(s) for s in signals}
+    previous = _current_handlers(signals)
     enclosing = {id(o): o for o in (getattr(h, "comanip_stop", None) for h in previous.values()) if o is not None}
     finishing = False  # the block is over, the logger still open
     restored = False
@@ -141,11 +148,10 @@ def finish_on_signals(
             return
         _report_ignored(signum, logger)
 
-    _install(handler, stop, signals)
     try:
-        yield stop
+        yield _install(handler, stop, previous)
     finally:
-        if logger is not None and logger.is_open:
+        if logger is not None and logger.is_open and previous:  # handlers installed: kept until the log closes
             finishing = True
             logger.when_closed(restore)
         else:
@@ -161,27 +167,21 @@ def ignore_signals_after_stop(signals: tuple[int, ...] = (signal.SIGINT, signal.
     the process). ``stop.requested`` and ``stop.signum`` say whether and by which signal the run was stopped.
     In another thread than the main one, nothing is installed."""
     stop = StopRequest()
-    if threading.current_thread() is not threading.main_thread():
-        yield stop
-        return
-    previous = {s: signal.getsignal(s) for s in signals}
+    previous = _current_handlers(signals)
 
     def handler(signum: int, frame: Any) -> None:
         if stop.requested:
             stop.count += 1
             _report_ignored(signum, stop._logger)
             return
-        before = previous.get(signum)
-        if callable(before):
-            before(signum, frame)
-        elif before != signal.SIG_IGN:  # the default action (None: a handler not installed from Python)
-            signal.signal(signum, signal.SIG_DFL)
-            os.kill(os.getpid(), signum)
-            signal.signal(signum, handler)  # a signal whose default action is not to end the process
+        _reinstate({signum: previous[signum]})  # this signal acts as before the block,
+        try:
+            _pass_on(signum, previous[signum], frame)
+        finally:
+            signal.signal(signum, handler)  # then comes back here (its default action may not end the process)
 
-    _install(handler, stop, signals)
     try:
-        yield stop
+        yield _install(handler, stop, previous)
     finally:
         _reinstate(previous)
 
