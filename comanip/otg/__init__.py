@@ -21,11 +21,13 @@ per-cycle contract of :mod:`comanip.cycle` (:mod:`comanip.otg.base`).
 from __future__ import annotations
 
 from comanip import _lazy_attributes
+from comanip.otg import events, params, profile
 from comanip.otg.events import ALLOWED_TRANSITIONS, EventKind, Fault, MotionState, OTGEvent, Phase
 from comanip.otg.params import ISO_HAND_GUIDING_SPEED, OTGParams, Thresholds
 from comanip.otg.profile import (
     ProfileBounds,
     ProgressProfile,
+    Segment,
     SpeedProfile,
     profile_bounds,
     quintic_speed,
@@ -46,32 +48,8 @@ _LAZY = {
     "OTG2DData": "comanip.otg.otg2d",
 }
 
-__all__ = [
-    "ALLOWED_TRANSITIONS",
-    "ISO_HAND_GUIDING_SPEED",
-    "OTG1D",
-    "OTG2D",
-    "EventKind",
-    "Fault",
-    "MotionState",
-    "OTG1DData",
-    "OTG2DData",
-    "OTGData",
-    "OTGEvent",
-    "OTGModel",
-    "OTGParams",
-    "Phase",
-    "ProfileBounds",
-    "ProgressProfile",
-    "SpeedProfile",
-    "Thresholds",
-    "events_of",
-    "profile_bounds",
-    "quintic_speed",
-    "smoothstep",
-    "smoothstep_integral",
-    "tangential_force",
-]
+# the public names: those of the submodules (each listed once, in its own __all__) and the generators'
+__all__ = [*events.__all__, *params.__all__, *profile.__all__, *sorted(_LAZY)]
 
 
 __getattr__, __dir__ = _lazy_attributes(__name__, _LAZY, globals())
