@@ -13,7 +13,7 @@ except ImportError:  # not a POSIX system: no lock on the .part file
 
 from comanip.exceptions import ComanipError
 
-__all__ = ["LogError", "LogInUse", "lock_holder", "open_locked", "part_path"]
+__all__ = ["LogError", "LogInUse", "lock_holder", "open_locked", "part_path", "try_lock"]
 
 
 class LogError(ComanipError):
@@ -66,6 +66,18 @@ def lock_holder(fd: int) -> int | None:
     return max(candidates)[1]  # one on the same device first
 
 
+def try_lock(file: int | BinaryIO) -> bool:
+    """Take an exclusive ``flock`` on the open ``file`` (a descriptor or a file object) without waiting: False when
+    another process holds it. On a system without ``flock`` nothing is locked, and it returns True."""
+    if fcntl is None:
+        return True
+    try:
+        fcntl.flock(file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    return True
+
+
 def part_path(path: str | os.PathLike[str]) -> Path:
     """The temporary name a log is written under until it is finished: ``<path>.part``."""
     p = Path(path)
@@ -81,11 +93,8 @@ def open_locked(path: Path, part: Path) -> BinaryIO:
     for _ in range(100):
         fd = os.open(part, flags, 0o644)
         try:
-            if fcntl is not None:
-                try:
-                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                except BlockingIOError:
-                    raise LogInUse(path, part, lock_holder(fd)) from None
+            if not try_lock(fd):
+                raise LogInUse(path, part, lock_holder(fd))
             # the name may have moved on while we waited (the holder renamed it when it finished):
             # lock the file that is at that name now
             try:
