@@ -239,27 +239,12 @@ class NativeController:
         task.events = data.events
         return out
 
-    def _configuration(self, q0: Sequence[float] | None) -> np.ndarray:
-        """The full configuration of ``q0``: as given (n,), or the active angles (n_active,) with the load
-        hanging; ``None``: :attr:`q0`."""
-        if q0 is None:
-            return self._q0.copy()
-        q = np.atleast_1d(np.asarray(q0, dtype=float))
-        if not np.all(np.isfinite(q)):
-            raise InvalidParameter("q0", q0, "finite angles [rad]")
-        if q.shape == (self.na,):
-            return np.array(self.arm.hanging_equilibrium(q).q, dtype=float)
-        if q.shape == (self.n,):
-            return q.copy()
-        raise InvalidParameter("q0", q0, f"the full configuration ({self.n} angles, model order "
-                               f"{list(self.arm.joint_names)}) or the {self.na} active angles [rad]")
-
     def reset(self, data: NativeControllerData, q0: Sequence[float] | None = None) -> None:
         """Start again at rest at ``q0`` (``None``: :attr:`q0`): the generator at STOP at the handle, the IK
         and the passive reference at ``q0`` with zero velocity."""
         if data.owner is not self:
             raise InvalidParameter("data", data, "the data of this controller: make it with create_data()")
-        q = self._configuration(q0)
+        q = self._q0.copy() if q0 is None else self.python.initial_configuration(q0)  # the Python model's rule
         handle = np.asarray(self.arm.handle_position(q), dtype=float)
         self._native.reset(data.native, q, handle)
 
