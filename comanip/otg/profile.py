@@ -297,16 +297,17 @@ class ProgressProfile:
             return None
         # LINEAR (or a switch that reached its boundary) → REST at the boundary
         z_rest = 1.0 if self.rising else 0.0
-        self.segment = Segment.REST
-        self.t_start = t1
-        self.t_end = _INF
-        self.z_start = z_rest
-        self.w_start = 0.0
-        self.s_start = s
+        self._start(Segment.REST, t1, _INF, z_rest, 0.0, s)
         self.velocity = self.sense * self.v0 * z_rest
         old = self.phase
         self.phase = Phase.CRUISE if self.rising else Phase.STOP
         return t1, old, self.phase
+
+    def _start(self, segment: Segment, t: float, t_end: float, z: float, w: float, s: float) -> None:
+        """Begin ``segment`` at ``t`` from progress ``z``, progress rate ``w`` and path length ``s``; it ends at
+        ``t_end``. Each segment then sets its own coefficients."""
+        self.segment, self.t_start, self.t_end = segment, t, t_end
+        self.z_start, self.w_start, self.s_start = z, w, s
 
     def _start_linear(self, t: float, z: float, s: float) -> None:
         if self.rising:
@@ -315,12 +316,7 @@ class ProgressProfile:
         else:
             w = -self.w_fall
             duration = z * self.eps_f
-        self.segment = Segment.LINEAR
-        self.t_start = t
-        self.t_end = t + (duration if duration > 0.0 else 0.0)
-        self.z_start = z
-        self.w_start = w
-        self.s_start = s
+        self._start(Segment.LINEAR, t, t + (duration if duration > 0.0 else 0.0), z, w, s)
         c = self.sense * self.v0 / w
         self.scale = c
         self.s_anchor = s - c * smoothstep_integral(z)
@@ -349,13 +345,8 @@ class ProgressProfile:
             sq = math.sqrt(c1 * c1 + 4.0 * abs(hk) * c0)
             root = (c1 + sq) / (2.0 * abs(hk)) if c1 > 0.0 else 2.0 * c0 / (sq - c1) if sq > c1 else 0.0
             self.switch_ends_at_rest = root < tau
-            self.segment = Segment.SWITCH
-            self.t_start = t
-            self.t_end = t + (root if self.switch_ends_at_rest else tau)
-            self.z_start = z
-            self.w_start = w
+            self._start(Segment.SWITCH, t, t + (root if self.switch_ends_at_rest else tau), z, w, s)
             self.w_half_slope = hk
-            self.s_start = s
             sv = self.sense * self.v0
             self.switch_poly = tuple(sv * c for c in _switch_integral(z, w, k))
         else:
