@@ -55,6 +55,25 @@ def _along(c: float, s: float, fx: float, fy: float) -> bool:
     return (fy > 0.0) is (s > 0.0)
 
 
+def _position(data: OTG2DData, s: float) -> tuple[float, float]:
+    """(x, y) = anchor + s·(cos ψ, sin ψ): the position at path length ``s`` while ψ is constant."""
+    return data._anchor_x + s * data._cos, data._anchor_y + s * data._sin
+
+
+def _anchor(data: OTG2DData, x: float, y: float, s: float) -> None:
+    """Move the anchor so that (x, y) = anchor + s·(cos ψ, sin ψ) holds for the current ψ."""
+    data._anchor_x = x - s * data._cos
+    data._anchor_y = y - s * data._sin
+
+
+def _sample(data: OTG2DData, s: float, vx: float, vy: float, ax: float, ay: float, speed: float,
+            rate: float) -> None:
+    """Keep this sample's motion: path length ``s`` [m], velocity (vx, vy) [m/s], acceleration (ax, ay) [m/s²],
+    speed V_p [m/s] and its rate dV_p/dt [m/s²]."""
+    data._path_length, data._speed, data._speed_rate = s, speed, rate
+    data._vx, data._vy, data._ax, data._ay = vx, vy, ax, ay
+
+
 class OTG2DData(OTGData):
     """Per-run state of :class:`OTG2D`: the reference, the direction and its turning.
 
@@ -166,12 +185,9 @@ class OTG2D(OTGModel):
         data._cos = math.cos(psi)
         data._sin = math.sin(psi)
         data._turned = False
-        data._anchor_x = x  # position = anchor + s·(cos ψ, sin ψ) while ψ is constant
-        data._anchor_y = y
-        data._x = x
-        data._y = y
-        data._vx = data._vy = data._ax = data._ay = 0.0
-        data._speed_rate = data._path_length = 0.0
+        _anchor(data, x, y, 0.0)  # position = anchor + s·(cos ψ, sin ψ) while ψ is constant
+        data._x, data._y = x, y
+        _sample(data, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         data._heading = psi
         data._turn_rate = 0.0
 
@@ -204,12 +220,10 @@ class OTG2D(OTGModel):
         super()._step_automaton(data, t, fault)
         if data.profile.phase is Phase.STOP:  # the state at rest: no speed, no turning
             s = data.profile.s_start
-            data._x = data._anchor_x + s * data._cos
-            data._y = data._anchor_y + s * data._sin
+            data._x, data._y = _position(data, s)
             data._turned = False
-            data._direction_rate = 0.0
-            data._path_length = s
-            data._vx = data._vy = data._ax = data._ay = data._speed = data._speed_rate = data._turn_rate = 0.0
+            data._direction_rate = data._turn_rate = 0.0
+            _sample(data, s, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
     def _evaluate(self, data: OTG2DData, t: float) -> None:
         fx, fy = data._filtered
@@ -249,21 +263,13 @@ class OTG2D(OTGModel):
             h = t - data._t
             x = data._x = data._x + 0.5 * h * (data._vx + vx) + h * h * (data._ax - ax) / 12.0
             y = data._y = data._y + 0.5 * h * (data._vy + vy) + h * h * (data._ay - ay) / 12.0
-            data._anchor_x = x - s * c
-            data._anchor_y = y - s * sn
+            _anchor(data, x, y, s)
             data._turned = False
             data._heading = data._direction
             data._turn_rate = omega
         else:
-            data._x = data._anchor_x + s * c
-            data._y = data._anchor_y + s * sn
-        data._path_length = s
-        data._vx = vx
-        data._vy = vy
-        data._ax = ax
-        data._ay = ay
-        data._speed = speed
-        data._speed_rate = rate
+            data._x, data._y = _position(data, s)
+        _sample(data, s, vx, vy, ax, ay, speed, rate)
         if turn:
             self._turn(data)
 
@@ -278,15 +284,13 @@ class OTG2D(OTGModel):
         """At STOP (zero speed): ψ = θ_h at once, ψ̇ = 0; the position anchor moves to the stop."""
         target = data._target
         s = data.profile.s_start  # at STOP, the REST segment's path length
-        x = data._anchor_x + s * data._cos
-        y = data._anchor_y + s * data._sin
+        x, y = _position(data, s)
         data._turned = False
         data._direction = target
         data._direction_rate = 0.0
-        c = data._cos = math.cos(target)
-        sn = data._sin = math.sin(target)
-        data._anchor_x = x - s * c
-        data._anchor_y = y - s * sn
+        data._cos = math.cos(target)
+        data._sin = math.sin(target)
+        _anchor(data, x, y, s)
         data._heading = target
         data._turn_rate = 0.0
 
@@ -333,12 +337,11 @@ class OTG2D(OTGModel):
         data._turned = True
         data._direction = psi
         data._direction_rate = omega
-        c = data._cos = math.cos(psi)
-        sn = data._sin = math.sin(psi)
+        data._cos = math.cos(psi)
+        data._sin = math.sin(psi)
         # keep position = anchor + s·(cos ψ, sin ψ) valid for the new ψ from this sample on
         # (the next cycle uses the Hermite rule; a stop within it uses this first-order anchor)
-        data._anchor_x = data._x - data._path_length * c
-        data._anchor_y = data._y - data._path_length * sn
+        _anchor(data, data._x, data._y, data._path_length)
 
     def _write_motion(self, data: OTG2DData, out: TaskReference) -> None:
         out.position[0] = data._x
