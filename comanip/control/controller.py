@@ -48,6 +48,7 @@ from comanip.control.schedule import GainSchedule, ScheduleSpec, default_points
 from comanip.cycle import CycleInput, CycleOutput, FeedforwardOutput, JointReference, Status, TaskInput
 from comanip.exceptions import ComanipError, ComanipWarning, InvalidParameter
 from comanip.model import PlanarArm
+from comanip.model.plane import positive_number
 from comanip.otg import OTG1D, OTG2D, OTGParams, Phase
 
 __all__ = ["BACKENDS", "BackendUnavailable", "Controller", "ControllerData", "ControllerModel", "ControllerParams"]
@@ -129,8 +130,7 @@ class ControllerParams:
         if not isinstance(self.otg, OTGParams):
             raise InvalidParameter("otg", self.otg, "an OTGParams(...) instance")
         if self.dt is not None:
-            if not (isinstance(self.dt, (int, float)) and math.isfinite(self.dt) and self.dt > 0.0):
-                raise InvalidParameter("dt", self.dt, "a control period > 0 [s], or None to take otg.dt")
+            positive_number("dt", self.dt, "a control period > 0 [s], or None to take otg.dt")
             if abs(self.dt - self.otg.dt) > 1e-12 * self.otg.dt:
                 raise InvalidParameter("dt", self.dt, f"the OTG's period otg.dt = {self.otg.dt!r} s (give one of them)")
         if not _is_weight(self.Q):

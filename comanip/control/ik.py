@@ -41,6 +41,7 @@ from comanip.control.kinematics import PlanarChain, UnsupportedKinematics, chain
 from comanip.cycle import JointReference, Status, TaskReference
 from comanip.exceptions import InvalidParameter
 from comanip.model import PlanarArm
+from comanip.model.plane import positive_number
 
 __all__ = ["ArcIK", "IKData", "IKParams", "PlanarChain", "PlanarIK2", "RedundantIK", "UnsupportedKinematics",
            "make_ik"]
@@ -74,9 +75,7 @@ class IKParams:
 
     def __post_init__(self) -> None:
         for name in ("threshold", "damping", "task_frequency", "posture_gain", "max_task_error"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
-                raise InvalidParameter(f"ik.{name}", v, "a finite number > 0")
+            positive_number(f"ik.{name}", getattr(self, name))
         if self.threshold >= 1.0:
             raise InvalidParameter("ik.threshold", self.threshold, "a fraction < 1")
 
@@ -239,8 +238,7 @@ class RedundantIK(_IK):
     """
 
     def __init__(self, arm: PlanarArm, dt: float, params: IKParams | None = None) -> None:
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
-            raise InvalidParameter("dt", dt, "a control period > 0 [s]")
+        positive_number("dt", dt, "a control period > 0 [s]")
         params = params or IKParams()
         super().__init__(arm)
         self.dt = float(dt)

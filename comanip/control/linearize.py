@@ -38,7 +38,7 @@ import scipy.linalg
 
 from comanip.exceptions import ComanipWarning, InvalidParameter
 from comanip.model import PlanarArm, as_vector
-from comanip.model.plane import freeze_arrays
+from comanip.model.plane import freeze_arrays, positive_number
 
 __all__ = [
     "Controllability",
@@ -171,10 +171,9 @@ class Linearization:
 
     def discretize(self, dt: float) -> Linearization:
         """The same model with its exact zero-order-hold discretisation at period ``dt`` [s]."""
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
-            raise InvalidParameter("dt", dt, "a control period > 0 [s]")
-        Ad, Bd = zoh(self.A, self.B, float(dt))
-        return replace(self, dt=float(dt), Ad=Ad, Bd=Bd)
+        dt = positive_number("dt", dt, "a control period > 0 [s]")
+        Ad, Bd = zoh(self.A, self.B, dt)
+        return replace(self, dt=dt, Ad=Ad, Bd=Bd)
 
     def to_control(self, x_model: np.ndarray) -> np.ndarray:
         """A model-order state ``(q, q̇)`` (2n,) in control order."""

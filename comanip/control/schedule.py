@@ -53,6 +53,7 @@ from comanip.control.lqr import lqr_gain, weight_matrix
 from comanip.cycle import Status
 from comanip.exceptions import ComanipWarning, ControllabilityError, InvalidParameter
 from comanip.model import DEFAULT_RANGE, PlanarArm
+from comanip.model.plane import positive_number
 
 __all__ = ["DEFAULT_RANGE", "GainSchedule", "ScheduleData", "ScheduleSpec", "default_points", "exact_gain"]
 
@@ -352,8 +353,8 @@ class GainSchedule:
         n = arm.n
         Qm = weight_matrix("Q", Q, 2 * n, definite=False)
         Rm = weight_matrix("R", R, na, definite=True)
-        if discrete and not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
-            raise InvalidParameter("dt", dt, "a control period > 0 [s] for a discrete design")
+        if discrete:
+            positive_number("dt", dt, "a control period > 0 [s] for a discrete design")
         lower, upper = _axis_ranges(arm, spec)
         pts = spec.points if spec.points is not None else default_points(na)
         per_axis = [int(pts)] * na if isinstance(pts, (int, np.integer)) else [int(p) for p in pts]

@@ -19,6 +19,7 @@ __all__ = [
     "Plane",
     "as_vector",
     "freeze_arrays",
+    "positive_number",
     "readonly",
     "usable_range",
 ]
@@ -41,6 +42,17 @@ def freeze_arrays(result: object, *names: str) -> None:
         value = getattr(result, name)
         if value is not None:
             object.__setattr__(result, name, readonly(value, dtype=None))
+
+
+def positive_number(name: str, value: object, expected: str = "a finite number > 0") -> float:
+    """``value`` as a float, when it is a finite number > 0 (a period, a gain, a tolerance).
+
+    Raises:
+        InvalidParameter: otherwise, naming ``name`` and saying what to pass (``expected``).
+    """
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
+        raise InvalidParameter(name, value, expected)
+    return float(value)
 
 
 def as_vector(x: ArrayLike, n: int, name: str, what: str) -> np.ndarray:
