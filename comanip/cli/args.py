@@ -12,7 +12,7 @@ import os
 import sys
 import warnings
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from comanip.data import penducobot_urdf, resolve_urdf, shipped_urdfs
 from comanip.exceptions import ComanipWarning, InvalidParameter, OutputPathError
@@ -123,6 +123,17 @@ def same_file(a: Path, b: Path) -> bool:
 # --------------------------------------------------------------------------- #
 # robots                                                                       #
 # --------------------------------------------------------------------------- #
+def _add_arm_options(parser: Any, handle: str | None) -> None:
+    """``--passive``, ``--handle``, ``--handle-offset``, ``--lock``: how the arm is made of the URDF (the keyword
+    arguments of :meth:`~comanip.model.PlanarArm.from_urdf`), on ``parser`` or an argument group of it; ``handle``
+    is ``--handle``'s default."""
+    parser.add_argument("--passive", metavar="NAME", help="the passive (load) joint (default: the one with effort 0)")
+    parser.add_argument("--handle", metavar="FRAME", default=handle, help="the interaction frame (default: handle)")
+    parser.add_argument("--handle-offset", metavar="X,Y,Z",
+                        help="offset [m] of the interaction point in the handle frame")
+    parser.add_argument("--lock", metavar="NAME[,NAME…]", help="joints to lock at their neutral position")
+
+
 def add_robot_arguments(parser: CommandParser, *, urdf_required: bool = False) -> None:
     """The options that say which robot to load."""
     what = f"the robot's URDF file, or a shipped robot's name ({_shipped_names()})"
@@ -130,12 +141,7 @@ def add_robot_arguments(parser: CommandParser, *, urdf_required: bool = False) -
         parser.add_argument("urdf", metavar="URDF", help=what)
     else:
         parser.add_argument("urdf", metavar="URDF", nargs="?", help=what + " (default: the penducobot)")
-    parser.add_argument("--passive", metavar="NAME", help="the passive (load) joint (default: the one with effort 0)")
-    parser.add_argument("--handle", metavar="FRAME", default="handle", help="the interaction frame (default: handle)")
-    parser.add_argument(
-        "--handle-offset", metavar="X,Y,Z", help="offset [m] of the interaction point in the handle frame"
-    )
-    parser.add_argument("--lock", metavar="NAME[,NAME…]", help="joints to lock at their neutral position")
+    _add_arm_options(parser, "handle")
     parser.allow_negative_values("--passive", "--handle", "--handle-offset", "--lock")  # --handle-offset -0.1,0,0
 
 
@@ -162,10 +168,7 @@ def add_simulate_arguments(parser: CommandParser) -> None:
     """The ``simulate`` options for a default scenario on any URDF (``--urdf`` and the robot's names)."""
     g = parser.add_argument_group("default scenario on any URDF (instead of SCENARIO)")
     g.add_argument("--urdf", metavar="URDF", help=f"a URDF file or a shipped robot's name ({_shipped_names()})")
-    g.add_argument("--passive", metavar="NAME", help="the passive (load) joint (default: the one with effort 0)")
-    g.add_argument("--handle", metavar="FRAME", help="the interaction frame (default: handle)")
-    g.add_argument("--handle-offset", metavar="X,Y,Z", help="offset [m] of the interaction point in that frame")
-    g.add_argument("--lock", metavar="NAME[,NAME…]", help="joints to lock at their neutral position")
+    _add_arm_options(g, None)  # None: given or not (urdf_options_given)
     g.add_argument("--operator", choices=OPERATORS, help="sine (default) or goal (a virtual operator)")
     # "--handle-offset -0.1,0,0" (and every other option of the parser that takes a value)
     parser.allow_negative_values("--urdf", "--passive", "--handle", "--handle-offset", "--lock", "--operator")
