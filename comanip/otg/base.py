@@ -28,6 +28,8 @@ from __future__ import annotations
 import math
 import sys
 
+import numpy as np
+
 from comanip.cycle import MAX_EVENTS, Status, TaskInput, TaskReference
 from comanip.exceptions import InvalidParameter
 from comanip.otg.events import EventKind, Fault, OTGEvent, Phase
@@ -152,6 +154,38 @@ class ModelContract:
         """An output record for :meth:`update` (on the native backend, written without a copy)."""
         return self._output_type(self.dim)
 
+    # what both backends accept, and how they refuse the rest
+    def _start_position(self, position: object) -> list[float]:
+        """The ``dim`` coordinates [m] of ``position`` that ``reset`` starts a run at.
+
+        Raises:
+            InvalidParameter: not ``dim`` finite numbers.
+        """
+        values = np.asarray(position, dtype=float).reshape(-1)
+        if values.shape != (self.dim,) or not np.all(np.isfinite(values)):
+            what = "(s0,): a finite arc length [m]" if self.dim == 1 else "(x0, y0): a finite point of the plane [m]"
+            raise InvalidParameter("position", position, f"must be {what}")
+        return values.tolist()
+
+    @staticmethod
+    def _start_heading(heading: object) -> float:
+        """The direction ψ [rad] that ``reset`` starts a 2-D run along.
+
+        Raises:
+            InvalidParameter: not a finite angle.
+        """
+        psi = float(heading)  # type: ignore[arg-type]
+        if not math.isfinite(psi):
+            raise InvalidParameter("heading", heading, "must be a finite angle [rad]")
+        return psi
+
+    @staticmethod
+    def _time_error(t: object, previous: float) -> InvalidParameter:
+        """The error of an ``update`` at a time ``t`` that is not finite or goes back before ``previous``."""
+        return InvalidParameter(
+            "t", t, f"must be finite and ≥ the previous update's t = {previous!r} (call reset() to restart)"
+        )
+
 
 class OTGModel(ModelContract):
     """Base of :class:`~comanip.otg.OTG1D` and :class:`~comanip.otg.OTG2D`: parameters, filter, faults, events.
@@ -170,9 +204,15 @@ class OTGModel(ModelContract):
         self._alpha = -math.expm1(-params.dt / tau) if tau > 0.0 else 1.0
 
     # ------------------------------------------------------------------ the contract
+    #: the per-run state of this model (OTG1DData, OTG2DData)
+    _data_type: type[OTGData]
+
     def create_data(self, position=None, heading: float = 0.0) -> OTGData:
-        """A new run's state at STOP, at ``position`` ((s0,) in 1-D, (x0, y0) in 2-D; ``None``: 0)."""
-        raise NotImplementedError
+        """A new run's state at STOP, at ``position`` ((s0,) in 1-D, (x0, y0) in 2-D; ``None``: 0), along
+        ``heading`` ψ [rad] in 2-D (unused in 1-D)."""
+        data = self._data_type(self)
+        self.reset(data, (0.0,) * self.dim if position is None else position, heading)
+        return data
 
     def reset(self, data: OTGData, position=None, heading: float | None = None) -> None:
         """Back to STOP at ``position`` (``None``: where the reference is now); clears faults and filters.
@@ -185,9 +225,7 @@ class OTGModel(ModelContract):
         """One control period: the sample ``inp`` at ``inp.t`` [s]; writes the reference into ``out``."""
         t = inp.t
         if not data._t <= t <= _LARGEST_FLOAT:  # time goes forward; refuses inf and NaN
-            raise InvalidParameter(
-                "t", t, f"must be finite and ≥ the previous update's t = {data._t!r} (call reset() to restart)"
-            )
+            raise self._time_error(t, data._t)
         sample = inp.force.tolist()
         if len(sample) != self.dim or len(out.position) != self.dim:
             raise InvalidParameter(

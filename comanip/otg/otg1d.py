@@ -13,10 +13,7 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from comanip.cycle import TaskReference
-from comanip.exceptions import InvalidParameter
 from comanip.otg.base import OTGData, OTGModel
 from comanip.otg.params import OTGParams
 
@@ -65,6 +62,7 @@ class OTG1D(OTGModel):
     """
 
     dim = 1
+    _data_type = OTG1DData
 
     def __init__(self, params: OTGParams) -> None:
         super().__init__(params)
@@ -75,22 +73,9 @@ class OTG1D(OTGModel):
         self._off_neg = th.off_neg
         self._force_max = params.force_max
 
-    def create_data(self, position=None, heading: float = 0.0) -> OTG1DData:
-        """A new run at STOP at arc length ``position`` = (s0,) [m] (``None``: 0); ``heading`` is unused."""
-        data = OTG1DData(self)
-        data._s = 0.0
-        self.reset(data, (0.0,) if position is None else position)
-        return data
-
     def reset(self, data: OTG1DData, position=None, heading: float | None = None) -> None:
         """Back to STOP at ``position`` = (s0,) [m] (``None``: where the reference is now); clears faults."""
-        if position is None:
-            s = data._s
-        else:
-            values = np.asarray(position, dtype=float).reshape(-1)
-            if values.shape != (1,) or not math.isfinite(values[0]):
-                raise InvalidParameter("position", position, "must be (s0,): a finite arc length [m]")
-            s = float(values[0])
+        s = data._s if position is None else self._start_position(position)[0]
         self._clear(data, s)
         data._s = s
         data._v = data._a = 0.0

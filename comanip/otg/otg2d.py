@@ -29,7 +29,6 @@ import math
 import numpy as np
 
 from comanip.cycle import TaskReference
-from comanip.exceptions import InvalidParameter
 from comanip.otg.base import OTGData, OTGModel
 from comanip.otg.events import EventKind, Phase
 from comanip.otg.params import OTGParams
@@ -145,6 +144,7 @@ class OTG2D(OTGModel):
     """
 
     dim = 2
+    _data_type = OTG2DData
 
     def __init__(self, params: OTGParams) -> None:
         super().__init__(params)
@@ -159,26 +159,10 @@ class OTG2D(OTGModel):
         self._turn_accel_max = params.turn_accel_max
         self._cos_reverse = math.cos(params.reverse_angle)
 
-    def create_data(self, position=None, heading: float = 0.0) -> OTG2DData:
-        """A new run at STOP at ``position`` = (x0, y0) [m] (``None``: the origin), direction ``heading`` [rad]."""
-        data = OTG2DData(self)
-        data._x = data._y = 0.0
-        self.reset(data, (0.0, 0.0) if position is None else position, heading)
-        return data
-
     def reset(self, data: OTG2DData, position=None, heading: float | None = None) -> None:
         """Back to STOP at ``position`` = (x0, y0) [m] and ``heading`` [rad] (``None``: as they are now)."""
-        if position is None:
-            x, y = data._x, data._y
-        else:
-            values = np.asarray(position, dtype=float).reshape(-1)
-            if values.shape != (2,) or not np.all(np.isfinite(values)):
-                raise InvalidParameter("position", position, "must be (x0, y0): a finite point of the plane [m]")
-            x, y = float(values[0]), float(values[1])
-        psi = data._heading if heading is None else float(heading)
-        if not math.isfinite(psi):
-            raise InvalidParameter("heading", heading, "must be a finite angle [rad]")
-        psi = math.remainder(psi, _TWO_PI)
+        x, y = (data._x, data._y) if position is None else self._start_position(position)
+        psi = math.remainder(data._heading if heading is None else self._start_heading(heading), _TWO_PI)
         self._clear(data, 0.0)
         data._direction = data._target = psi
         data._direction_rate = 0.0
