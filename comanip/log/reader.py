@@ -68,6 +68,17 @@ def _no_constant(name: str) -> Any:
 _DECODER = json.JSONDecoder(parse_constant=_no_constant)
 
 
+def _json_text(text: object) -> Any:
+    """The value that JSON ``text`` holds, or None when ``text`` is not a string of strict JSON (no NaN or
+    Infinity, nested within the parser's depth): the caller names what it expected."""
+    if not isinstance(text, str):
+        return None
+    try:
+        return _DECODER.decode(text)
+    except (ValueError, RecursionError):
+        return None
+
+
 def decode_message(path: str | os.PathLike[str], topic: str, ns: int, t0: int, data: bytes) -> dict[str, Any]:
     """A message's JSON object, or a :class:`LogError` naming the record (not JSON, NaN/Infinity, not an
     object)."""
@@ -203,11 +214,7 @@ def run_start_ns(info: dict[str, str]) -> int:
 
 def _scenario(m: dict[str, Any], where: str) -> dict[str, Any]:
     """The scenario a /comanip/scenario message ``m`` holds as JSON text; a LogError at ``where`` if it does not."""
-    text = m.get("json")
-    try:
-        sc = json.loads(text, parse_constant=_no_constant) if isinstance(text, str) else None
-    except (ValueError, RecursionError):
-        sc = None
+    sc = _json_text(m.get("json"))
     if not isinstance(sc, dict):
         raise LogError(f"{where}: its field 'json' is not the scenario as JSON text: {_REWRITE}")
     return sc
@@ -217,10 +224,7 @@ def _names(path: str | os.PathLike[str], where: str, key: str, text: str | None)
     """A list of joint names kept as JSON text in a metadata map; a LogError naming it when it is not one."""
     if text is None:
         return ()
-    try:
-        value = json.loads(text, parse_constant=_no_constant)
-    except (ValueError, RecursionError):
-        value = None
+    value = _json_text(text)
     if not isinstance(value, list) or not all(isinstance(x, str) for x in value):
         raise LogError(f"{str(path)!r}: {where} has {key} = {_shown(text)}, not a JSON list of names: {_REWRITE}")
     return tuple(value)
