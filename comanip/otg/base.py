@@ -194,6 +194,9 @@ class OTGModel(ModelContract):
     (:meth:`create_data`), so that one model serves several runs. Subclasses give the dimension,
     the range test of a sample, the Schmitt trigger, what a motion does when it starts or resumes,
     the evaluation of the reference and the publication of the events.
+
+    Args:
+        params: Validated :class:`~comanip.otg.OTGParams`.
     """
 
     def __init__(self, params: OTGParams) -> None:

@@ -56,9 +56,7 @@ class OTG1D(OTGModel):
 
     ``inp.force`` is ``(f,)``, the signed tangential force [N]; ``out.position``, ``out.velocity``
     and ``out.acceleration`` are ``(s,)``, ``(ṡ,)``, ``(s̈,)`` [m, m/s, m/s²], signed by the sense.
-
-    Args:
-        params: Validated :class:`OTGParams`.
+    Built from validated :class:`OTGParams` (:class:`~comanip.otg.base.OTGModel`).
     """
 
     dim = 1

@@ -138,9 +138,7 @@ class OTG2D(OTGModel):
 
     ``inp.force`` is ``(F_x, F_y)`` [N]; ``out.position``, ``out.velocity``, ``out.acceleration`` are
     ``(x, y)`` and its derivatives [m, m/s, m/s²] (the acceleration: dV_p/dt along ψ plus V_p·ψ̇ across).
-
-    Args:
-        params: Validated :class:`OTGParams`.
+    Built from validated :class:`OTGParams` (:class:`~comanip.otg.base.OTGModel`).
     """
 
     dim = 2
