@@ -30,6 +30,14 @@ def _finite(name: str, value: object) -> float:
     return x
 
 
+def _positive(name: str, value: object, expected: str) -> float:
+    """``value`` as a finite number > 0; ``expected`` says what it must be when it is not."""
+    x = _finite(name, value)
+    if x <= 0.0:
+        raise InvalidParameter(name, value, expected)
+    return x
+
+
 @dataclass(frozen=True)
 class Thresholds:
     """Force thresholds with hysteresis (paper 3.3 a, 4.3 and Remark 4.1) [N].
@@ -156,12 +164,8 @@ class OTGParams:
         Resolves the defaults given as ``None`` in place, so that ``repr`` shows the values used.
         """
         put = object.__setattr__
-        v_max = _finite("v_max", self.v_max)
-        if v_max <= 0.0:
-            raise InvalidParameter("v_max", self.v_max, "must be > 0 m/s")
-        v0 = _finite("v0", self.v0)
-        if v0 <= 0.0:
-            raise InvalidParameter("v0", self.v0, "must be > 0 m/s (the cruise speed V_0)")
+        v_max = _positive("v_max", self.v_max, "must be > 0 m/s")
+        v0 = _positive("v0", self.v0, "must be > 0 m/s (the cruise speed V_0)")
         if v0 > v_max:
             raise InvalidParameter(
                 "v0",
@@ -170,15 +174,9 @@ class OTGParams:
                 + (" (ISO 10218-1 hand-guiding speed)" if v_max == ISO_HAND_GUIDING_SPEED else "")
                 + "; raise v_max explicitly to allow faster",
             )
-        eps_r = _finite("eps_r", self.eps_r)
-        eps_f = _finite("eps_f", self.eps_f)
-        if eps_r <= 0.0:
-            raise InvalidParameter("eps_r", self.eps_r, "must be > 0 s (the rise time ε_r)")
-        if eps_f <= 0.0:
-            raise InvalidParameter("eps_f", self.eps_f, "must be > 0 s (the fall time ε_f)")
-        dt = _finite("dt", self.dt)
-        if dt <= 0.0:
-            raise InvalidParameter("dt", self.dt, "must be > 0 s (the control period)")
+        eps_r = _positive("eps_r", self.eps_r, "must be > 0 s (the rise time ε_r)")
+        eps_f = _positive("eps_f", self.eps_f, "must be > 0 s (the fall time ε_f)")
+        dt = _positive("dt", self.dt, "must be > 0 s (the control period)")
         if dt > min(eps_r, eps_f):
             raise InvalidParameter(
                 "dt",
@@ -207,9 +205,7 @@ class OTGParams:
                 self.force_max,
                 f"must be > the largest on level {level:g} N, otherwise no motion can start",
             )
-        omega = _finite("turn_rate_max", self.turn_rate_max)
-        if omega <= 0.0:
-            raise InvalidParameter("turn_rate_max", self.turn_rate_max, "must be > 0 rad/s")
+        omega = _positive("turn_rate_max", self.turn_rate_max, "must be > 0 rad/s")
         omega_dot = 4.0 * omega if self.turn_accel_max is None else _finite("turn_accel_max", self.turn_accel_max)
         if omega_dot <= 0.0:
             raise InvalidParameter("turn_accel_max", omega_dot, "must be > 0 rad/s²")
