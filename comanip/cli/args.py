@@ -50,11 +50,17 @@ def parse_angles(text: str) -> list[float]:
     return [parse_angle("angle", item) for item in text.split(",")]
 
 
-def parse_floats(text: str, what: str) -> list[float]:
+def parse_floats(text: str, what: str, example: str = "0,0,0.1") -> list[float]:
+    """At least one comma-separated number (blank items are skipped: a trailing comma is accepted); ``what``
+    names the option, ``example`` shows the format in the error."""
+    expected = f"comma-separated numbers, e.g. {example}"
     try:
-        return [float(x) for x in text.split(",")]
+        values = [float(x) for x in text.split(",") if x.strip()]
     except ValueError:
-        raise InvalidParameter(what, text, "comma-separated numbers, e.g. 0,0,0.1") from None
+        raise InvalidParameter(what, text, expected) from None
+    if not values:
+        raise InvalidParameter(what, text, expected)
+    return values
 
 
 def _shipped_names() -> str:

@@ -64,16 +64,6 @@ def register(subparsers: Subcommands) -> argparse.ArgumentParser:
     return p
 
 
-def _diag(text: str, what: str) -> list[float]:
-    try:
-        values = [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise InvalidParameter(what, text, "comma-separated numbers, e.g. 1,1e-11,1e-8,0.1") from None
-    if not values:
-        raise InvalidParameter(what, text, "comma-separated numbers, e.g. 1,1e-11,1e-8,0.1")
-    return values
-
-
 def _matrix(a: Any) -> list[list[float]]:
     import numpy as np
 
@@ -135,12 +125,12 @@ def _fmt_row(values: Any, width: int = 12) -> str:
 
 def run_gains(args: argparse.Namespace) -> int:
     """Run ``comanip gains``; returns the exit code (a :class:`ComanipError` propagates to the CLI)."""
-    from comanip.cli.args import arm_from_args, parse_angles
+    from comanip.cli.args import arm_from_args, parse_angles, parse_floats
 
     arm = arm_from_args(args)
     angles = parse_angles(args.at)
-    Q = _diag(args.Q, "--Q")
-    R = _diag(args.R, "--R")
+    Q = parse_floats(args.Q, "--Q", "1,1e-11,1e-8,0.1")
+    R = parse_floats(args.R, "--R", "1,1e-11,1e-8,0.1")
     dt = args.discrete
     if dt is not None and not (math.isfinite(dt) and dt > 0.0):
         raise InvalidParameter("--discrete", dt, "a control period > 0 [s]")
