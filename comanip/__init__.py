@@ -14,7 +14,7 @@ The main objects are importable from here; they load on first use, so that
 from __future__ import annotations
 
 import importlib
-from typing import Any
+from typing import Any, TypeVar
 
 from comanip.exceptions import ComanipError
 
@@ -36,6 +36,20 @@ _LAZY = {
 }
 
 __all__ = ["ComanipError", "__version__", *sorted(_LAZY)]
+
+_T = TypeVar("_T")
+
+
+def _copy_slots(obj: _T) -> _T:
+    """An independent copy of the slotted ``obj``: a new object of its type whose slots (those of every class of
+    its MRO) hold ``obj``'s values, each one copied when it has a ``copy()`` (arrays, lists, records, profiles),
+    so that an update of one leaves the other as it is."""
+    c = object.__new__(type(obj))
+    for cls in type(obj).__mro__:
+        for name in getattr(cls, "__slots__", ()):
+            value = getattr(obj, name)
+            object.__setattr__(c, name, value.copy() if hasattr(value, "copy") else value)
+    return c
 
 
 def _lazy_attributes(package: str, table: dict[str, str], namespace: dict[str, Any]):

@@ -26,6 +26,8 @@ from enum import IntFlag
 
 import numpy as np
 
+from comanip import _copy_slots
+
 __all__ = [
     "EVENT_DTYPE",
     "MAX_EVENTS",
@@ -91,12 +93,8 @@ class _Record:
         return f"{type(self).__name__}({body})"
 
     def copy(self):
-        """An independent copy (an ``update`` overwrites its output every period)."""
-        c = object.__new__(type(self))
-        for k in self.__slots__:
-            v = getattr(self, k)
-            object.__setattr__(c, k, v.copy() if isinstance(v, np.ndarray) else v)
-        return c
+        """An independent copy (an ``update`` overwrites its output every period), nested records included."""
+        return _copy_slots(self)
 
 
 class TaskInput(_Record):

@@ -91,8 +91,7 @@ def run(ctrl, plant, seconds, force_fn):
         t = k * DT
         f = force_fn(t, plant)
         out = ctrl.update(t, plant.q, plant.v, f)
-        snap = out.copy()
-        snap.task = out.task.copy()  # a record in the record: copied on its own
+        snap = out.copy()  # the task record inside is copied too
         outs.append((plant.q.copy(), snap))
         plant.step(out.tau, f)
     return outs
@@ -200,6 +199,7 @@ def test_reset_starts_again(pend, pend_schedule):
     snap = out.copy()
     ctrl.update(DT, np.array(ctrl.data.q0), np.zeros(2), None)
     assert snap.tau is not out.tau
+    assert snap.task is not out.task and snap.task.position is not out.task.position  # nested records copied
 
 
 @pytest.mark.parametrize("n_active", [3])

@@ -30,6 +30,7 @@ import sys
 
 import numpy as np
 
+from comanip import _copy_slots
 from comanip.cycle import MAX_EVENTS, Status, TaskInput, TaskReference
 from comanip.exceptions import InvalidParameter
 from comanip.otg.events import EventKind, Fault, OTGEvent, Phase
@@ -96,14 +97,7 @@ class OTGData:
 
     def copy(self) -> OTGData:
         """An independent copy of this run's state (``update`` on either leaves the other as it is)."""
-        c = object.__new__(type(self))
-        for cls in type(self).__mro__:
-            for name in getattr(cls, "__slots__", ()):
-                value = getattr(self, name)
-                if isinstance(value, list | ProgressProfile):
-                    value = value.copy()
-                setattr(c, name, value)
-        return c
+        return _copy_slots(self)
 
     @property
     def t(self) -> float:

@@ -70,6 +70,7 @@ import math
 from dataclasses import dataclass
 from enum import IntEnum
 
+from comanip import _copy_slots
 from comanip.otg.events import Phase
 
 __all__ = [
@@ -253,11 +254,7 @@ class ProgressProfile:
 
     def copy(self) -> ProgressProfile:
         """An independent copy of this state."""
-        c = object.__new__(type(self))
-        for cls in type(self).__mro__:
-            for name in getattr(cls, "__slots__", ()):
-                setattr(c, name, getattr(self, name))
-        return c
+        return _copy_slots(self)
 
     def state_at(self, t: float) -> tuple[float, float, float, float, float]:
         """(z, w, speed V_p [m/s], speed rate dV_p/dt [m/s²], path length s [m]) at t in the current segment."""
