@@ -43,7 +43,7 @@ from comanip.control.feedforward import Feedforward
 from comanip.control.guard import WorkspaceGuard
 from comanip.control.ik import IKParams, make_ik
 from comanip.control.linearize import control_order, state_names
-from comanip.control.lqr import weight_matrix
+from comanip.control.lqr import Weight, weight_matrix
 from comanip.control.schedule import GainSchedule, ScheduleSpec, default_points
 from comanip.cycle import CycleInput, CycleOutput, FeedforwardOutput, JointReference, Status, TaskInput
 from comanip.exceptions import ComanipError, ComanipWarning, InvalidParameter
@@ -115,8 +115,8 @@ class ControllerParams:
     """
 
     otg: OTGParams
-    Q: float | Sequence[float] | np.ndarray
-    R: float | Sequence[float] | np.ndarray
+    Q: Weight
+    R: Weight
     dt: float | None = None
     schedule: ScheduleSpec | GainSchedule | None = None
     discrete: bool = True

@@ -25,7 +25,10 @@ from comanip.control.linearize import Linearization
 from comanip.exceptions import ComanipError, ControllabilityError, InvalidParameter
 from comanip.model.plane import freeze_arrays
 
-__all__ = ["LQRDesignError", "LQRResult", "lqr", "lqr_gain", "weight_matrix"]
+__all__ = ["LQRDesignError", "LQRResult", "Weight", "lqr", "lqr_gain", "weight_matrix"]
+
+#: An LQR weight as it is given: a scalar (times I), a diagonal, or a symmetric matrix (see :func:`weight_matrix`).
+Weight = float | Sequence[float] | np.ndarray
 
 
 class LQRDesignError(ComanipError):
@@ -41,7 +44,7 @@ class LQRDesignError(ComanipError):
         )
 
 
-def weight_matrix(name: str, value: float | Sequence[float] | np.ndarray, size: int, *,
+def weight_matrix(name: str, value: Weight, size: int, *,
                   definite: bool) -> np.ndarray:
     """A weight as a symmetric matrix: a scalar (times I), a diagonal (``size`` numbers) or a matrix.
 
@@ -160,8 +163,8 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, *, disc
 
 def lqr(
     lin: Linearization,
-    Q: float | Sequence[float] | np.ndarray,
-    R: float | Sequence[float] | np.ndarray,
+    Q: Weight,
+    R: Weight,
     *,
     discrete: bool = False,
 ) -> LQRResult:

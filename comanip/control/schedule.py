@@ -49,7 +49,7 @@ from comanip.control.linearize import (
     state_names,
     zoh,
 )
-from comanip.control.lqr import lqr_gain, weight_matrix
+from comanip.control.lqr import Weight, lqr_gain, weight_matrix
 from comanip.cycle import Status
 from comanip.exceptions import ComanipWarning, ControllabilityError, InvalidParameter
 from comanip.model import DEFAULT_RANGE, PlanarArm
@@ -320,8 +320,8 @@ class GainSchedule:
     def build(
         cls,
         arm: PlanarArm,
-        Q: float | Sequence[float] | np.ndarray,
-        R: float | Sequence[float] | np.ndarray,
+        Q: Weight,
+        R: Weight,
         *,
         spec: ScheduleSpec | None = None,
         dt: float | None = None,
@@ -543,8 +543,7 @@ def _excluded_message(arm: PlanarArm, sched: GainSchedule, at: Sequence[float] |
     return text
 
 
-def exact_gain(arm: PlanarArm, q_active: Sequence[float] | float, Q: float | Sequence[float] | np.ndarray,
-               R: float | Sequence[float] | np.ndarray, *, dt: float | None = None,
+def exact_gain(arm: PlanarArm, q_active: Sequence[float] | float, Q: Weight, R: Weight, *, dt: float | None = None,
                discrete: bool = False) -> np.ndarray:
     """The LQR gain solved at exactly this configuration (for checks; solves a Riccati equation)."""
     na = arm.n - 1

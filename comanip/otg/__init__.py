@@ -18,6 +18,7 @@ per-cycle contract of :mod:`comanip.cycle` (:mod:`comanip.otg.base`).
 ('RISE', ['RISING', 'PHASE'])
 """
 
+# ruff: noqa: F401 (the names imported here are re-exported: __all__ takes them from the submodules' __all__)
 from __future__ import annotations
 
 from comanip import _lazy_attributes
