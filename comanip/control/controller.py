@@ -43,11 +43,12 @@ from comanip.control.feedforward import Feedforward
 from comanip.control.guard import WorkspaceGuard
 from comanip.control.ik import IKParams, make_ik
 from comanip.control.linearize import control_order, state_names
-from comanip.control.lqr import weight_matrix
+from comanip.control.lqr import Weight, weight_matrix
 from comanip.control.schedule import GainSchedule, ScheduleSpec, default_points
 from comanip.cycle import CycleInput, CycleOutput, FeedforwardOutput, JointReference, Status, TaskInput
 from comanip.exceptions import ComanipError, ComanipWarning, InvalidParameter
 from comanip.model import PlanarArm
+from comanip.model.plane import positive_number
 from comanip.otg import OTG1D, OTG2D, OTGParams, Phase
 
 __all__ = ["BACKENDS", "BackendUnavailable", "Controller", "ControllerData", "ControllerModel", "ControllerParams"]
@@ -114,8 +115,8 @@ class ControllerParams:
     """
 
     otg: OTGParams
-    Q: float | Sequence[float] | np.ndarray
-    R: float | Sequence[float] | np.ndarray
+    Q: Weight
+    R: Weight
     dt: float | None = None
     schedule: ScheduleSpec | GainSchedule | None = None
     discrete: bool = True
@@ -129,8 +130,7 @@ class ControllerParams:
         if not isinstance(self.otg, OTGParams):
             raise InvalidParameter("otg", self.otg, "an OTGParams(...) instance")
         if self.dt is not None:
-            if not (isinstance(self.dt, (int, float)) and math.isfinite(self.dt) and self.dt > 0.0):
-                raise InvalidParameter("dt", self.dt, "a control period > 0 [s], or None to take otg.dt")
+            positive_number("dt", self.dt, "a control period > 0 [s], or None to take otg.dt")
             if abs(self.dt - self.otg.dt) > 1e-12 * self.otg.dt:
                 raise InvalidParameter("dt", self.dt, f"the OTG's period otg.dt = {self.otg.dt!r} s (give one of them)")
         if not _is_weight(self.Q):

@@ -21,10 +21,14 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from comanip.control.linearize import Linearization, readonly
+from comanip.control.linearize import Linearization
 from comanip.exceptions import ComanipError, ControllabilityError, InvalidParameter
+from comanip.model.plane import freeze_arrays
 
-__all__ = ["LQRDesignError", "LQRResult", "lqr", "lqr_gain", "weight_matrix"]
+__all__ = ["LQRDesignError", "LQRResult", "Weight", "lqr", "lqr_gain", "weight_matrix"]
+
+#: An LQR weight as it is given: a scalar (times I), a diagonal, or a symmetric matrix (see :func:`weight_matrix`).
+Weight = float | Sequence[float] | np.ndarray
 
 
 class LQRDesignError(ComanipError):
@@ -40,7 +44,7 @@ class LQRDesignError(ComanipError):
         )
 
 
-def weight_matrix(name: str, value: float | Sequence[float] | np.ndarray, size: int, *,
+def weight_matrix(name: str, value: Weight, size: int, *,
                   definite: bool) -> np.ndarray:
     """A weight as a symmetric matrix: a scalar (times I), a diagonal (``size`` numbers) or a matrix.
 
@@ -99,6 +103,9 @@ class LQRResult:
     state_names: tuple[str, ...]
     linearization: Linearization
 
+    def __post_init__(self) -> None:
+        freeze_arrays(self, "K", "P", "poles", "Q", "R")
+
     @property
     def K_lqr(self) -> np.ndarray:
         """python-control's gain, ``−K`` (for ``u = −K_lqr x``)."""
@@ -156,8 +163,8 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, *, disc
 
 def lqr(
     lin: Linearization,
-    Q: float | Sequence[float] | np.ndarray,
-    R: float | Sequence[float] | np.ndarray,
+    Q: Weight,
+    R: Weight,
     *,
     discrete: bool = False,
 ) -> LQRResult:
@@ -190,17 +197,8 @@ def lqr(
         )
     A, B = (lin.Ad, lin.Bd) if discrete else (lin.A, lin.B)
     K, P, poles = lqr_gain(A, B, Qm, Rm, discrete=discrete, where=lin.where)
-    res = LQRResult(
-        K=readonly(K),
-        P=readonly(P),
-        poles=readonly(poles),
-        Q=readonly(Qm),
-        R=readonly(Rm),
-        discrete=bool(discrete),
-        dt=lin.dt if discrete else None,
-        state_names=lin.state_names,
-        linearization=lin,
-    )
+    res = LQRResult(K=K, P=P, poles=poles, Q=Qm, R=Rm, discrete=bool(discrete), dt=lin.dt if discrete else None,
+                    state_names=lin.state_names, linearization=lin)
     if not res.is_stabilizing():
         raise LQRDesignError(lin.where, f"the closed loop is not stable (poles {np.round(poles, 6)})")
     return res

@@ -49,10 +49,11 @@ from comanip.control.linearize import (
     state_names,
     zoh,
 )
-from comanip.control.lqr import lqr_gain, weight_matrix
+from comanip.control.lqr import Weight, lqr_gain, weight_matrix
 from comanip.cycle import Status
 from comanip.exceptions import ComanipWarning, ControllabilityError, InvalidParameter
 from comanip.model import DEFAULT_RANGE, PlanarArm
+from comanip.model.plane import positive_number
 
 __all__ = ["DEFAULT_RANGE", "GainSchedule", "ScheduleData", "ScheduleSpec", "default_points", "exact_gain"]
 
@@ -319,8 +320,8 @@ class GainSchedule:
     def build(
         cls,
         arm: PlanarArm,
-        Q: float | Sequence[float] | np.ndarray,
-        R: float | Sequence[float] | np.ndarray,
+        Q: Weight,
+        R: Weight,
         *,
         spec: ScheduleSpec | None = None,
         dt: float | None = None,
@@ -352,8 +353,8 @@ class GainSchedule:
         n = arm.n
         Qm = weight_matrix("Q", Q, 2 * n, definite=False)
         Rm = weight_matrix("R", R, na, definite=True)
-        if discrete and not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
-            raise InvalidParameter("dt", dt, "a control period > 0 [s] for a discrete design")
+        if discrete:
+            positive_number("dt", dt, "a control period > 0 [s] for a discrete design")
         lower, upper = _axis_ranges(arm, spec)
         pts = spec.points if spec.points is not None else default_points(na)
         per_axis = [int(pts)] * na if isinstance(pts, (int, np.integer)) else [int(p) for p in pts]
@@ -542,8 +543,7 @@ def _excluded_message(arm: PlanarArm, sched: GainSchedule, at: Sequence[float] |
     return text
 
 
-def exact_gain(arm: PlanarArm, q_active: Sequence[float] | float, Q: float | Sequence[float] | np.ndarray,
-               R: float | Sequence[float] | np.ndarray, *, dt: float | None = None,
+def exact_gain(arm: PlanarArm, q_active: Sequence[float] | float, Q: Weight, R: Weight, *, dt: float | None = None,
                discrete: bool = False) -> np.ndarray:
     """The LQR gain solved at exactly this configuration (for checks; solves a Riccati equation)."""
     na = arm.n - 1

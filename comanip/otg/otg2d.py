@@ -29,7 +29,6 @@ import math
 import numpy as np
 
 from comanip.cycle import TaskReference
-from comanip.exceptions import InvalidParameter
 from comanip.otg.base import OTGData, OTGModel
 from comanip.otg.events import EventKind, Phase
 from comanip.otg.params import OTGParams
@@ -53,6 +52,25 @@ def _along(c: float, s: float, fx: float, fy: float) -> bool:
     if abs(c) >= abs(s):
         return (fx > 0.0) is (c > 0.0)
     return (fy > 0.0) is (s > 0.0)
+
+
+def _position(data: OTG2DData, s: float) -> tuple[float, float]:
+    """(x, y) = anchor + s·(cos ψ, sin ψ): the position at path length ``s`` while ψ is constant."""
+    return data._anchor_x + s * data._cos, data._anchor_y + s * data._sin
+
+
+def _anchor(data: OTG2DData, x: float, y: float, s: float) -> None:
+    """Move the anchor so that (x, y) = anchor + s·(cos ψ, sin ψ) holds for the current ψ."""
+    data._anchor_x = x - s * data._cos
+    data._anchor_y = y - s * data._sin
+
+
+def _sample(data: OTG2DData, s: float, vx: float, vy: float, ax: float, ay: float, speed: float,
+            rate: float) -> None:
+    """Keep this sample's motion: path length ``s`` [m], velocity (vx, vy) [m/s], acceleration (ax, ay) [m/s²],
+    speed V_p [m/s] and its rate dV_p/dt [m/s²]."""
+    data._path_length, data._speed, data._speed_rate = s, speed, rate
+    data._vx, data._vy, data._ax, data._ay = vx, vy, ax, ay
 
 
 class OTG2DData(OTGData):
@@ -120,12 +138,11 @@ class OTG2D(OTGModel):
 
     ``inp.force`` is ``(F_x, F_y)`` [N]; ``out.position``, ``out.velocity``, ``out.acceleration`` are
     ``(x, y)`` and its derivatives [m, m/s, m/s²] (the acceleration: dV_p/dt along ψ plus V_p·ψ̇ across).
-
-    Args:
-        params: Validated :class:`OTGParams`.
+    Built from validated :class:`OTGParams` (:class:`~comanip.otg.base.OTGModel`).
     """
 
     dim = 2
+    _data_type = OTG2DData
 
     def __init__(self, params: OTGParams) -> None:
         super().__init__(params)
@@ -140,38 +157,19 @@ class OTG2D(OTGModel):
         self._turn_accel_max = params.turn_accel_max
         self._cos_reverse = math.cos(params.reverse_angle)
 
-    def create_data(self, position=None, heading: float = 0.0) -> OTG2DData:
-        """A new run at STOP at ``position`` = (x0, y0) [m] (``None``: the origin), direction ``heading`` [rad]."""
-        data = OTG2DData(self)
-        data._x = data._y = 0.0
-        self.reset(data, (0.0, 0.0) if position is None else position, heading)
-        return data
-
     def reset(self, data: OTG2DData, position=None, heading: float | None = None) -> None:
         """Back to STOP at ``position`` = (x0, y0) [m] and ``heading`` [rad] (``None``: as they are now)."""
-        if position is None:
-            x, y = data._x, data._y
-        else:
-            values = np.asarray(position, dtype=float).reshape(-1)
-            if values.shape != (2,) or not np.all(np.isfinite(values)):
-                raise InvalidParameter("position", position, "must be (x0, y0): a finite point of the plane [m]")
-            x, y = float(values[0]), float(values[1])
-        psi = data._heading if heading is None else float(heading)
-        if not math.isfinite(psi):
-            raise InvalidParameter("heading", heading, "must be a finite angle [rad]")
-        psi = math.remainder(psi, _TWO_PI)
+        x, y = (data._x, data._y) if position is None else self._start_position(position)
+        psi = math.remainder(data._heading if heading is None else self._start_heading(heading), _TWO_PI)
         self._clear(data, 0.0)
         data._direction = data._target = psi
         data._direction_rate = 0.0
         data._cos = math.cos(psi)
         data._sin = math.sin(psi)
         data._turned = False
-        data._anchor_x = x  # position = anchor + s·(cos ψ, sin ψ) while ψ is constant
-        data._anchor_y = y
-        data._x = x
-        data._y = y
-        data._vx = data._vy = data._ax = data._ay = 0.0
-        data._speed_rate = data._path_length = 0.0
+        _anchor(data, x, y, 0.0)  # position = anchor + s·(cos ψ, sin ψ) while ψ is constant
+        data._x, data._y = x, y
+        _sample(data, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         data._heading = psi
         data._turn_rate = 0.0
 
@@ -204,12 +202,10 @@ class OTG2D(OTGModel):
         super()._step_automaton(data, t, fault)
         if data.profile.phase is Phase.STOP:  # the state at rest: no speed, no turning
             s = data.profile.s_start
-            data._x = data._anchor_x + s * data._cos
-            data._y = data._anchor_y + s * data._sin
+            data._x, data._y = _position(data, s)
             data._turned = False
-            data._direction_rate = 0.0
-            data._path_length = s
-            data._vx = data._vy = data._ax = data._ay = data._speed = data._speed_rate = data._turn_rate = 0.0
+            data._direction_rate = data._turn_rate = 0.0
+            _sample(data, s, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
     def _evaluate(self, data: OTG2DData, t: float) -> None:
         fx, fy = data._filtered
@@ -249,21 +245,13 @@ class OTG2D(OTGModel):
             h = t - data._t
             x = data._x = data._x + 0.5 * h * (data._vx + vx) + h * h * (data._ax - ax) / 12.0
             y = data._y = data._y + 0.5 * h * (data._vy + vy) + h * h * (data._ay - ay) / 12.0
-            data._anchor_x = x - s * c
-            data._anchor_y = y - s * sn
+            _anchor(data, x, y, s)
             data._turned = False
             data._heading = data._direction
             data._turn_rate = omega
         else:
-            data._x = data._anchor_x + s * c
-            data._y = data._anchor_y + s * sn
-        data._path_length = s
-        data._vx = vx
-        data._vy = vy
-        data._ax = ax
-        data._ay = ay
-        data._speed = speed
-        data._speed_rate = rate
+            data._x, data._y = _position(data, s)
+        _sample(data, s, vx, vy, ax, ay, speed, rate)
         if turn:
             self._turn(data)
 
@@ -278,15 +266,13 @@ class OTG2D(OTGModel):
         """At STOP (zero speed): ψ = θ_h at once, ψ̇ = 0; the position anchor moves to the stop."""
         target = data._target
         s = data.profile.s_start  # at STOP, the REST segment's path length
-        x = data._anchor_x + s * data._cos
-        y = data._anchor_y + s * data._sin
+        x, y = _position(data, s)
         data._turned = False
         data._direction = target
         data._direction_rate = 0.0
-        c = data._cos = math.cos(target)
-        sn = data._sin = math.sin(target)
-        data._anchor_x = x - s * c
-        data._anchor_y = y - s * sn
+        data._cos = math.cos(target)
+        data._sin = math.sin(target)
+        _anchor(data, x, y, s)
         data._heading = target
         data._turn_rate = 0.0
 
@@ -333,12 +319,11 @@ class OTG2D(OTGModel):
         data._turned = True
         data._direction = psi
         data._direction_rate = omega
-        c = data._cos = math.cos(psi)
-        sn = data._sin = math.sin(psi)
+        data._cos = math.cos(psi)
+        data._sin = math.sin(psi)
         # keep position = anchor + s·(cos ψ, sin ψ) valid for the new ψ from this sample on
         # (the next cycle uses the Hermite rule; a stop within it uses this first-order anchor)
-        data._anchor_x = data._x - data._path_length * c
-        data._anchor_y = data._y - data._path_length * sn
+        _anchor(data, data._x, data._y, data._path_length)
 
     def _write_motion(self, data: OTG2DData, out: TaskReference) -> None:
         out.position[0] = data._x
