@@ -37,15 +37,17 @@ def _sweep(runs: int, duration: float):  # type: ignore[no-untyped-def]
 
 
 def _warm_up(client, spec) -> None:  # type: ignore[no-untyped-def]
-    """A short run like the sweep's on every worker (imports, the perturbed plant's URDF path, first Pinocchio
-    calls), outside the timed window."""
+    """A short run like the sweep's on every worker, outside the timed window, the way the sweep runs it: with
+    a wall-clock limit, so in the worker's child process (its start and imports, the perturbed plant's URDF
+    path, first Pinocchio calls)."""
     from comanip.sweep.runner import run_one
 
     base = spec.scenario.with_values({"run.duration": 0.1})
-    params = spec.runs()[0].params
+    run = spec.runs()[0]
+    limit = spec.run_limit(run)
     workers = list(client.nthreads())
-    futures = [client.submit(run_one, base, params, f"warm-{w}", key=f"warm-up-{w}", workers=[w], pure=False)
-               for w in workers]
+    futures = [client.submit(run_one, base, run.params, f"warm-{w}", timeout=limit, key=f"warm-up-{w}",
+                             workers=[w], pure=False) for w in workers]
     client.gather(futures)
 
 

@@ -222,7 +222,7 @@ def _distributed(client: Any, base: Scenario, todo: list[Run], limits: dict[str,
     base_future = client.scatter(base, broadcast=True, hash=False)
     pending = iter(todo)
     runs: dict[str, Run] = {}
-    done = distributed.as_completed()
+    done = distributed.as_completed(with_results=True, raise_errors=False)  # results fetched by Dask's own loop
 
     def submit() -> bool:
         run = next(pending, None)
@@ -239,14 +239,13 @@ def _distributed(client: Any, base: Scenario, todo: list[Run], limits: dict[str,
     for _ in range(window):
         if not submit():
             break
-    for fut in done:  # on an interruption, closing the client cancels what is still queued
+    for fut, result in done:  # on an interruption, closing the client cancels what is still queued
         run = runs.pop(fut.key)
         if fut.status == "finished":
-            record = fut.result()
-        else:  # the worker died (KilledWorker) or the task could not run there
-            exc = fut.exception()
+            record = result
+        else:  # the worker died (KilledWorker) or the task could not run there: ``result`` is the exception
             record = new_record(run.run_id, run.params)
-            record["error"] = f"{type(exc).__name__} on the Dask cluster: {exc}"
+            record["error"] = f"{type(result).__name__} on the Dask cluster: {result}"
         fut.release()
         if record["status"] != "interrupted":  # a worker stopped by a signal: run it again on resume
             on_record(run, record)
@@ -284,9 +283,18 @@ def _quiet_dask() -> Iterator[None]:
         logger.setLevel(level)
 
 
-# Dask's workers sample every thread's stack 100 times a second by default: on GIL-bound runs that costs ~8 %
-# with one worker and ~25 % with two sharing two cores (measured with benchmarks/sweep_throughput.py).
-WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
+# Dask's periodic housekeeping, set for a cluster of a few long tasks. By default its workers sample every
+# thread's stack 100 times a second (the profiler, off here), every event loop checks that it is responsive
+# every 20 ms (the tick), each worker's memory is polled every 100 ms and the host's every 500 ms (and the GIL
+# every 1 ms where gilknocker is installed). On a 2-core machine whose cores both run simulations, that CPU is
+# taken from the runs (benchmarks/sweep_throughput.py measures it); a sweep needs none of it at that rate.
+WORKER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.admin.system-monitor.gil.enabled": False,
+}
 
 
 @contextlib.contextmanager

@@ -37,14 +37,16 @@ class _ThisThread(logging.Filter):
 
 
 @contextlib.contextmanager
-def _quiet_run() -> Iterator[list[str]]:
-    """One BLAS thread, the run's warnings collected, its log records kept off the console."""
+def _quiet_run(limit_threads: bool) -> Iterator[list[str]]:
+    """The run's warnings collected, its log records kept off the console, and with ``limit_threads`` the
+    process's BLAS and OpenMP pools held to one thread for the run."""
     from threadpoolctl import threadpool_limits
 
     flt = _ThisThread()
     _log.addFilter(flt)
     try:
-        with threadpool_limits(limits=1), warnings.catch_warnings(record=True) as caught:
+        limits = threadpool_limits(limits=1) if limit_threads else contextlib.nullcontext()
+        with limits, warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             messages: list[str] = []
             yield messages
@@ -76,14 +78,21 @@ def new_record(run_id: str, params: dict[str, Any]) -> dict[str, Any]:
             "wall_time_s": None, "real_time_factor": None, "metrics": None, "version": comanip.__version__}
 
 
-def run_here(base: Scenario, params: dict[str, Any], run_id: str = "") -> dict[str, Any]:
+def run_here(base: Scenario, params: dict[str, Any], run_id: str = "", *,
+             limit_threads: bool = True) -> dict[str, Any]:
     """Run the base scenario with ``params`` set, in this process and thread; never raises (but on
-    KeyboardInterrupt). Returns the journal record (see :func:`comanip.sweep.runner.run_one`)."""
+    KeyboardInterrupt). Returns the journal record (see :func:`comanip.sweep.runner.run_one`).
+
+    ``limit_threads``: hold BLAS and OpenMP to one thread during the run (the simulation's small matrices run
+    slower on more, and a sweep's processes already use every core). False where the process was started with
+    one thread per pool already (a sweep's child process: :mod:`comanip.sweep.child`), which saves inspecting
+    the loaded libraries on every run.
+    """
     from comanip.sim.simulate import simulate
 
     t0 = time.perf_counter()
     record = new_record(run_id, params)
-    with _quiet_run() as messages:
+    with _quiet_run(limit_threads) as messages:
         try:
             scenario = apply_values(base, params)
             result = simulate(scenario, progress=False, keep_recording=False)  # metrics online, no rows kept
