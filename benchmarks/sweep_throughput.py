@@ -9,7 +9,9 @@ per worker) beforehand, so the figure is the engine's steady throughput; the clu
 on its own. Serial runs in this process, and the same runs on 1 and 2 plain processes without Dask (what the
 machine itself allows at that moment), are timed too, for reference. The median of ``--repeat`` repetitions is
 kept for each count. ``speedup_2_workers`` is runs/min with 2 workers over runs/min with 1; target ≥ 1.7 on a
-2-core machine.
+2-core machine. The CPU time of each part per run (the runs' processes; the engine: this process with the
+scheduler, and the Dask workers) is reported too: with both cores running simulations, the engine's CPU is
+taken from them, and unlike wall time it does not depend on what else loads the machine.
 """
 
 from __future__ import annotations
@@ -51,6 +53,27 @@ def _warm_up(client, spec) -> None:  # type: ignore[no-untyped-def]
     client.gather(futures)
 
 
+def _cpu_seconds() -> dict[str, float]:
+    """CPU time [s] used so far by this process (the driver, with the local scheduler and the nannies), by its
+    Dask worker processes and by the workers' run processes (:mod:`comanip.sweep.child`). Unlike wall time,
+    what each part costs does not depend on what else the machine runs."""
+    import psutil  # a dependency of distributed
+
+    def used(p: psutil.Process) -> float:
+        t = p.cpu_times()
+        return t.user + t.system
+
+    me = psutil.Process()
+    out = {"driver": used(me), "workers": 0.0, "runs": 0.0}
+    for child in me.children(recursive=True):
+        try:
+            part = "runs" if "comanip.sweep.child" in " ".join(child.cmdline()) else "workers"
+            out[part] += used(child)
+        except psutil.Error:  # ended meanwhile
+            pass
+    return out
+
+
 def _measure(spec, n_workers: int, tmp: Path, repeat: int) -> dict:  # type: ignore[no-untyped-def]
     import distributed
 
@@ -62,16 +85,20 @@ def _measure(spec, n_workers: int, tmp: Path, repeat: int) -> dict:  # type: ign
         client.wait_for_workers(n_workers)
         start = time.perf_counter() - t0
         _warm_up(client, spec)
-        walls = []
+        walls, cpu = [], []
         for k in range(repeat):
             out = tmp / f"w{n_workers}-{k}"
-            t1 = time.perf_counter()
+            c0, t1 = _cpu_seconds(), time.perf_counter()
             res = run_sweep(spec, out, scheduler=client, progress=False)
             walls.append(time.perf_counter() - t1)
+            c1 = _cpu_seconds()
+            cpu.append({part: (c1[part] - c0[part]) / len(spec) * 1e3 for part in c0})
             assert res.ran == len(spec) and all(r["status"] == "completed" for r in res.rows), res.counts
     wall = statistics.median(walls)
+    per_run = {part: statistics.median(c[part] for c in cpu) for part in cpu[0]}
     return {"workers": n_workers, "runs": len(spec), "wall_s": wall, "walls_s": walls,
-            "runs_per_min": len(spec) / wall * 60, "cluster_start_s": start}
+            "runs_per_min": len(spec) / wall * 60, "cluster_start_s": start,
+            "cpu_ms_per_run": per_run, "engine_cpu_ms_per_run": per_run["driver"] + per_run["workers"]}
 
 
 def _plain_processes(spec, n: int, repeat: int) -> dict:  # type: ignore[no-untyped-def]
@@ -131,6 +158,12 @@ def main(argv: list[str] | None = None) -> int:
     for m in plain:
         print(f"{'plain processes, ' + str(m['processes']):<28} {m['wall_s']:>9.2f} {m['runs_per_min']:>9.1f} "
               f"{'(no Dask)':>18}")
+    print("\nCPU per run [ms]: the run itself (its process) and the engine around it (driver with scheduler, "
+          "Dask workers)")
+    for m in (one, two):
+        c = m["cpu_ms_per_run"]
+        print(f"  {m['workers']} worker(s): run {c['runs']:.1f}, engine {m['engine_cpu_ms_per_run']:.1f} "
+              f"(driver {c['driver']:.1f}, workers {c['workers']:.1f})")
     print(f"\nspeedup_2_workers = {speedup:.2f}  (target ≥ 1.7 on a 2-core machine)")
     print(f"the machine's own 2-process speedup, measured alongside: {ceiling:.2f} (load average before: "
           f"{load:.2f}; another busy process on the machine lowers both)")
@@ -145,6 +178,8 @@ def main(argv: list[str] | None = None) -> int:
                 "runs_per_min_1_worker": one["runs_per_min"],
                 "runs_per_min_2_workers": two["runs_per_min"],
                 "speedup_2_workers": speedup,
+                "engine_cpu_ms_per_run_2_workers": two["engine_cpu_ms_per_run"],
+                "run_cpu_ms_per_run_2_workers": two["cpu_ms_per_run"]["runs"],
                 "plain_processes_speedup_2": ceiling,
                 "load_average_before": load,
                 "measurements": [one, two],

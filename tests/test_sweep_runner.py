@@ -114,6 +114,18 @@ def test_local_cluster_and_scheduler_give_exactly_the_serial_rows(serial_20, tmp
     assert without_timing(remote.rows) == without_timing(serial.rows)
 
 
+def test_short_runs_go_several_to_a_dask_task_and_fewer_towards_the_end():
+    from comanip.sweep.runner import TASK_SECONDS, batch_size
+
+    tenth = TASK_SECONDS / 10
+    assert batch_size([], 100, 2) == 1  # nothing known yet
+    assert batch_size([tenth] * 5, 100, 2) == 10  # TASK_SECONDS of runs
+    assert batch_size([tenth] * 3 + [50 * tenth] * 2, 100, 2) == 10  # the median: one slow run changes nothing
+    assert batch_size([tenth] * 5, 12, 2) == 3  # half of each thread's share of the 12 left
+    assert batch_size([tenth] * 5, 3, 2) == 1
+    assert batch_size([3 * TASK_SECONDS], 100, 2) == 1  # long runs: one per task
+
+
 SWEEP_12 = """
 name = "resume"
 scenario = "paper"

@@ -6,19 +6,22 @@ wall-clock limit (the default: :meth:`~comanip.sweep.spec.SweepSpec.run_limit`) 
 of this process or of the Dask worker (:mod:`comanip.sweep.child`), killed when the limit passes: the record
 then has status ``timeout`` and the wall time used, and the sweep goes on with the next run. The driver
 (this process) is the only writer of the journal: it appends each record as the run ends, so the workers need
-no shared file system, and a killed sweep loses only the runs in flight. A resumed sweep skips every run whose
-id is in the journal, but those that were interrupted (and, with ``retry_failed``, those that failed or timed
-out: :data:`RETRY_FAILED`).
+no shared file system, and a killed sweep loses only the runs in flight. On Dask, short runs go several to a
+task (about :data:`TASK_SECONDS` of them, fewer towards the end of the sweep: :func:`run_batch`), so that
+scheduling them costs little next to running them; each still has its own limit and its own record. A resumed
+sweep skips every run whose id is in the journal, but those that were interrupted (and, with ``retry_failed``,
+those that failed or timed out: :data:`RETRY_FAILED`).
 
 Workers are processes with one thread each (the simulation is pure Python on Pinocchio: threads would share
 one GIL), and each run holds BLAS to one thread, in whichever process it runs. With a wall-clock limit each
 worker thread hands its runs to one child process of its own, which does the work while the worker waits
 (a comanip process per worker thread in memory, ≈ 0.2 GB; its start, ≈ 1–2 s, paid once per worker). The
-local cluster turns off Dask's stack profiler (see :data:`WORKER_CONFIG`); on a cluster of your own, start the
-workers the same way and with the same comanip (checked before the first run)::
+local cluster turns off Dask's stack profiler and slows its housekeeping (see :data:`WORKER_CONFIG`); on a
+cluster of your own, start the workers the same way and with the same comanip (checked before the first run)::
 
     dask scheduler                                  # prints tcp://HOST:8786
-    DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False dask worker tcp://HOST:8786 --nworkers 8 --nthreads 1
+    DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL=1s \
+        dask worker tcp://HOST:8786 --nworkers 8 --nthreads 1
     comanip sweep SWEEP --scheduler tcp://HOST:8786
 
 A script that calls :func:`run_sweep` with a local cluster must do so under ``if __name__ == "__main__":``
@@ -27,6 +30,7 @@ A script that calls :func:`run_sweep` with a local cluster must do so under ``if
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import logging
 import math
@@ -36,7 +40,7 @@ import sys
 import threading
 import time
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,11 +53,14 @@ from comanip.sweep.single import new_record, run_here
 from comanip.sweep.spec import Run, SweepSpec
 
 __all__ = [
+    "TASK_SECONDS",
     "WORKER_CONFIG",
     "SweepInterrupted",
     "SweepResult",
+    "batch_size",
     "default_workers",
     "local_cluster",
+    "run_batch",
     "run_one",
     "run_sweep",
 ]
@@ -210,6 +217,33 @@ def _serial(base: Scenario, todo: list[Run], limits: dict[str, float | None],
             on_record(run, record)
 
 
+def run_batch(base: Scenario, batch: list[tuple[dict[str, Any], str, float | None]]) -> list[dict[str, Any]]:
+    """Runs ``(params, run_id, timeout)`` one after the other, each as :func:`run_one` runs it: one Dask task
+    for several short runs. Stops after a run that was interrupted (a signal to the worker): the runs after it
+    have no record, so a resumed sweep runs them."""
+    records = []
+    for params, run_id, timeout in batch:
+        records.append(run_one(base, params, run_id, timeout=timeout))
+        if records[-1]["status"] == "interrupted":
+            break
+    return records
+
+
+# [s] of runs that one Dask task carries once the runs' wall time is known: long next to what a task costs the
+# scheduler, the client and the worker (≈ 10–20 ms of CPU in all, on the cores that run the simulations)
+TASK_SECONDS = 1.0
+
+
+def batch_size(walls: Sequence[float], left: int, threads: int) -> int:
+    """Runs in the next task: about :data:`TASK_SECONDS` of them at the median wall time of the last runs done
+    (one while none is done), and at most half a thread's share of the runs left, so that the tasks shrink
+    towards the end of the sweep and every worker ends at about the same time."""
+    if not walls:
+        return 1
+    per_run = max(sorted(walls)[len(walls) // 2], 1e-3)
+    return max(1, min(int(TASK_SECONDS / per_run), left // (2 * threads)))
+
+
 def _distributed(client: Any, base: Scenario, todo: list[Run], limits: dict[str, float | None],
                  on_record: Callable[[Run, dict[str, Any]], None]) -> None:
     distributed = _need_dask()
@@ -220,35 +254,42 @@ def _distributed(client: Any, base: Scenario, todo: list[Run], limits: dict[str,
                            + ", ".join(f"{w}: {v}" for w, v in sorted(wrong.items()))
                            + "; install the same version on every worker")
     base_future = client.scatter(base, broadcast=True, hash=False)
-    pending = iter(todo)
-    runs: dict[str, Run] = {}
+    threads = max(1, sum(client.nthreads().values()))
+    walls: collections.deque[float] = collections.deque(maxlen=32)  # of the last runs done: the next task's size
+    queued = 0  # runs of ``todo`` submitted so far
+    tasks: dict[str, list[Run]] = {}
     done = distributed.as_completed(with_results=True, raise_errors=False)  # results fetched by Dask's own loop
 
     def submit() -> bool:
-        run = next(pending, None)
-        if run is None:
+        nonlocal queued
+        batch = todo[queued:queued + batch_size(walls, len(todo) - queued, threads)]
+        if not batch:
             return False
-        fut = client.submit(run_one, base_future, run.params, run.run_id, timeout=limits[run.run_id],
-                            key=f"comanip-run-{run.run_id}", retries=0)
-        runs[fut.key] = run
+        queued += len(batch)
+        fut = client.submit(run_batch, base_future, [(r.params, r.run_id, limits[r.run_id]) for r in batch],
+                            key=f"comanip-runs-{batch[0].run_id}-{len(batch)}", retries=0)
+        tasks[fut.key] = batch
         done.add(fut)
         return True
 
-    # a window of runs in the scheduler: enough to keep every worker busy, not the whole sweep at once
-    window = max(8, 4 * sum(client.nthreads().values()))
-    for _ in range(window):
+    # two tasks per worker thread in flight: one running, the next one already on the worker
+    for _ in range(2 * threads):
         if not submit():
             break
     for fut, result in done:  # on an interruption, closing the client cancels what is still queued
-        run = runs.pop(fut.key)
+        batch = tasks.pop(fut.key)
         if fut.status == "finished":
-            record = result
+            records = result
         else:  # the worker died (KilledWorker) or the task could not run there: ``result`` is the exception
-            record = new_record(run.run_id, run.params)
-            record["error"] = f"{type(result).__name__} on the Dask cluster: {result}"
+            records = [new_record(run.run_id, run.params) for run in batch]
+            for record in records:
+                record["error"] = f"{type(result).__name__} on the Dask cluster: {result}"
         fut.release()
-        if record["status"] != "interrupted":  # a worker stopped by a signal: run it again on resume
-            on_record(run, record)
+        for run, record in zip(batch, records):
+            if record["status"] != "interrupted":  # a worker stopped by a signal: run it again on resume
+                on_record(run, record)
+                if record["wall_time_s"] is not None:
+                    walls.append(record["wall_time_s"])
         submit()
 
 
