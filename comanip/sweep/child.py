@@ -37,16 +37,17 @@ from typing import Any, BinaryIO
 
 from comanip.exceptions import ComanipError
 
-__all__ = ["START_LIMIT", "RunProcess", "main", "thread_process"]
+__all__ = ["ONE_THREAD_ENV", "START_LIMIT", "RunProcess", "main", "thread_process"]
 
 START_LIMIT = 120.0  # [s] for a child to start and import comanip (≈ 1 s on the 2-core machine)
 _HEADER = struct.Struct(">Q")
 _PARENT = "COMANIP_SWEEP_PARENT_PID"
 # what a run imports on first use (python-control pulls in matplotlib): loaded before the child says it is ready
 _WARM = ("comanip.sim.simulate", "comanip.scenario.build", "comanip.control.lqr", "comanip.log", "threadpoolctl")
-# the child's thread pools, fixed when its libraries load: one thread each, as every run wants (and as Dask's
-# nanny starts its workers); its runs need not limit them again
-_THREADS = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+# a process's thread pools, fixed when its libraries load: one thread each, as every run wants (the simulation's
+# small matrices run slower on more, and a sweep's processes already use every core). A child starts with it,
+# so its runs need not limit them again; the local cluster's workers too (comanip.sweep.runner.WORKER_CONFIG).
+ONE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 def _write_frame(stream: BinaryIO, obj: Any) -> None:
@@ -115,7 +116,7 @@ def main() -> None:
             if request is _EOF:
                 break
             base, params, run_id = request
-            _write_frame(out, run_here(base, params, run_id, limit_threads=False))  # one thread: _THREADS
+            _write_frame(out, run_here(base, params, run_id, limit_threads=False))  # ONE_THREAD_ENV
     except (BrokenPipeError, KeyboardInterrupt):  # the driver went away
         code = 0
     except BaseException:  # a bug here (not in a run: run_here never raises): say what, end with an error
@@ -170,7 +171,7 @@ class RunProcess:
         root = str(Path(comanip.__file__).resolve().parents[1])  # the same comanip, installed or not
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         env[_PARENT] = str(os.getpid())
-        env.update(_THREADS)
+        env.update(ONE_THREAD_ENV)
         proc = subprocess.Popen([sys.executable, "-c", "from comanip.sweep.child import main; main()"],
                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, close_fds=True)
         frames: queue.SimpleQueue[Any] = queue.SimpleQueue()

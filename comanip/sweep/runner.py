@@ -48,6 +48,7 @@ from typing import Any
 import comanip
 from comanip.exceptions import ComanipError
 from comanip.scenario import Scenario
+from comanip.sweep.child import ONE_THREAD_ENV
 from comanip.sweep.results import RETRY, RETRY_FAILED, TABLE, Journal, build_rows, write_parquet
 from comanip.sweep.single import new_record, run_here
 from comanip.sweep.spec import Run, SweepSpec
@@ -328,8 +329,10 @@ def _quiet_dask() -> Iterator[None]:
 # thread's stack 100 times a second (the profiler, off here), every event loop checks that it is responsive
 # every 20 ms (the tick), each worker's memory is polled every 100 ms and the host's every 500 ms (and the GIL
 # every 1 ms where gilknocker is installed). On a 2-core machine whose cores both run simulations, that CPU is
-# taken from the runs (benchmarks/sweep_throughput.py measures it); a sweep needs none of it at that rate.
+# taken from the runs (benchmarks/sweep_throughput.py measures it); a sweep needs none of it at that rate. The
+# workers start with one thread per BLAS/OpenMP pool, as their run processes do (Dask's default, made explicit).
 WORKER_CONFIG = {
+    "distributed.nanny.pre-spawn-environ": {"MALLOC_TRIM_THRESHOLD_": 65536, **ONE_THREAD_ENV},
     "distributed.worker.profile.enabled": False,
     "distributed.admin.tick.interval": "1s",
     "distributed.worker.memory.monitor-interval": "1s",
