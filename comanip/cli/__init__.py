@@ -44,6 +44,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "recover": ("comanip.cli.logs", "rewrite a truncated or unfinished log into a valid indexed file"),
     "layout": ("comanip.cli.logs", "a Foxglove / Lichtblick layout for the robot of a log"),
     "sweep": ("comanip.cli.sweep", "run a parameter sweep or a Monte-Carlo study (on Dask)"),
+    "live": ("comanip.cli.live", "push the simulated robot yourself from Foxglove or Lichtblick, in real time"),
 }
 
 

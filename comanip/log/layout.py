@@ -40,12 +40,16 @@ from comanip.log.schemas import (
     TF_TOPIC,
 )
 
-__all__ = ["PENDUCOBOT_LAYOUT", "layout_text", "log_layout", "robot_layout", "write_layout"]
+__all__ = ["LIVE_FORCE_TOPIC", "PENDUCOBOT_LAYOUT", "layout_text", "live_layout", "log_layout", "robot_layout",
+           "write_layout"]
 
 #: The penducobot's joints (the shipped layout): (joint names, active names, passive name).
 PENDUCOBOT_LAYOUT = (("theta", "phi"), ("theta",), "phi")
 
 _S = STATE_TOPIC
+
+#: the client topic of the operator's force in a live session (:mod:`comanip.live`)
+LIVE_FORCE_TOPIC = "/comanip/operator_force"
 
 
 def _path(value: str, label: str) -> dict[str, Any]:
@@ -187,6 +191,35 @@ def robot_layout(
     tree = _split("row", [left, _split("column", right)], [45, 55])
     return {"configById": panels, "globalVariables": {}, "userNodes": {}, "playbackConfig": {"speed": 1},
             "layout": tree}
+
+
+def live_layout(joint_names: Sequence[str], active_names: Sequence[str], passive_name: str | None = None, *,
+                teleop_gain: float = 10.0, **kwargs: Any) -> dict[str, Any]:
+    """The layout of a live session (``comanip live``): :func:`robot_layout`'s 3D view, force and speed plots,
+    phases and events, with a Teleop panel publishing on :data:`LIVE_FORCE_TOPIC` at 20 Hz (arrows: ±1 on the
+    Twist's linear x / y, ``teleop_gain`` newtons along e1 / e2), a Publish panel sending ``{"x": N, "y": N}``
+    there, and the Parameters panel (the live parameters). ``kwargs`` go to :func:`robot_layout`."""
+    base = robot_layout(joint_names, active_names, passive_name, **kwargs)
+    panels = {k: base["configById"][k] for k in ("3D!comanip", "Plot!force", "Plot!speed", "StateTransitions!phase",
+                                                  "Plot!joints", "RosOut!events")}
+    for k in ("Plot!force", "Plot!speed", "Plot!joints"):  # live: a sliding window of 10 s
+        panels[k] = {**panels[k], "followingViewWidth": 10, "xAxisVal": "timestamp"}
+    push = f"push: arrows = {teleop_gain:g} N along e1 / e2 (hold a button; none for 0.1 s = no force)"
+    panels["Teleop!push"] = _titled(push, {
+        "topic": LIVE_FORCE_TOPIC, "publishRate": 20,
+        "upButton": {"field": "linear-x", "value": 1}, "downButton": {"field": "linear-x", "value": -1},
+        "leftButton": {"field": "linear-y", "value": 1}, "rightButton": {"field": "linear-y", "value": -1},
+    })
+    panels["Publish!force"] = _titled("publish a force [N] in the plane's basis (e1, e2), once", {
+        "topicName": LIVE_FORCE_TOPIC, "datatype": "comanip.Force", "buttonText": "push",
+        "buttonTooltip": "one sample: it holds 0.1 s", "advancedView": True, "value": '{"x": 10.0, "y": 0.0}',
+    })
+    panels["Parameters!live"] = _titled("live parameters (taken at the next stop)", {"title": "parameters"})
+    left = _split("column", ["3D!comanip", _split("row", ["Teleop!push", "Parameters!live"], [50, 50]),
+                             "Publish!force"], [58, 30, 12])
+    right = _split("column", ["Plot!force", "Plot!speed", "StateTransitions!phase", "Plot!joints", "RosOut!events"],
+                   [22, 22, 16, 22, 18])
+    return {**base, "configById": panels, "layout": _split("row", [left, right], [50, 50])}
 
 
 def _frame_positions(msg: dict[str, Any]) -> list[np.ndarray]:
