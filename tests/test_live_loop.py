@@ -76,6 +76,9 @@ def test_the_reading_is_zero_once_no_sample_came_for_100_ms_or_its_client_left()
     assert op.current(out) and out[0] == 6.0
     op.release("a")
     assert not op.current(out) and out.tolist() == [0.0, 0.0]
+    op.push(6.0, 0.0)
+    op.close()  # the session stops: the operator lets go, for good
+    assert not op.current(out) and not op.push(6.0, 0.0) and op.dropped["closed"] == 1
 
 
 # --------------------------------------------------------------------------- live parameters

@@ -23,8 +23,11 @@ websockets = pytest.importorskip("websockets", reason="the live tests need the w
 from websockets.sync.client import connect  # noqa: E402
 
 from comanip.live import LiveSession  # noqa: E402
-from comanip.scenario.defaults import default_scenario  # noqa: E402
-from comanip.sim.simulate import build_controller, initial_configuration  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_live_loop import crane  # noqa: E402, F401 — the crane's scenario and controller, built once per module
+import test_log_writer  # noqa: E402 — its log tests, run on the recorded session
+from test_log_schemas import _check_against_published  # noqa: E402
 
 FORCE_TOPIC = "/comanip/operator_force"
 STATE = "/comanip/state"
@@ -115,15 +118,6 @@ class Client:
 
     def close(self) -> None:
         self.ws.close()
-
-
-@pytest.fixture(scope="module")
-def crane():
-    from comanip.scenario.build import load_arm
-
-    scenario = default_scenario("crane_2dof").with_values({"controller.schedule_tol": 0.05})
-    arm = load_arm(scenario)
-    return scenario, build_controller(scenario, arm, initial_configuration(scenario, arm))
 
 
 @pytest.fixture
@@ -231,50 +225,29 @@ def test_bad_messages_a_client_that_leaves_and_two_clients(live, crane):
 
 
 # --------------------------------------------------------------------------- the recorded session
-def test_the_recorded_session_passes_the_log_tests(live, crane, tmp_path):
-    import jsonschema
+def test_the_recorded_session_passes_the_log_tests(live):
     from mcap.reader import make_reader
 
-    from comanip import cli
-    from comanip.log.schemas import viewer_rule_violations
-
-    sys.path.insert(0, str(Path(__file__).parent))
-    from test_log_schemas import _check_against_published
-
-    scenario, _ = crane
-    live.push(9.0, 0.0)
-    time.sleep(0.05)
-    for _ in range(60):
+    for _ in range(60):  # 1.2 s of push, then it stops
         live.push(9.0, 0.0)
         time.sleep(0.02)
-    time.sleep(1.0)
+    time.sleep(2.5)
     live.stop()
     path = live.out
     assert path.exists() and not Path(str(path) + ".part").exists()
+    # the simulated run's tests: every message validates against its schema, the schemas follow the viewers'
+    # rules, no NaN; the foxglove messages validate against the published schemas
+    test_log_writer.test_every_message_validates_and_has_no_nan((path, None, None))
+    counts = _check_against_published(path)
     with open(path, "rb") as f:
-        reader = make_reader(f)
-        summary = reader.get_summary()
-        validators = {}
-        for sid, sc in summary.schemas.items():
-            schema = json.loads(sc.data)
-            assert viewer_rule_violations(schema, sc.name) == []
-            validators[sid] = jsonschema.Draft202012Validator(schema)
-        topics: dict[str, int] = {}
-        for _, ch, msg in reader.iter_messages():
-            value = json.loads(msg.data, parse_constant=lambda name: pytest.fail(f"{name} in {ch.topic}"))
-            errors = list(validators[ch.schema_id].iter_errors(value))
-            assert not errors, (ch.topic, errors[0].message)
+        topics = {}
+        for _, ch, msg in make_reader(f).iter_messages():
             topics[ch.topic] = topics.get(ch.topic, 0) + 1
             assert msg.publish_time == msg.log_time
     assert topics[STATE] == live.stats.periods
     assert topics["/tf"] == topics["/comanip/arrows"] and topics["/tf"] >= 50 * live.stats.sim_time - 2
     assert topics["/comanip/events"] >= 2  # rising, phases
-    counts = _check_against_published(path)
     assert counts["foxglove.FrameTransforms"] == topics["/tf"]
-    assert cli.main(["inspect", str(path)]) == 0
-    assert cli.main(["layout", str(path), "-o", str(tmp_path / "layout.json")]) == 0
-    pytest.importorskip("matplotlib")
-    assert cli.main(["plot", str(path), "-o", str(tmp_path / "fig.png")]) == 0
 
 
 # --------------------------------------------------------------------------- the command
@@ -307,3 +280,10 @@ def test_comanip_live_serves_records_and_stops_smoothly_on_ctrl_c(tmp_path):
     assert s.info.get("mode") == "live" and s.status.get("status") == "completed"
     # the state of every period, from the first to the last: the session ran at the control rate
     assert counts[STATE] >= 900 and s.duration == pytest.approx((counts[STATE] - 1) * 1e-3, abs=1e-6)
+    # the log commands work on it
+    from comanip import cli
+
+    assert cli.main(["inspect", str(out)]) == 0
+    assert cli.main(["layout", str(out), "-o", str(tmp_path / "layout.json")]) == 0
+    pytest.importorskip("matplotlib")
+    assert cli.main(["plot", str(out), "-o", str(tmp_path / "fig.png")]) == 0

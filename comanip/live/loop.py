@@ -17,8 +17,8 @@ time is ``k·dt``: it never drifts from the wall clock and never slows down.
   is built and its data created) hands over a controller that the loop takes at the next STOP, never in
   motion; it restarts at the old reference's configuration.
 - **Stop**: :meth:`RealTimeLoop.request_stop` (or the ``stop_requested`` callable, or the duration) ends the
-  operator's push (force zero) and the loop runs until the generator is at STOP (at most ε_f + 0.5 s), then
-  returns its :class:`LoopStats`.
+  operator's push (the measured force is zero, and ``on_stop`` tells the robot's operator to let go) and the
+  loop runs until the generator is at STOP (at most ε_f + 0.5 s), then returns its :class:`LoopStats`.
 
 Per period nothing is allocated beyond Python's floats: the rows go into a preallocated block of ``flush_every``
 seconds, handed to the log once full (:meth:`McapLogger.write_rows` with ``wait=False``: the log's own thread
@@ -156,11 +156,13 @@ class RealTimeLoop:
             the loop runs periods back to back before it skips them; spin: [s] busy-wait before a deadline.
         event_sink: called with each :class:`Event` (OTG events, stalls, swaps) from the loop's thread
             (it must only queue it).
+        on_stop: called once when the loop starts to stop (a simulated operator lets go of the handle).
     """
 
     def __init__(self, controller: Any, robot: RobotIO, *, logger: Any = None, publish_every: int = 20,
                  flush_every: float = 1.0, watchdog: float = 0.1, max_catchup: float = 0.02, spin: float = 1e-4,
-                 event_sink: Callable[[Event], None] | None = None) -> None:
+                 event_sink: Callable[[Event], None] | None = None,
+                 on_stop: Callable[[], None] | None = None) -> None:
         dt = float(robot.dt)
         if abs(float(controller.dt) - dt) > 1e-12 * dt:
             raise InvalidParameter("controller", controller.dt, f"a controller of the robot's period {dt:g} s")
@@ -178,7 +180,7 @@ class RealTimeLoop:
         self._ctl = _Controller(controller)
         self._pending: _Controller | None = None
         self._stop = threading.Event()
-        self._event_sink = event_sink
+        self._event_sink, self._on_stop = event_sink, on_stop
         arm = robot.arm
         rows = max(1, round(flush_every / dt))
         self.rec = Recording(dt, rows, arm.joint_names, arm.active_names)
@@ -260,6 +262,8 @@ class RealTimeLoop:
                                      or (stop_requested is not None and stop_requested())):
                     stopping = True
                     stop_by = k + round((self.eps_f + _STOP_MARGIN) / dt)
+                    if self._on_stop is not None:
+                        self._on_stop()
                 deadline = t0 + (k + skipped) * dt
                 wait = deadline - clock()
                 if wait > spin:

@@ -93,6 +93,7 @@ class OperatorInput:
         self._sample: tuple[float, float, float, object] = (0.0, 0.0, -math.inf, None)  # fx, fy, when, source
         self.accepted = 0
         self.dropped: Counter[str] = Counter()
+        self._closed = False
 
     @property
     def dropped_total(self) -> int:
@@ -108,6 +109,9 @@ class OperatorInput:
             return False
         if math.hypot(x, y) > self.force_max:
             self.dropped["above force_max"] += 1
+            return False
+        if self._closed:
+            self.dropped["closed"] += 1
             return False
         self._sample = (x, y, self._clock(), source)
         self.accepted += 1
@@ -130,6 +134,11 @@ class OperatorInput:
         sample was its."""
         if self._sample[3] == source:
             self._sample = (0.0, 0.0, -math.inf, None)
+
+    def close(self) -> None:
+        """Let go: the reading is zero from now on and every later sample is refused (counted as ``closed``)."""
+        self._closed = True
+        self._sample = (0.0, 0.0, -math.inf, None)
 
     def current(self, out: np.ndarray) -> bool:
         """Write the reading [N] into ``out`` (2,): the newest sample, or zero once it is older than

@@ -84,7 +84,7 @@ class LiveSession:
         self._server: LiveServer | None = None
         self.loop = RealTimeLoop(controller, self.robot, publish_every=max(1, round(1.0 / (state_rate * dt))),
                                  flush_every=scenario.run.flush_every, watchdog=watchdog,
-                                 event_sink=self._queue_event)
+                                 event_sink=self._queue_event, on_stop=self.operator.close)
         self.params = LiveParameters(scenario, controller, self.loop.replace_controller)
         self._serve, self._host, self._port = serve, host, port
         self._thread: threading.Thread | None = None
