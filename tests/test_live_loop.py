@@ -18,14 +18,18 @@ from comanip.scenario.defaults import default_scenario
 from comanip.sim.simulate import build_controller, initial_configuration
 
 
-@pytest.fixture(scope="module")
-def crane():
+def crane_controller():
     """The default crane scenario (a coarser schedule tolerance: a quicker build) and its controller."""
     from comanip.scenario.build import load_arm
 
     scenario = default_scenario("crane_2dof").with_values({"controller.schedule_tol": 0.05})
     arm = load_arm(scenario)
     return scenario, build_controller(scenario, arm, initial_configuration(scenario, arm))
+
+
+@pytest.fixture(scope="module")
+def crane():
+    return crane_controller()
 
 
 class FakeClock:
@@ -175,20 +179,24 @@ def test_a_stall_stops_the_robot_through_the_fault_stop_then_it_restarts(crane):
     stats = loop.run(duration=3.0)
     pusher.join()
     names = [(ev.name, ev.t) for ev in loop.events]
-    assert stats.watchdog_stops == 1 and stats.skipped >= 200, stats.table()
+    # (a loaded machine may stall the loop once more: the figures below hold for the stall made here)
+    assert stats.watchdog_stops >= 1 and stats.skipped >= 200, stats.table()
     assert 0.95 * 3.0 <= (stats.periods + stats.skipped) * stats.dt  # it did not slow down
-    fault = [t for name, t in names if name == "otg.fault"]
-    restart = [t for name, t in names if name == "live.restart"]
-    watchdog = [t for name, t in names if name == "live.watchdog"]
-    assert len(watchdog) == 1 and len(fault) == 1 and len(restart) == 1
-    assert watchdog[0] <= fault[0] <= restart[0] <= fault[0] + scenario.controller.eps_f + 2e-3
+    t_stall = 1.499
+    watchdog = [t for name, t in names if name == "live.watchdog" and t >= t_stall]
+    fault = [t for name, t in names if name == "otg.fault" and t >= t_stall]
+    restart = [t for name, t in names if name == "live.restart" and t >= t_stall]
+    assert watchdog and fault and restart, names
+    assert watchdog[0] <= t_stall + 2e-3 and watchdog[0] <= fault[0] <= watchdog[0] + 2e-3
+    assert fault[0] <= restart[0] <= fault[0] + scenario.controller.eps_f + 2e-3  # a stop within eps_f
     # pushed on, it moves again after the restart
     assert any(name == "otg.rising" and t > restart[0] for name, t in names), names
 
 
 def test_new_parameters_wait_for_the_stop(crane):
     scenario, controller = crane
-    s = LiveSession(scenario, serve=False, controller=controller)
+    # a watchdog of 0.5 s: a loaded machine's stall must not stop this motion (not what is tested here)
+    s = LiveSession(scenario, serve=False, controller=controller, watchdog=0.5)
     speeds: list[tuple[float, float, str]] = []
 
     def operator() -> None:

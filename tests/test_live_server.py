@@ -25,8 +25,8 @@ from websockets.sync.client import connect  # noqa: E402
 from comanip.live import LiveSession  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_live_loop import crane  # noqa: E402, F401 — the crane's scenario and controller, built once per module
 import test_log_writer  # noqa: E402 — its log tests, run on the recorded session
+from test_live_loop import crane_controller  # noqa: E402
 from test_log_schemas import _check_against_published  # noqa: E402
 
 FORCE_TOPIC = "/comanip/operator_force"
@@ -118,6 +118,11 @@ class Client:
 
     def close(self) -> None:
         self.ws.close()
+
+
+@pytest.fixture(scope="module")
+def crane():
+    return crane_controller()
 
 
 @pytest.fixture

@@ -52,7 +52,7 @@ def _scenario(args: argparse.Namespace) -> Scenario:
 def _live(args: argparse.Namespace) -> int:
     from comanip.live import LiveSession
     from comanip.log import finish_on_signals, ignore_signals_after_stop
-    from comanip.log.layout import live_layout, layout_text
+    from comanip.log.layout import layout_text, live_layout
 
     out = check_output_file(args.out, "--out") if args.out else None
     if args.duration is not None:

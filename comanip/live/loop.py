@@ -37,8 +37,6 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
-import numpy as np
-
 from comanip.cycle import Status
 from comanip.exceptions import DivergenceError, InvalidParameter
 from comanip.live.robot import RobotIO
@@ -241,6 +239,8 @@ class RealTimeLoop:
 
         dt, robot, rec = self.dt, self.robot, self.rec
         reading = robot.create_reading()
+        n, na = self.arm.n, len(self.arm.active_indices)
+        r_plant, r_ref, r_torques, r_forces = rec.plant_state, rec.reference, rec.torques, rec.forces
         applied = robot.applied_torque
         clock, sleep = time.perf_counter, time.sleep
         hist = [0] * _BINS
@@ -309,16 +309,13 @@ class RealTimeLoop:
                 cstatus = ctl.model.update(ctl.data, cin, cmd)
                 c1 = clock()
                 task = cmd.task
-                rec.q[i] = reading.q
-                rec.v[i] = reading.v
-                rec.handle_pos[i] = reading.handle_pos
-                rec.handle_vel[i] = reading.handle_vel
-                rec.q_ref[i] = cmd.q_ref
-                rec.v_ref[i] = cmd.v_ref
-                rec.u_ff[i] = cmd.u_ff
-                rec.tau_cmd[i] = cmd.tau
-                rec.force[i] = reading.force
-                rec.force_meas[i] = cin.force
+                r_plant[i] = reading.state  # q, v, the handle's position and velocity
+                r_ref[i, :n] = cmd.q_ref
+                r_ref[i, n:] = cmd.v_ref
+                r_torques[i, :na] = cmd.u_ff
+                r_torques[i, na:] = cmd.tau
+                r_forces[i, :2] = reading.force
+                r_forces[i, 2:] = cin.force
                 rec.ref_speed[i] = task.speed
                 rec.phase[i] = task.phase
                 rec.state[i] = task.state

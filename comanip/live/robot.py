@@ -33,15 +33,18 @@ class RobotReading:
         force: the force sensor's reading [N] (2,), in the plane's basis (e1, e2).
         fresh: the force is a new sample (False: the controller holds the last one).
         handle_pos, handle_vel: the handle's position [m] and velocity [m/s] (2,), in-plane.
+        state: ``(q, v, handle_pos, handle_vel)`` (2n + 4,): the four arrays above are views of it, so that the
+            loop records them in one copy.
     """
 
-    __slots__ = ("force", "fresh", "handle_pos", "handle_vel", "q", "v")
+    __slots__ = ("force", "fresh", "handle_pos", "handle_vel", "q", "state", "v")
 
     def __init__(self, n: int) -> None:
-        self.q, self.v = np.zeros(n), np.zeros(n)
+        self.state = np.zeros(2 * n + 4)
+        self.q, self.v = self.state[:n], self.state[n : 2 * n]
+        self.handle_pos, self.handle_vel = self.state[2 * n : 2 * n + 2], self.state[2 * n + 2 :]
         self.force = np.zeros(2)
         self.fresh = True
-        self.handle_pos, self.handle_vel = np.zeros(2), np.zeros(2)
 
 
 class RobotIO(Protocol):
@@ -102,11 +105,7 @@ class SimulatedRobot:
         return RobotReading(self.arm.n)
 
     def read(self, reading: RobotReading) -> None:
-        plant = self.plant
-        reading.q[:] = plant.q
-        reading.v[:] = plant.v
-        reading.handle_pos[:] = plant.handle_pos
-        reading.handle_vel[:] = plant.handle_vel
+        reading.state[:] = self.plant.snapshot  # q, v, the handle's position and velocity
         self.operator.current(self._force)
         reading.force[:] = self._force
         reading.fresh = True  # the sensor reports every period: the newest sample, or zero once it is too old

@@ -88,13 +88,13 @@ class _Listener:
                 self.server.operator.receive(data, source=key)
             else:
                 self.server.operator.dropped["not a force topic"] += 1
-        except Exception:  # noqa: BLE001 — a client's message never reaches the loop as an error
+        except Exception:  # a client's message never reaches the loop as an error
             self.server.operator.dropped["error"] += 1
 
     def on_get_parameters(self, client: Any, param_names: list[str], request_id: str | None = None) -> list[Any]:
         try:
             return self.server.parameters(param_names)
-        except Exception:  # noqa: BLE001
+        except Exception:
             _log.exception("live: reading the parameters failed")
             return []
 
@@ -102,7 +102,7 @@ class _Listener:
         try:
             self.server.set_parameters(parameters)
             return self.server.parameters([])
-        except Exception:  # noqa: BLE001
+        except Exception:
             _log.exception("live: setting the parameters failed")
             return []
 
@@ -218,7 +218,7 @@ class LiveServer:
             value = p.get_value()
             try:
                 self.params.set({p.name: value})
-            except Exception as e:  # noqa: BLE001 — a ComanipError says why; anything else is refused as well
+            except Exception as e:  # a ComanipError says why; anything else is refused as well
                 reason = f"parameter {p.name} = {value!r} refused, the value stays {self._value_of(p.name)}: {e}"
                 self.refused.append(reason)
                 _log.warning("live: %s", reason)
@@ -279,5 +279,5 @@ class LiveServer:
                     ch[TF_TOPIC].log(b'{"transforms":[' + b",".join([head + x for x in body]) + b"]}", log_time=ns)
                     ch[ARROWS_TOPIC].log(b'{"deletions":[],"entities":[' + head + fe + b"," + head + ve + b"]}",
                                          log_time=ns)
-            except Exception:  # noqa: BLE001 — the viewer's feed must not stop the session
+            except Exception:  # the viewer's feed must not stop the session
                 _log.exception("live: publishing failed")

@@ -158,7 +158,7 @@ class LiveSession:
         def target() -> None:
             try:
                 self.run(duration)
-            except BaseException as e:  # noqa: BLE001 — raised again by start() or stop()
+            except BaseException as e:  # raised again by start() or stop()
                 self._error = e
 
         self._thread = threading.Thread(target=target, name="comanip-live-loop", daemon=True)
