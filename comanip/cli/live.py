@@ -66,18 +66,21 @@ def _live(args: argparse.Namespace) -> int:
         arm = session.arm
         layout.write_text(layout_text(live_layout(arm.joint_names, arm.active_names, arm.passive_name,
                                                   teleop_gain=session.operator.teleop_gain)), encoding="utf-8")
-    with ignore_signals_after_stop(), finish_on_signals(None) as stop:
-        # the log is opened by the session's run; the handlers are this block's, so Ctrl-C is a smooth stop
-        print(f"comanip live: {scenario.name} at {1 / scenario.run.dt:g} Hz", file=sys.stderr)
-        session_url = f"ws://{args.host}:{args.port}"
-        print(_CONNECT.format(url=session_url, gain=session.operator.teleop_gain,
+    def started(live: LiveSession) -> None:
+        print(f"comanip live: {scenario.name} at {1 / scenario.run.dt:g} Hz, serving {live.url}", file=sys.stderr)
+        print(_CONNECT.format(url=live.url, gain=live.operator.teleop_gain,
                               threshold=scenario.controller.threshold_pos,
                               layout=f": {layout}" if layout else " (comanip live --layout FILE.json writes it)",
                               log=f"; the session is recorded to {out}" if out else ""), file=sys.stderr)
-        if args.host not in ("127.0.0.1", "localhost", "::1"):
-            print(f"comanip live: warning: listening on {args.host}: anyone who reaches port {args.port} can push "
+        if args.host in ("127.0.0.1", "localhost", "::1"):
+            print("  (this machine only: --host 0.0.0.0 opens it to the network)", file=sys.stderr)
+        else:
+            print(f"comanip live: warning: listening on {args.host}: anyone who reaches port {live.port} can push "
                   "the robot", file=sys.stderr)
-        stats = session.run(args.duration, stop_requested=lambda: stop.requested)
+
+    with ignore_signals_after_stop(), finish_on_signals(None) as stop:
+        # the log is opened by the session's run; the handlers are this block's, so Ctrl-C is a smooth stop
+        stats = session.run(args.duration, stop_requested=lambda: stop.requested, on_start=started)
     print(stats.table())
     dropped = session.operator.dropped_total
     print(f"operator         {session.operator.accepted} force samples taken, {dropped} messages dropped"

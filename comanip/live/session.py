@@ -133,10 +133,18 @@ class LiveSession:
             else:
                 self.logger.abort(f"live session stopped by {type(error).__name__}: {error}")
 
-    def run(self, duration: float | None = None, stop_requested: Any = None) -> LoopStats:
+    def run(self, duration: float | None = None, stop_requested: Any = None, on_start: Any = None) -> LoopStats:
         """Run the session in this thread for ``duration`` [s] of wall clock (None: until ``stop_requested()``
-        is true or :meth:`stop`), stop the robot smoothly, finish the log; returns the loop's statistics."""
+        is true or :meth:`stop`), stop the robot smoothly, finish the log; returns the loop's statistics.
+        ``on_start(session)`` is called once the server listens (:attr:`url` is known), before the first
+        period."""
         self._open()
+        if on_start is not None:
+            try:
+                on_start(self)
+            except BaseException as e:
+                self._close(e)
+                raise
         previous = sys.getswitchinterval()
         sys.setswitchinterval(_SWITCH_INTERVAL)
         error: BaseException | None = None
