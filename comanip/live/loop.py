@@ -60,7 +60,8 @@ class LoopStats:
     Attributes:
         dt: the period; periods: periods run; sim_time: ``periods·dt``; wall_time: from the first deadline to
             the end.
-        jitter_p50, jitter_p99, jitter_max: how late periods started after their deadlines (1 µs resolution).
+        jitter_p50, jitter_p99, jitter_max: how late periods started after their deadlines (1 µs resolution;
+            the maximum includes stalls, the quantiles count a stalled period as late as it ran after the skip).
         missed: periods whose work ended after the next deadline; skipped: periods dropped after stalls.
         controller_mean, controller_max: time of ``model.update``; work_mean: a period's whole work (read,
             controller, record, write).
@@ -272,6 +273,8 @@ class RealTimeLoop:
                     pass
                 start = clock()
                 late = start - deadline
+                if late > jmax:  # the worst lateness, stalls included
+                    jmax = late
                 if late > max_catchup:  # a stall: drop the periods it took
                     lost = int(late / dt)
                     skipped += lost
@@ -286,10 +289,8 @@ class RealTimeLoop:
                         self._event(Event(k * dt, "live.watchdog", f"the loop stalled {late * 1e3:.0f} ms: fault "
                                           "stop", 4))
                     late -= lost * dt
-                b = int(late * 1e6)
+                b = int(late * 1e6)  # after a stall: how late the period runs after the skip
                 hist[b if b < last_bin else last_bin] += 1
-                if late > jmax:
-                    jmax = late
                 # one control period
                 t = k * dt
                 i = rec.count
