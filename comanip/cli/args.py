@@ -33,6 +33,7 @@ __all__ = [
     "check_output_file",
     "parse_angles",
     "parse_floats",
+    "parse_setting",
     "path_of",
     "same_file",
     "urdf_options_given",
@@ -191,3 +192,18 @@ def urdf_options_given(args: argparse.Namespace) -> bool:
     """Some option of :func:`add_simulate_arguments` was given (then
     :func:`comanip.cli.urdf.simulate_urdf_scenario` applies)."""
     return any(getattr(args, attr, None) for _, attr in SIMULATE_OPTIONS)
+
+
+def parse_setting(text: str) -> tuple[str, Any]:
+    """``--set section.key=VALUE``: the key and its value read as TOML (``0.3``, ``true``, ``[1, 2]``, ``"a"``),
+    or as plain text when it is not TOML (``--set robot.urdf=crane_3dof``)."""
+    from comanip.scenario.loading import tomllib
+
+    key, sep, value = text.partition("=")
+    if not sep or "." not in key.strip():
+        raise InvalidParameter("--set", text, "section.key=VALUE, e.g. --set controller.schedule_tol=0.3")
+    try:
+        parsed = tomllib.loads(f"v = {value.strip()}")["v"]
+    except (tomllib.TOMLDecodeError, RecursionError):  # not TOML, or nested too deep for the parser
+        parsed = value.strip()
+    return key.strip(), parsed

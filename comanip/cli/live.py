@@ -15,12 +15,10 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
-from comanip.cli.args import add_backend_argument, add_simulate_arguments, check_output_file, urdf_options_given
-from comanip.cli.run import parse_setting
+from comanip.cli.args import add_backend_argument, add_simulate_arguments, check_output_file
 
 if TYPE_CHECKING:
     from comanip.cli import Subcommands
-    from comanip.scenario import Scenario
 
 __all__ = ["register"]
 
@@ -33,23 +31,8 @@ _CONNECT = """\
   Ctrl-C stops the robot smoothly{log}"""
 
 
-def _scenario(args: argparse.Namespace) -> Scenario:
-    """The scenario the options describe (a file, the paper's, or ``--urdf``'s default), with ``--set``."""
-    from comanip.scenario import load_scenario, paper_scenario_path
-
-    if urdf_options_given(args):
-        from comanip.cli.urdf import simulate_urdf_scenario
-
-        scenario = simulate_urdf_scenario(args)
-    else:
-        scenario = load_scenario(args.scenario or paper_scenario_path())
-    values = dict(parse_setting(text) for text in args.set)
-    if args.backend is not None:
-        values["controller.backend"] = args.backend
-    return scenario.with_values(values) if values else scenario
-
-
 def _live(args: argparse.Namespace) -> int:
+    from comanip.cli.urdf import scenario_from_args
     from comanip.live import LiveSession
     from comanip.log import finish_on_signals, ignore_signals_after_stop
     from comanip.log.layout import layout_text, live_layout
@@ -60,7 +43,7 @@ def _live(args: argparse.Namespace) -> int:
 
         check_duration(args.duration, 1e-3, option="--duration")
     layout = check_output_file(args.layout, "--layout") if args.layout else None
-    scenario = _scenario(args)
+    scenario = scenario_from_args(args)
     session = LiveSession(scenario, host=args.host, port=args.port, out=out, state_rate=args.state_rate)
     if layout is not None:
         arm = session.arm

@@ -17,7 +17,7 @@ import sys
 import warnings
 from datetime import datetime
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from comanip.cli.args import (
     add_backend_argument,
@@ -27,7 +27,6 @@ from comanip.cli.args import (
     check_output_file,
     path_of,
     same_file,
-    urdf_options_given,
 )
 from comanip.exceptions import ComanipWarning, InvalidParameter, OutputPathError
 from comanip.scenario import Scenario
@@ -35,7 +34,7 @@ from comanip.scenario import Scenario
 if TYPE_CHECKING:
     from comanip.cli import Subcommands
 
-__all__ = ["exit_code", "parse_setting", "parse_start_time", "register"]
+__all__ = ["exit_code", "parse_start_time", "register"]
 def _check(args: argparse.Namespace) -> int:
     from comanip.analysis import check_report
     from comanip.cli.urdf import format_report
@@ -114,21 +113,6 @@ def _outputs(args: argparse.Namespace, scenario: Scenario) -> tuple[Path | None,
     return out_p, out_opt, js_p, js_opt
 
 
-def parse_setting(text: str) -> tuple[str, Any]:
-    """``--set section.key=VALUE``: the key and its value read as TOML (``0.3``, ``true``, ``[1, 2]``, ``"a"``),
-    or as plain text when it is not TOML (``--set robot.urdf=crane_3dof``)."""
-    from comanip.scenario.loading import tomllib
-
-    key, sep, value = text.partition("=")
-    if not sep or "." not in key.strip():
-        raise InvalidParameter("--set", text, "section.key=VALUE, e.g. --set controller.schedule_tol=0.3")
-    try:
-        parsed = tomllib.loads(f"v = {value.strip()}")["v"]
-    except (tomllib.TOMLDecodeError, RecursionError):  # not TOML, or nested too deep for the parser
-        parsed = value.strip()
-    return key.strip(), parsed
-
-
 def _simulate(args: argparse.Namespace) -> int:
     from comanip.log import ignore_signals_after_stop
 
@@ -140,18 +124,10 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _run_simulate(args: argparse.Namespace) -> int:
-    from comanip.scenario import check_duration, load_scenario, paper_scenario_path
+    from comanip.cli.urdf import scenario_from_args
+    from comanip.scenario import check_duration
 
-    if urdf_options_given(args):
-        from comanip.cli.urdf import simulate_urdf_scenario
-
-        scenario = simulate_urdf_scenario(args)
-    else:
-        scenario = load_scenario(args.scenario or paper_scenario_path())
-    if args.set:
-        scenario = scenario.with_values(dict(parse_setting(text) for text in args.set))
-    if args.backend is not None:
-        scenario = scenario.with_values({"controller.backend": args.backend})
+    scenario = scenario_from_args(args)
     if args.duration is not None:  # as run.duration: at most a day, at least one control period
         check_duration(args.duration, scenario.run.dt, option="--duration")
     out, _, json_path, json_opt = _outputs(args, scenario)

@@ -19,7 +19,13 @@ import math
 import warnings
 from typing import Any
 
-from comanip.cli.args import SIMULATE_OPTIONS, add_simulate_arguments, parse_floats, urdf_options_given
+from comanip.cli.args import (
+    SIMULATE_OPTIONS,
+    add_simulate_arguments,
+    parse_floats,
+    parse_setting,
+    urdf_options_given,
+)
 from comanip.exceptions import ComanipError, ComanipWarning, InvalidParameter
 from comanip.scenario import Scenario
 from comanip.scenario.defaults import default_scenario
@@ -27,6 +33,7 @@ from comanip.scenario.defaults import default_scenario
 __all__ = [
     "add_simulate_arguments",
     "format_report",
+    "scenario_from_args",
     "simulate_urdf_scenario",
     "urdf_options_given",
 ]
@@ -106,3 +113,16 @@ def simulate_urdf_scenario(args: argparse.Namespace) -> Scenario:
             handle_offset=offset, lock=lock, operator=getattr(args, "operator", None) or "sine",
             duration=duration, dt=_DEFAULT_DT,
         )
+
+
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """The scenario a run command's options describe (``simulate``, ``live``): the SCENARIO file, the paper's, or
+    ``--urdf``'s default scenario, with ``--set`` and ``--backend`` applied."""
+    from comanip.scenario import load_scenario, paper_scenario_path
+
+    scenario = simulate_urdf_scenario(args) if urdf_options_given(args) else load_scenario(
+        args.scenario or paper_scenario_path())
+    values = dict(parse_setting(text) for text in args.set or ())
+    if args.backend is not None:
+        values["controller.backend"] = args.backend
+    return scenario.with_values(values) if values else scenario
