@@ -25,6 +25,7 @@
 #include <pinocchio/algorithm/kinematics.hpp>
 
 #include "arm_model.hpp"
+#include "plant.hpp"
 
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
@@ -59,9 +60,6 @@ using Vec64 = nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig, nb::dev
 
 // Joint kinds, as the Python side encodes them.
 enum JointKind { RX = 0, RY = 1, RZ = 2, REVOLUTE_UNALIGNED = 3 };
-
-// Divergence codes returned by `step` (bits 1.. of the result; bit 0 is "saturated").
-enum Status { OK = 0, NOT_FINITE = 1, TOO_FAST = 2, RUNAWAY = 3 };
 
 pinocchio::SE3 to_se3(const Eigen::Matrix4d & h)
 {
@@ -106,240 +104,206 @@ comanip::ArmModel::ArmModel(
   model.gravity = pinocchio::Motion(gravity, Eigen::Vector3d::Zero());
 }
 
+// The plant's Pinocchio side: the rebuilt model with the handle frame, its data, the external forces.
+struct comanip::PlantDynamics {
+  Model model;
+  Data data;
+  pinocchio::JointIndex handle_joint = 0;
+  pinocchio::FrameIndex handle_frame = 0;
+  pinocchio::SE3 jMf;
+  std::vector<pinocchio::Force> fext;
+  Mat6X J6;
+};
+
+namespace comanip {
+
+Rk4Plant::Rk4Plant(
+  const ArmModel & arm, const Eigen::VectorXd & damping, const std::vector<int> & active,
+  const Eigen::VectorXd & effort_limit, int handle_joint, const Eigen::Matrix4d & handle_placement,
+  const Eigen::MatrixXd & plane_basis, const Eigen::Vector3d & plane_origin, double dt, int substeps)
+: dyn_(std::make_unique<PlantDynamics>())
+{
+  PlantDynamics & d = *dyn_;
+  d.model = arm.model;
+  const std::size_t nj = static_cast<std::size_t>(d.model.njoints - 1);
+  if (!(dt > 0) || substeps < 1)
+    throw std::invalid_argument("Rk4Plant: dt must be > 0 and substeps >= 1");
+  n_ = d.model.nv;
+  if (damping.size() != n_)
+    throw std::invalid_argument("Rk4Plant: one damping value per joint");
+  if (handle_joint < 1 || handle_joint > static_cast<int>(nj))
+    throw std::invalid_argument("Rk4Plant: the handle's parent joint is not in the model");
+  d.handle_joint = handle_joint;
+  d.jMf = to_se3(handle_placement);
+  d.handle_frame = d.model.addFrame(pinocchio::Frame("handle", handle_joint, d.jMf, pinocchio::OP_FRAME));
+  d.data = Data(d.model);
+  if (plane_basis.rows() != 3 || plane_basis.cols() != 2)
+    throw std::invalid_argument("Rk4Plant: the plane basis is 3 x 2");
+  basis_ = plane_basis;
+  origin_ = plane_origin;
+  neg_damping_ = -damping;
+  active_ = active;
+  for (int i : active_)
+    if (i < 0 || i >= n_)
+      throw std::invalid_argument("Rk4Plant: an active index is out of range");
+  if (effort_limit.size() != 0 && effort_limit.size() != static_cast<Eigen::Index>(active_.size()))
+    throw std::invalid_argument("Rk4Plant: one effort limit per active joint, or none");
+  umax_ = effort_limit;
+  h_ = dt / substeps;
+  substeps_ = substeps;
+  for (auto * x : {&q_, &v_, &q0_, &su_, &tau_, &qs_}) *x = VecX::Zero(n_);
+  ua_ = VecX::Zero(static_cast<Eigen::Index>(active_.size()));
+  for (auto & a : acc_) a = VecX::Zero(n_);
+  for (auto & a : vel_) a = VecX::Zero(n_);
+  d.fext.assign(d.model.njoints, pinocchio::Force::Zero());
+  d.J6 = Mat6X::Zero(6, n_);
+  jac_ = Eigen::MatrixXd::Zero(2, n_);
+  update_kinematics();
+}
+
+Rk4Plant::~Rk4Plant() = default;
+
+void Rk4Plant::set_limits(double max_velocity, double max_excursion)
+{
+  max_velocity_ = max_velocity;
+  max_excursion_ = max_excursion;
+}
+
+void Rk4Plant::reset(const VecX & q, const VecX & v)
+{
+  if (q.size() != n_ || v.size() != n_)
+    throw std::invalid_argument("Rk4Plant.reset: q and v need one value per joint");
+  q_ = q;
+  v_ = v;
+  q0_ = q;
+  update_kinematics();
+  write_outputs();
+}
+
+void Rk4Plant::bind(double * x, double * kin, double * u_applied, double * f_applied)
+{
+  x_ = x;
+  kin_ = kin;
+  u_applied_ = u_applied;
+  f_applied_ = f_applied;
+  write_outputs();
+}
+
+int Rk4Plant::advance(const double * u, double fx, double fy)
+{
+  PlantDynamics & d = *dyn_;
+  f_[0] = fx;
+  f_[1] = fy;
+  bool saturated = false;
+  for (std::size_t k = 0; k < active_.size(); ++k)
+  {
+    const Eigen::Index i = static_cast<Eigen::Index>(k);
+    double val = u[k];
+    if (umax_.size())
+    {
+      const double lim = umax_[i];
+      if (val > lim) { val = lim; saturated = true; }
+      else if (val < -lim) { val = -lim; saturated = true; }
+    }
+    ua_[i] = val;
+    su_[active_[k]] = val;
+  }
+  // the force, turned into the handle frame at the start of the period and held there
+  const Eigen::Vector3d f_world = basis_.col(0) * fx + basis_.col(1) * fy;
+  const Eigen::Vector3d f_handle = R_handle_.transpose() * f_world;
+  d.fext[d.handle_joint] = d.jMf.act(pinocchio::Force(f_handle, Eigen::Vector3d::Zero()));
+
+  const double h = h_;
+  for (int s = 0; s < substeps_; ++s)
+  {
+    // classic RK4 on (q, v); stage k's velocity is vel_[k], its acceleration acc_[k]
+    vel_[0] = v_;
+    accel(q_, vel_[0], acc_[0]);
+    qs_.noalias() = q_ + 0.5 * h * vel_[0];
+    vel_[1].noalias() = v_ + 0.5 * h * acc_[0];
+    accel(qs_, vel_[1], acc_[1]);
+    qs_.noalias() = q_ + 0.5 * h * vel_[1];
+    vel_[2].noalias() = v_ + 0.5 * h * acc_[1];
+    accel(qs_, vel_[2], acc_[2]);
+    qs_.noalias() = q_ + h * vel_[2];
+    vel_[3].noalias() = v_ + h * acc_[2];
+    accel(qs_, vel_[3], acc_[3]);
+    q_ += (h / 6.0) * (vel_[0] + vel_[3]) + (h / 3.0) * (vel_[1] + vel_[2]);
+    v_ += (h / 6.0) * (acc_[0] + acc_[3]) + (h / 3.0) * (acc_[1] + acc_[2]);
+  }
+  const int status = check();
+  if (status == PLANT_OK)
+    update_kinematics();
+  return (saturated ? 1 : 0) | (status << 1);
+}
+
+VecX Rk4Plant::acceleration(const VecX & q, const VecX & v)
+{
+  VecX a(n_);
+  accel(q, v, a);
+  return a;
+}
+
+void Rk4Plant::accel(const VecX & q, const VecX & v, VecX & a)
+{
+  PlantDynamics & d = *dyn_;
+  tau_.noalias() = su_ + neg_damping_.cwiseProduct(v);
+  a = pinocchio::aba(d.model, d.data, CRef(q), CRef(v), CRef(tau_), d.fext);
+}
+
+int Rk4Plant::check() const
+{
+  for (int i = 0; i < n_; ++i)
+    if (!std::isfinite(q_[i]) || !std::isfinite(v_[i]))
+      return PLANT_NOT_FINITE;
+  for (int i = 0; i < n_; ++i)
+    if (std::abs(v_[i]) > max_velocity_)
+      return PLANT_TOO_FAST;
+  for (int i : active_)
+    if (std::abs(q_[i] - q0_[i]) > max_excursion_)
+      return PLANT_RUNAWAY;
+  return PLANT_OK;
+}
+
+void Rk4Plant::write_outputs()
+{
+  if (x_ == nullptr)
+    return;
+  for (int i = 0; i < n_; ++i)
+  {
+    x_[i] = q_[i];
+    x_[n_ + i] = v_[i];
+  }
+  kin_[0] = pos_[0];
+  kin_[1] = pos_[1];
+  kin_[2] = vel_h_[0];
+  kin_[3] = vel_h_[1];
+  for (int r = 0; r < 2; ++r)
+    for (int c = 0; c < n_; ++c)
+      kin_[4 + r * n_ + c] = jac_(r, c);
+  for (int k = 0; k < na(); ++k)
+    u_applied_[k] = ua_[k];
+  f_applied_[0] = f_[0];
+  f_applied_[1] = f_[1];
+}
+
+void Rk4Plant::update_kinematics()
+{
+  PlantDynamics & d = *dyn_;
+  pinocchio::computeFrameJacobian(d.model, d.data, q_, d.handle_frame, pinocchio::LOCAL_WORLD_ALIGNED, d.J6);
+  jac_.noalias() = basis_.transpose() * d.J6.topRows<3>();
+  pos_.noalias() = basis_.transpose() * (d.data.oMf[d.handle_frame].translation() - origin_);
+  R_handle_ = d.data.oMf[d.handle_frame].rotation();
+  vel_h_.noalias() = jac_ * v_;
+}
+
+}  // namespace comanip
+
 namespace {
 
 using comanip::ArmModel;
+using comanip::Rk4Plant;
 
-class Rk4Plant
-{
-public:
-  Rk4Plant(
-    const ArmModel & arm,
-    const Eigen::VectorXd & damping,
-    const std::vector<int> & active,          // indices (in v) of the actuated joints
-    const Eigen::VectorXd & effort_limit,     // one per active joint; empty: no saturation
-    int handle_joint,
-    const Eigen::Matrix4d & handle_placement, // handle frame in its parent joint's frame
-    const Eigen::MatrixXd & plane_basis,      // 3 x 2: the plane's in-plane axes in the world
-    const Eigen::Vector3d & plane_origin,
-    double dt,
-    int substeps)
-  : model_(arm.model)
-  {
-    const std::size_t nj = static_cast<std::size_t>(model_.njoints - 1);
-    if (!(dt > 0) || substeps < 1)
-      throw std::invalid_argument("Rk4Plant: dt must be > 0 and substeps >= 1");
-    n_ = model_.nv;
-    if (damping.size() != n_)
-      throw std::invalid_argument("Rk4Plant: one damping value per joint");
-    if (handle_joint < 1 || handle_joint > static_cast<int>(nj))
-      throw std::invalid_argument("Rk4Plant: the handle's parent joint is not in the model");
-    handle_joint_ = handle_joint;
-    jMf_ = to_se3(handle_placement);
-    handle_frame_ = model_.addFrame(
-      pinocchio::Frame("handle", handle_joint, jMf_, pinocchio::OP_FRAME));
-    data_ = Data(model_);
-    if (plane_basis.rows() != 3 || plane_basis.cols() != 2)
-      throw std::invalid_argument("Rk4Plant: the plane basis is 3 x 2");
-    basis_ = plane_basis;
-    origin_ = plane_origin;
-    neg_damping_ = -damping;
-    active_ = active;
-    for (int i : active_)
-      if (i < 0 || i >= n_)
-        throw std::invalid_argument("Rk4Plant: an active index is out of range");
-    if (effort_limit.size() != 0 && effort_limit.size() != static_cast<Eigen::Index>(active_.size()))
-      throw std::invalid_argument("Rk4Plant: one effort limit per active joint, or none");
-    umax_ = effort_limit;
-    h_ = dt / substeps;
-    substeps_ = substeps;
-    q_ = VecX::Zero(n_);
-    v_ = VecX::Zero(n_);
-    q0_ = VecX::Zero(n_);
-    su_ = VecX::Zero(n_);
-    tau_ = VecX::Zero(n_);
-    for (auto * x : {&qs_, &vs_}) *x = VecX::Zero(n_);
-    for (auto & a : acc_) a = VecX::Zero(n_);
-    for (auto & a : vel_) a = VecX::Zero(n_);
-    fext_.assign(model_.njoints, pinocchio::Force::Zero());
-    J6_ = Mat6X::Zero(6, n_);
-    jac_ = Eigen::MatrixXd::Zero(2, n_);
-    update_kinematics();
-  }
-
-  int n() const { return n_; }
-
-  void set_limits(double max_velocity, double max_excursion)
-  {
-    max_velocity_ = max_velocity;
-    max_excursion_ = max_excursion;
-  }
-
-  // Set the state (and the origin of the excursion check) and the handle's kinematics there.
-  void reset(const VecX & q, const VecX & v)
-  {
-    if (q.size() != n_ || v.size() != n_)
-      throw std::invalid_argument("Rk4Plant.reset: q and v need one value per joint");
-    q_ = q;
-    v_ = v;
-    q0_ = q;
-    update_kinematics();
-    write_outputs();
-  }
-
-  // The Python arrays `step` writes into (bound once: no conversion per period): the state `x` (q then v,
-  // 2n values), the handle's kinematics `kin` (position 2, velocity 2, Jacobian 2 x n row-major) and the
-  // applied torques `u_applied` (one per active joint) and force `f_applied` (2).
-  void bind(Vec x, Vec kin, Vec u_applied, Vec f_applied)
-  {
-    if (x.shape(0) != static_cast<std::size_t>(2 * n_) || kin.shape(0) != static_cast<std::size_t>(4 + 2 * n_)
-        || u_applied.shape(0) != active_.size() || f_applied.shape(0) != 2)
-      throw std::invalid_argument(
-        "Rk4Plant.bind: x needs 2n values, kin 4 + 2n, u_applied one per active joint, f_applied 2");
-    x_ = x;
-    kin_ = kin;
-    u_applied_ = u_applied;
-    f_applied_ = f_applied;
-    write_outputs();
-  }
-
-  // One control period: active torques u [N m] (held), the operator's in-plane force f = (fx, fy) [N].
-  // Writes the bound arrays; returns saturated (bit 0) | status << 1.
-  int step(Vec u, Vec f)
-  {
-    const std::size_t m = active_.size();
-    if (!x_.is_valid())
-      throw std::invalid_argument("Rk4Plant.step: bind the output arrays first");
-    if (u.shape(0) != m || f.shape(0) != 2)
-      throw std::invalid_argument("Rk4Plant.step: u needs one torque per active joint, f two components");
-    const double fx = f.data()[0], fy = f.data()[1];
-    f_applied_.data()[0] = fx;
-    f_applied_.data()[1] = fy;
-    const double * ud = u.data();
-    double * ua = u_applied_.data();
-    bool saturated = false;
-    for (std::size_t k = 0; k < m; ++k)
-    {
-      double val = ud[k];
-      if (umax_.size())
-      {
-        const double lim = umax_[static_cast<Eigen::Index>(k)];
-        if (val > lim) { val = lim; saturated = true; }
-        else if (val < -lim) { val = -lim; saturated = true; }
-      }
-      ua[k] = val;
-      su_[active_[k]] = val;
-    }
-    // the force, turned into the handle frame at the start of the period and held there
-    const Eigen::Vector3d f_world = basis_.col(0) * fx + basis_.col(1) * fy;
-    const Eigen::Vector3d f_handle = R_handle_.transpose() * f_world;
-    fext_[handle_joint_] = jMf_.act(pinocchio::Force(f_handle, Eigen::Vector3d::Zero()));
-
-    const double h = h_;
-    for (int s = 0; s < substeps_; ++s)
-    {
-      // classic RK4 on (q, v); stage k's velocity is vel_[k], its acceleration acc_[k]
-      vel_[0] = v_;
-      accel(q_, vel_[0], acc_[0]);
-      qs_.noalias() = q_ + 0.5 * h * vel_[0];
-      vel_[1].noalias() = v_ + 0.5 * h * acc_[0];
-      accel(qs_, vel_[1], acc_[1]);
-      qs_.noalias() = q_ + 0.5 * h * vel_[1];
-      vel_[2].noalias() = v_ + 0.5 * h * acc_[1];
-      accel(qs_, vel_[2], acc_[2]);
-      qs_.noalias() = q_ + h * vel_[2];
-      vel_[3].noalias() = v_ + h * acc_[2];
-      accel(qs_, vel_[3], acc_[3]);
-      q_ += (h / 6.0) * (vel_[0] + vel_[3]) + (h / 3.0) * (vel_[1] + vel_[2]);
-      v_ += (h / 6.0) * (acc_[0] + acc_[3]) + (h / 3.0) * (acc_[1] + acc_[2]);
-    }
-    const int status = check();
-    if (status == OK)
-      update_kinematics();
-    write_outputs();
-    return (saturated ? 1 : 0) | (status << 1);
-  }
-
-  // Forward dynamics with the plant's damping, torque S u and the held force: for the tests.
-  VecX acceleration(const VecX & q, const VecX & v)
-  {
-    VecX a(n_);
-    accel(q, v, a);
-    return a;
-  }
-
-private:
-  void accel(const VecX & q, const VecX & v, VecX & a)
-  {
-    tau_.noalias() = su_ + neg_damping_.cwiseProduct(v);
-    a = pinocchio::aba(model_, data_, CRef(q), CRef(v), CRef(tau_), fext_);
-  }
-
-  int check() const
-  {
-    for (int i = 0; i < n_; ++i)
-      if (!std::isfinite(q_[i]) || !std::isfinite(v_[i]))
-        return NOT_FINITE;
-    for (int i = 0; i < n_; ++i)
-      if (std::abs(v_[i]) > max_velocity_)
-        return TOO_FAST;
-    for (int i : active_)
-      if (std::abs(q_[i] - q0_[i]) > max_excursion_)
-        return RUNAWAY;
-    return OK;
-  }
-
-  void write_outputs()
-  {
-    if (!x_.is_valid())
-      return;
-    double * xd = x_.data();
-    for (int i = 0; i < n_; ++i)
-    {
-      xd[i] = q_[i];
-      xd[n_ + i] = v_[i];
-    }
-    double * kd = kin_.data();
-    kd[0] = pos_[0];
-    kd[1] = pos_[1];
-    kd[2] = vel_h_[0];
-    kd[3] = vel_h_[1];
-    for (int r = 0; r < 2; ++r)
-      for (int c = 0; c < n_; ++c)
-        kd[4 + r * n_ + c] = jac_(r, c);
-  }
-
-  void update_kinematics()
-  {
-    pinocchio::computeFrameJacobian(
-      model_, data_, q_, handle_frame_, pinocchio::LOCAL_WORLD_ALIGNED, J6_);
-    jac_.noalias() = basis_.transpose() * J6_.topRows<3>();
-    pos_.noalias() = basis_.transpose() * (data_.oMf[handle_frame_].translation() - origin_);
-    R_handle_ = data_.oMf[handle_frame_].rotation();
-    vel_h_.noalias() = jac_ * v_;
-  }
-
-  Model model_;
-  Data data_;
-  int n_ = 0;
-  pinocchio::JointIndex handle_joint_ = 0;
-  pinocchio::FrameIndex handle_frame_ = 0;
-  pinocchio::SE3 jMf_;
-  Eigen::Matrix<double, 3, 2> basis_;
-  Eigen::Vector3d origin_;
-  Eigen::Matrix3d R_handle_ = Eigen::Matrix3d::Identity();  // handle frame's orientation at the state
-  VecX neg_damping_, umax_, q_, v_, q0_, su_, tau_, qs_, vs_;
-  VecX acc_[4], vel_[4];
-  std::vector<pinocchio::Force> fext_;
-  std::vector<int> active_;
-  Vec x_, kin_, u_applied_, f_applied_;
-  double h_ = 0.0;
-  int substeps_ = 1;
-  double max_velocity_ = INFINITY, max_excursion_ = INFINITY;
-  Mat6X J6_;
-  Eigen::MatrixXd jac_;
-  Eigen::Vector2d pos_ = Eigen::Vector2d::Zero(), vel_h_ = Eigen::Vector2d::Zero();
-};
 
 // The log's message texts, one per row of `block`: pieces[0] num(r,0) pieces[1] ... num(r,c-1) pieces[c]
 // table[codes[r]] tail, every number printed as printf's "%.<precision>g" (std::to_chars in the general
@@ -381,6 +345,7 @@ nb::list format_rows(MatC block, const std::vector<std::string> & pieces, int pr
 
 void bind_otg(nb::module_& m);  // otg_bindings.cpp
 void bind_controller(nb::module_& m);  // controller_bindings.cpp
+void bind_simloop(nb::module_& m);  // simloop_bindings.cpp
 
 NB_MODULE(_native, m)
 {
@@ -408,9 +373,29 @@ NB_MODULE(_native, m)
     .def_prop_ro("n", &Rk4Plant::n)
     .def("set_limits", &Rk4Plant::set_limits, nb::arg("max_velocity"), nb::arg("max_excursion"))
     .def("reset", &Rk4Plant::reset, nb::arg("q"), nb::arg("v"))
-    .def("bind", &Rk4Plant::bind, nb::arg("x"), nb::arg("kin"), nb::arg("u_applied"), nb::arg("f_applied"))
-    .def("step", &Rk4Plant::step, nb::arg("u"), nb::arg("f"))
+    .def("bind",
+         [](Rk4Plant & p, Vec x, Vec kin, Vec u_applied, Vec f_applied) {
+           const std::size_t n = static_cast<std::size_t>(p.n()), na = static_cast<std::size_t>(p.na());
+           if (x.shape(0) != 2 * n || kin.shape(0) != 4 + 2 * n || u_applied.shape(0) != na || f_applied.shape(0) != 2)
+             throw std::invalid_argument(
+               "Rk4Plant.bind: x needs 2n values, kin 4 + 2n, u_applied one per active joint, f_applied 2");
+           p.bind(x.data(), kin.data(), u_applied.data(), f_applied.data());
+         },
+         nb::arg("x"), nb::arg("kin"), nb::arg("u_applied"), nb::arg("f_applied"), nb::keep_alive<1, 2>(),
+         nb::keep_alive<1, 3>(), nb::keep_alive<1, 4>(), nb::keep_alive<1, 5>())
+    .def("step",
+         [](Rk4Plant & p, Vec u, Vec f) {
+           if (!p.bound())
+             throw std::invalid_argument("Rk4Plant.step: bind the output arrays first");
+           if (u.shape(0) != static_cast<std::size_t>(p.na()) || f.shape(0) != 2)
+             throw std::invalid_argument("Rk4Plant.step: u needs one torque per active joint, f two components");
+           const int r = p.advance(u.data(), f.data()[0], f.data()[1]);
+           p.write_outputs();
+           return r;
+         },
+         nb::arg("u"), nb::arg("f"))
     .def("acceleration", &Rk4Plant::acceleration, nb::arg("q"), nb::arg("v"));
   bind_otg(m);
   bind_controller(m);
+  bind_simloop(m);
 }

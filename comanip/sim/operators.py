@@ -364,11 +364,11 @@ class VirtualOperator(Operator):
         self.dt = _finite("dt", dt, positive=True)
         if self.dt not in KEY_RANGES["run.dt"]:
             raise InvalidParameter("dt", dt, KEY_RANGES["run.dt"].expected())
-        self._lag = round(self.delay / self.dt)
+        self.lag = round(self.delay / self.dt)  # the delay in whole periods
         self.reset()
 
     def reset(self) -> None:
-        self._seen: deque[tuple[float, float, float, float]] = deque(maxlen=self._lag + 1)
+        self._seen: deque[tuple[float, float, float, float]] = deque(maxlen=self.lag + 1)
         self.holding = True
         self.released_at: float | None = None
 

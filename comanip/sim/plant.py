@@ -261,8 +261,7 @@ class NonlinearPlant(_HandleKinematics):
             self.saturated = bool(r & 1)
             self.t += self.dt
             if r > 1:
-                self._check()  # raises with what diverged and what to do
-                raise DivergenceError(self.t, self.snapshot[: 2 * self._n].tolist(), "the plant diverged")
+                self.raise_divergence()
             return
         ul = u.tolist() if isinstance(u, np.ndarray) else [float(x) for x in u]
         if self._umaxl is not None:
@@ -319,6 +318,17 @@ class NonlinearPlant(_HandleKinematics):
         self.t += self.dt
         self._check()
         self._store_kinematics(self.arm)
+
+    @property
+    def compiled(self) -> object | None:
+        """The compiled plant (``comanip._native.Rk4Plant``) this plant's periods run on, or None (Python)."""
+        return self._nat
+
+    def raise_divergence(self) -> None:
+        """Raise the :class:`~comanip.exceptions.DivergenceError` of a period the compiled plant reported as
+        diverged (at :attr:`t`, its state in :attr:`q` and :attr:`v`): what diverged and what to do."""
+        self._check()
+        raise DivergenceError(self.t, self.snapshot[: 2 * self._n].tolist(), "the plant diverged")
 
     def _check(self) -> None:
         xl = self.q.tolist() + self.v.tolist()

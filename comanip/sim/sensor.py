@@ -7,6 +7,8 @@ import random
 from collections import deque
 from dataclasses import dataclass
 
+import numpy as np
+
 from comanip.exceptions import InvalidParameter
 from comanip.scenario import KEY_RANGES
 
@@ -79,24 +81,39 @@ class ForceSensor:
             raise InvalidParameter("dt", dt, KEY_RANGES["run.dt"].expected())
         self.params = params
         self.dt = float(dt)
-        self._lag = round(params.latency / self.dt)
+        #: the latency in whole periods
+        self.lag = round(params.latency / self.dt)
         if params.cutoff > 0:
             rc = 1.0 / (2.0 * math.pi * params.cutoff)
-            self._alpha = self.dt / (rc + self.dt)
+            #: the low-pass filter's gain per period (1: no filter)
+            self.alpha = self.dt / (rc + self.dt)
         else:
-            self._alpha = 1.0
+            self.alpha = 1.0
+        p = params
+        #: the sensor passes the force through (no noise, bias, filter, dropout, latency or fault)
+        self.ideal = (p.noise == 0 and tuple(p.bias) == (0.0, 0.0) and self.alpha == 1.0 and p.dropout == 0
+                      and self.lag == 0 and not p.faults)
         self.reset()
 
     def reset(self) -> None:
         self._rng = random.Random(self.params.seed)
-        self._queue: deque[tuple[float, float]] = deque(maxlen=self._lag + 1)
+        self._queue: deque[tuple[float, float]] = deque(maxlen=self.lag + 1)
         self._filtered: list[float] | None = None
         self._last = (0.0, 0.0)
-        p = self.params
-        ideal = (p.noise == 0 and tuple(p.bias) == (0.0, 0.0) and self._alpha == 1.0 and p.dropout == 0
-                 and self._lag == 0 and not p.faults)
         # an ideal sensor passes the force through: per-cycle code, so skip the pipeline's bookkeeping
-        self.measure = self._pass_through if ideal else self._measure  # type: ignore[method-assign]
+        self.measure = self._pass_through if self.ideal else self._measure  # type: ignore[method-assign]
+
+    def draw(self, normals: np.ndarray, uniforms: np.ndarray) -> None:
+        """The random draws of ``len(uniforms)`` coming samples, in the order :meth:`measure` makes them (per
+        sample: the noise on x then on y [N], when there is noise; the dropout's uniform, when there are
+        dropouts), into ``normals`` (rows of 2) and ``uniforms``: a compiled sensor consumes them in that order."""
+        p, rng = self.params, self._rng
+        for j in range(len(uniforms)):
+            if p.noise > 0:
+                normals[j, 0] = rng.gauss(0.0, p.noise)
+                normals[j, 1] = rng.gauss(0.0, p.noise)
+            if p.dropout > 0:
+                uniforms[j] = rng.random()
 
     @staticmethod
     def _pass_through(t: float, fx: float, fy: float) -> tuple[float, float, bool]:
@@ -124,7 +141,7 @@ class ForceSensor:
         if self._filtered is None:
             self._filtered = [x, y]
         else:
-            a = self._alpha
+            a = self.alpha
             self._filtered[0] += a * (x - self._filtered[0])
             self._filtered[1] += a * (y - self._filtered[1])
         lost = p.dropout > 0 and self._rng.random() < p.dropout

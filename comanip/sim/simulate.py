@@ -1,15 +1,13 @@
 """One closed-loop co-manipulation run: operator → sensor → controller → plant, at the control rate.
 
-Each control period ``k`` (time ``t = k·dt``):
-
-1. the operator looks at the plant's handle and applies a force ``F`` (in-plane, [N]);
-2. the sensor turns ``F`` into a measurement (noise, bias, filter, dropouts, latency, faults);
-3. the controller (OTG → IK → feedforward → LQR) computes the active torques from the measured joint state
-   and the measured force;
-4. the plant integrates one period under those torques (zero-order hold) and ``F``.
-
-Everything the loop needs is built and validated before the first period; the loop itself only calls
-per-cycle methods and writes preallocated arrays. The log (MCAP) is written about every simulated second.
+Each control period ``k`` (time ``t = k·dt``) the operator pushes, the sensor measures, the controller
+computes the torques and the plant integrates one period (:mod:`comanip.sim.loop`, the specification). The
+periods run in blocks: in compiled code (:class:`~comanip.sim.native_loop.NativeLoop`) with the native
+controller, the compiled plant and a compiled operator, else in Python (:class:`~comanip.sim.loop.PeriodLoop`);
+once per block :func:`simulate` checks for SIGINT/SIGTERM, hands full blocks to the log and the metrics and
+updates the progress bar. Everything the loop needs is built and validated before the first period; the loop
+itself only calls per-cycle code and writes preallocated arrays. The log (MCAP) is written about every
+simulated second.
 
 Memory: the rows are filled into a block of ``run.flush_every`` simulated seconds (at most the run), which is
 handed to the log and to the online metrics (:class:`~comanip.sim.metrics.MetricsAccumulator`) when full and
@@ -31,12 +29,13 @@ from pathlib import Path
 
 import numpy as np
 
-from comanip.cycle import Status
 from comanip.exceptions import ComanipError, DivergenceError, InvalidParameter
 from comanip.model import PlanarArm
 from comanip.scenario import Scenario, check_duration
 from comanip.scenario.build import load_arm
+from comanip.sim.loop import PeriodLoop
 from comanip.sim.metrics import Metrics, MetricsAccumulator
+from comanip.sim.native_loop import NativeLoop
 from comanip.sim.operators import (
     CSVForce,
     Direction,
@@ -52,8 +51,6 @@ from comanip.sim.recording import Event, Recording
 from comanip.sim.sensor import ForceSensor, SensorFault, SensorParams
 
 __all__ = ["SimulationResult", "build_controller", "build_operator", "simulate"]
-
-_EVENT_LEVEL = {"RISING": 2, "FALLING": 2, "REVERSAL": 2, "PHASE": 1, "FAULT": 4}
 
 _log = logging.getLogger("comanip")
 
@@ -307,72 +304,28 @@ def simulate(
 
     status, error = "completed", None
     stop_signal: int | None = None
-    first_active = arm.active_indices[0]
-    n = arm.n
-    na = n - 1
-    forces = np.zeros(4)  # the true force, then the measured one: one row of the recording
-    force_true = forces[:2]
-    # the handle's kinematics at the plant's state: the plant keeps them up to date (views, read in place)
-    pos, vel, jac = plant.handle_pos, plant.handle_vel, plant.handle_jac
     from comanip.log import finish_on_signals
-    from comanip.otg import events_of
 
-    cdata = controller.create_data()
-    cin, cmd = controller.create_input(cdata), controller.create_output(cdata)
-    task = cmd.task
+    # the per-period loop: compiled when the controller, the plant and the operator all are, else in Python
+    loop_type = NativeLoop if NativeLoop.supports(operator, controller, plant) else PeriodLoop
+    loop = loop_type(operator, sensor, controller, plant, rec, arm.active_indices[0])
+    block = 1 if on_row is not None else loop.block_rows
     k = 0
     flushed = 0  # rows of the block handed to the log and the metrics
-    base = 0  # the run's period of the block's row 0
     recycle = not keep_recording
     t_wall0 = time.perf_counter()
     try:
         with finish_on_signals(logger) as stop:
-            # per-period code: the recording's arrays and the plant's buffers are bound to locals once
-            r_plant, r_ref, r_torques = rec.plant_state, rec.reference, rec.torques
-            r_forces, r_speed, r_phase, r_state = rec.forces, rec.ref_speed, rec.phase, rec.state
-            r_fault, r_fresh, r_tau, r_sat = rec.fault, rec.fresh, rec.tau, rec.saturated
-            snapshot, applied = plant.snapshot, plant.applied_torque
-            op_force, measure, update, step = operator.force, sensor.measure, controller.update, plant.step
-            hypot = math.hypot
-            jac_col = jac[:, first_active]  # the first active joint's column: the handle's tangent
-            for k in range(rows):
+            while k < rows:  # once per block: the signals, the rows' callback, the flush, the progress bar
                 if stop.requested:
                     status, error = "interrupted", f"stopped by {stop.signal_name} at t = {k * dt:.3f} s"
                     stop_signal = stop.signum
                     break
-                t = k * dt
-                i = k - base  # the row in the block
-                jx, jy = jac_col.tolist()
-                norm = hypot(jx, jy) or 1.0
-                fx, fy = op_force(t, pos, vel, (jx / norm, jy / norm))
-                mx, my, fresh = measure(t, fx, fy)
-                forces[0], forces[1], forces[2], forces[3] = fx, fy, mx, my
-                cin.t, cin.fresh = t, fresh
-                cin.q[:] = plant.q
-                cin.v[:] = plant.v
-                cin.force[:] = forces[2:]
-                cstatus = update(cdata, cin, cmd)
-                # record before stepping: the row is the state at t and what was applied from t on
-                r_plant[i] = snapshot  # q, v, the handle's position and velocity
-                r_ref[i, :n] = cmd.q_ref
-                r_ref[i, n:] = cmd.v_ref
-                r_torques[i, :na] = cmd.u_ff
-                r_torques[i, na:] = cmd.tau
-                r_forces[i] = forces
-                r_speed[i] = task.speed
-                r_phase[i] = task.phase
-                r_state[i] = task.state
-                r_fault[i] = task.fault != 0
-                r_fresh[i] = fresh
-                if task.n_events:
-                    for ev in events_of(task):
-                        rec.events.append(_event(ev))
-                step(cmd.tau, force_true)
-                r_tau[i] = applied
-                r_sat[i] = plant.saturated or bool(cstatus & Status.SATURATED)
-                rec.count = i + 1
+                count = min(block, rows - k, flushed + flush_rows - rec.count)  # a block never crosses a flush
+                loop.run(k, rec.count, count)
+                k += count
                 if on_row is not None:
-                    on_row(k)
+                    on_row(k - 1)
                 if rec.count - flushed >= flush_rows:
                     rec.fill_time(flushed, rec.count)
                     if logger is not None:
@@ -380,13 +333,11 @@ def simulate(
                     if recycle:  # the block's rows are measured, then dropped
                         acc.add_recording(rec, flushed, rec.count)
                         rec.recycle()
-                        base = rec.first_row
                     flushed = rec.count
-                    bar(t)
+                bar(k * dt)
     except DivergenceError as e:
         status, error = "diverged", str(e)
-        i = k - base
-        rec.count = i + 1
+        i = rec.count - 1  # the loop recorded the row of the period that diverged
         rec.tau[i] = 0.0  # the period that diverged applied nothing recorded
         rec.saturated[i] = False
         rec.events.append(Event(e.time, "divergence", str(e), 5))
@@ -434,17 +385,6 @@ def simulate(
     )
 
 
-
-def _event(ev) -> Event:  # type: ignore[no-untyped-def]
-    """An OTG event as a log event."""
-    kind = ev.kind.name
-    if kind == "PHASE":
-        msg = f"phase {ev.previous.name} → {ev.phase.name} (speed {ev.speed:.4f} m/s)"
-    elif kind == "FAULT":
-        msg = f"sensor fault {ev.fault.name}: smooth stop from {ev.speed:.4f} m/s"
-    else:
-        msg = f"{kind.lower()} crossing, force {ev.force:+.3f} N (speed {ev.speed:.4f} m/s)"
-    return Event(float(ev.t), f"otg.{kind.lower()}", msg, _EVENT_LEVEL.get(kind, 2))
 
 
 def _linear_plant(
