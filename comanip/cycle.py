@@ -18,6 +18,9 @@ controller that chains them) is split as in crocoddyl into a *model* and its *da
 
 The controller has two backends of this contract: ``"python"``, plain numpy written as the paper's equations (the
 specification), and ``"native"``, the same cycle compiled (``comanip/native/``), tested against it.
+
+The simulated plant (:class:`comanip.sim.plant_model.PlantModel`) has the same shape and the same two backends,
+with :class:`PlantInput` and :class:`PlantOutput`; a divergence is its ``Status.DIVERGED``.
 """
 
 from __future__ import annotations
@@ -33,6 +36,8 @@ __all__ = [
     "CycleOutput",
     "FeedforwardOutput",
     "JointReference",
+    "PlantInput",
+    "PlantOutput",
     "Status",
     "TaskInput",
     "TaskReference",
@@ -55,6 +60,8 @@ class Status(IntFlag):
     SCHEDULE_CLAMPED = 16
     #: The workspace guard withheld the force (the reference would leave the usable range).
     WORKSPACE_LIMITED = 32
+    #: The plant's state left the region where the simulation means anything (not finite, too fast, runaway).
+    DIVERGED = 64
 
 
 #: Most events one period can produce (a crossing, a phase change at the end of a transient, a fault, ...).
@@ -223,3 +230,44 @@ class CycleOutput(_Record):
         self.v_error = np.zeros(n)
         self.task = TaskReference(dim)
         self.status = Status.OK
+
+
+class PlantInput(_Record):
+    """Input of one plant period (:class:`comanip.sim.plant_model.PlantModel`).
+
+    Attributes:
+        torque: the active joints' torques [N·m] (n_active,), held over the period (clipped to the effort limits).
+        force: the operator's force at the handle [N], in-plane components (2,), held in the handle frame.
+    """
+
+    __slots__ = ("force", "torque")
+
+    def __init__(self, n_active: int) -> None:
+        self.torque = np.zeros(n_active)
+        self.force = np.zeros(2)
+
+
+class PlantOutput(_Record):
+    """Output of one plant period: the state at its end and the handle's kinematics there.
+
+    Attributes:
+        q, v: joint angles [rad] and velocities [rad/s] (n,), model order.
+        handle_position, handle_velocity: the handle's in-plane position [m] and velocity [m/s] (2,).
+        handle_jacobian: its in-plane Jacobian (2 × n).
+        snapshot: ``(q, v, handle_position, handle_velocity)`` in one array (2n + 4,): a row of the recording.
+        applied_torque: the torques applied over the period [N·m] (n_active,), after saturation.
+        applied_force: the force applied over the period [N] (2,).
+        saturated: a torque was clipped this period.
+    """
+
+    __slots__ = ("applied_force", "applied_torque", "handle_jacobian", "handle_position", "handle_velocity", "q",
+                 "saturated", "snapshot", "v")
+
+    def __init__(self, n: int, n_active: int) -> None:
+        self.snapshot = np.zeros(2 * n + 4)
+        self.q, self.v = self.snapshot[:n], self.snapshot[n : 2 * n]
+        self.handle_position, self.handle_velocity = self.snapshot[2 * n : 2 * n + 2], self.snapshot[2 * n + 2 :]
+        self.handle_jacobian = np.zeros((2, n))
+        self.applied_torque = np.zeros(n_active)
+        self.applied_force = np.zeros(2)
+        self.saturated = False

@@ -16,6 +16,7 @@ from comanip.exceptions import DivergenceError, InvalidParameter
 from comanip.model import PlanarArm
 from comanip.sim import NonlinearPlant
 from comanip.sim import plant as plant_module
+from comanip.sim import plant_model
 
 pytestmark = pytest.mark.skipif(not plant_module.NATIVE_AVAILABLE, reason="comanip was installed without C++")
 
@@ -60,7 +61,7 @@ def test_native_forward_dynamics_is_pinocchios(arm):
         plant.reset(q, v)
         plant.step(u, force)  # holds u and the force, turned into the handle frame at q, for the period
         expected = arm.forward_dynamics(q, v, u, force)
-        got = plant._nat.acceleration(q, v)
+        got = plant.compiled.acceleration(q, v)
         assert np.allclose(got, expected, rtol=1e-10, atol=1e-10 * (1 + np.max(np.abs(expected))))
 
 
@@ -148,7 +149,35 @@ def test_backend_choice_is_checked(monkeypatch):
     arm = ROBOTS["penducobot"]()
     with pytest.raises(InvalidParameter, match="'auto', 'native' or 'python'"):
         NonlinearPlant(arm, 1e-3, backend="cuda")
-    monkeypatch.setattr(plant_module, "_native", None)
+    monkeypatch.setattr(plant_model, "_native", None)
     with pytest.raises(InvalidParameter, match="reinstall with a C\\+\\+ compiler, or use 'python'"):
         NonlinearPlant(arm, 1e-3, backend="native")
     assert NonlinearPlant(arm, 1e-3).backend == "python"  # auto falls back
+
+
+@pytest.mark.parametrize("backend", ["native", "python"])
+def test_plant_model_on_the_cycle_contract(backend):
+    """PlantModel.build / create_data / update: the status flags SATURATED and DIVERGED, the output records
+    as views of the data, and the divergence's message as NonlinearPlant raises it."""
+    from comanip.cycle import PlantOutput, Status
+
+    arm = ROBOTS["penducobot"]()
+    model = plant_model.PlantModel.build(arm, 1e-3, limits=plant_model.DivergenceLimits(max_velocity=2.0),
+                                         backend=backend)
+    data = model.create_data()
+    inp, out = model.create_input(data), model.create_output(data)
+    model.reset(data, np.asarray(arm.hanging_equilibrium(-0.5).q))
+    inp.torque[:] = 5000.0  # beyond the effort limit
+    status = model.update(data, inp, out)
+    assert status == Status.SATURATED and out.saturated and out.applied_torque[0] == arm.effort_limit[0]
+    pos, vel, jac = arm.handle_kinematics(np.array(out.q), np.array(out.v))
+    np.testing.assert_allclose(out.handle_position, pos, atol=1e-12)
+    np.testing.assert_allclose(out.handle_jacobian, jac, atol=1e-12)
+    for k in range(2000):
+        status = model.update(data, inp, out)
+        if status & Status.DIVERGED:
+            break
+    assert status & Status.DIVERGED and np.max(np.abs(out.v)) > 2.0
+    assert "turns at" in str(model.divergence(data)) and data.t == pytest.approx((k + 2) * 1e-3)
+    with pytest.raises(InvalidParameter, match="create_output"):
+        model.update(data, inp, PlantOutput(arm.n, 1))

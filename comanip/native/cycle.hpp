@@ -17,7 +17,11 @@ enum Status : std::uint32_t {
   IK_SINGULAR = 8,
   SCHEDULE_CLAMPED = 16,
   WORKSPACE_LIMITED = 32,
+  DIVERGED = 64,
 };
+
+// The plant (plant.hpp) takes the torque and force of comanip.cycle.PlantInput and writes the arrays of
+// comanip.cycle.PlantOutput, which the bindings bind once (Rk4Plant::bind): its records are those arrays.
 
 constexpr int MAX_EVENTS = 8;
 

@@ -189,7 +189,7 @@ void Rk4Plant::bind(double * x, double * kin, double * u_applied, double * f_app
   write_outputs();
 }
 
-int Rk4Plant::advance(const double * u, double fx, double fy)
+std::uint32_t Rk4Plant::advance(const double * u, double fx, double fy)
 {
   PlantDynamics & d = *dyn_;
   f_[0] = fx;
@@ -231,10 +231,10 @@ int Rk4Plant::advance(const double * u, double fx, double fy)
     q_ += (h / 6.0) * (vel_[0] + vel_[3]) + (h / 3.0) * (vel_[1] + vel_[2]);
     v_ += (h / 6.0) * (acc_[0] + acc_[3]) + (h / 3.0) * (acc_[1] + acc_[2]);
   }
-  const int status = check();
-  if (status == PLANT_OK)
+  const bool bad = diverged();
+  if (!bad)
     update_kinematics();
-  return (saturated ? 1 : 0) | (status << 1);
+  return (saturated ? SATURATED : OK) | (bad ? DIVERGED : OK);
 }
 
 VecX Rk4Plant::acceleration(const VecX & q, const VecX & v)
@@ -251,18 +251,15 @@ void Rk4Plant::accel(const VecX & q, const VecX & v, VecX & a)
   a = pinocchio::aba(d.model, d.data, CRef(q), CRef(v), CRef(tau_), d.fext);
 }
 
-int Rk4Plant::check() const
+bool Rk4Plant::diverged() const
 {
   for (int i = 0; i < n_; ++i)
-    if (!std::isfinite(q_[i]) || !std::isfinite(v_[i]))
-      return PLANT_NOT_FINITE;
-  for (int i = 0; i < n_; ++i)
-    if (std::abs(v_[i]) > max_velocity_)
-      return PLANT_TOO_FAST;
+    if (!std::isfinite(q_[i]) || !std::isfinite(v_[i]) || std::abs(v_[i]) > max_velocity_)
+      return true;
   for (int i : active_)
     if (std::abs(q_[i] - q0_[i]) > max_excursion_)
-      return PLANT_RUNAWAY;
-  return PLANT_OK;
+      return true;
+  return false;
 }
 
 void Rk4Plant::write_outputs()
@@ -389,9 +386,9 @@ NB_MODULE(_native, m)
              throw std::invalid_argument("Rk4Plant.step: bind the output arrays first");
            if (u.shape(0) != static_cast<std::size_t>(p.na()) || f.shape(0) != 2)
              throw std::invalid_argument("Rk4Plant.step: u needs one torque per active joint, f two components");
-           const int r = p.advance(u.data(), f.data()[0], f.data()[1]);
+           const std::uint32_t status = p.advance(u.data(), f.data()[0], f.data()[1]);
            p.write_outputs();
-           return r;
+           return status;
          },
          nb::arg("u"), nb::arg("f"))
     .def("acceleration", &Rk4Plant::acceleration, nb::arg("q"), nb::arg("v"));

@@ -9,13 +9,12 @@
 #include <memory>
 #include <vector>
 
+#include "cycle.hpp"
+
 namespace comanip {
 
 class ArmModel;         // arm_model.hpp
 struct PlantDynamics;   // plant.cpp: the Pinocchio model, data, handle frame and external forces
-
-// Divergence codes of a period (bits 1.. of `advance`'s result; bit 0 is "saturated").
-enum PlantCheck : int { PLANT_OK = 0, PLANT_NOT_FINITE = 1, PLANT_TOO_FAST = 2, PLANT_RUNAWAY = 3 };
 
 class Rk4Plant
 {
@@ -42,9 +41,11 @@ public:
   void reset(const Eigen::VectorXd & q, const Eigen::VectorXd & v);
 
   // One control period: active torques u[na] [N m] (held), the operator's in-plane force (fx, fy) [N].
-  // Returns saturated (bit 0) | PlantCheck << 1. No allocation; the bound arrays are not written (call
+  // Returns the Status flags SATURATED (a torque was clipped) and DIVERGED (the state is not finite, a joint
+  // turns faster than max_velocity or an active joint left its start by more than max_excursion: the handle's
+  // kinematics are then those of the previous state). No allocation; the bound arrays are not written (call
   // write_outputs).
-  int advance(const double * u, double fx, double fy);
+  std::uint32_t advance(const double * u, double fx, double fy);
 
   // The state and, when the period did not diverge, the handle's kinematics there.
   const Eigen::VectorXd & q() const { return q_; }
@@ -65,7 +66,7 @@ public:
 
 private:
   void accel(const Eigen::VectorXd & q, const Eigen::VectorXd & v, Eigen::VectorXd & a);
-  int check() const;
+  bool diverged() const;
   void update_kinematics();
 
   std::unique_ptr<PlantDynamics> dyn_;

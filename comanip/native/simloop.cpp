@@ -286,14 +286,14 @@ int SimLoop::run(std::int64_t k0, int row0, int count, int draw0)
     rows_.fresh[i] = fresh;
     for (int e = 0; e < task.n_events; ++e)
       events_[static_cast<std::size_t>(n_events_++)] = task.events[e];
-    const int r = plant_.advance(out.tau.data(), fx, fy);
+    const std::uint32_t r = plant_.advance(out.tau.data(), fx, fy);
     plant_time_ += dt_;
-    plant_saturated_ = (r & 1) != 0;
+    plant_saturated_ = (r & SATURATED) != 0;
     double * ta = rows_.tau + static_cast<std::ptrdiff_t>(i) * na;
     for (int j = 0; j < na; ++j)
       ta[j] = plant_.applied_torque()[j];
     rows_.saturated[i] = plant_saturated_ || (status & SATURATED) != 0;
-    if (r > 1)
+    if (r & DIVERGED)
     {
       stop_ = LOOP_DIVERGED;
       ++done;
