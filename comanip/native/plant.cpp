@@ -1,20 +1,20 @@
 // comanip._native's plant part and the module definition: the nonlinear plant's control period (ABA, RK4), the
 // arm's compiled model (ArmModel, shared with the controller: arm_model.hpp) and the log's message texts. The
 // trajectory generator (otg*.cpp) and the control cycle (controller.cpp, ik.cpp, schedule.cpp) are bound in
-// their own files.
+// their own files, the simulator's loop (simloop.cpp) in its own.
 //
-// The Python plant (comanip/sim/plant.py) spends most of a 1 ms period in interpreter overhead around four
-// `aba` calls; this module runs the same period in one call. The model is rebuilt here from the Python
-// model's own joints, placements and inertias (comanip only loads revolute joints), and the tests check
-// that it gives Pinocchio's Python `aba` to round-off on every robot comanip ships.
+// Rk4Plant (plant.hpp) is the native backend of comanip.sim.plant_model.PlantModel, whose Python backend is
+// the specification. The model is rebuilt here from the Python model's own joints, placements and inertias
+// (comanip only loads revolute joints), and the tests check that it gives Pinocchio's Python `aba` to
+// round-off on every robot comanip ships.
 //
-// Per period (`step`):
+// Per period (`advance`):
 //   1. clip the active torques to the effort limits (zero-order hold over the period);
 //   2. turn the operator's in-plane force into the handle frame at the start of the period and hold it
 //      there: a spatial force on the handle's parent joint, in that joint's frame (ABA's `fext`);
 //   3. `substeps` classic RK4 steps of  M q̈ + h = S u − D q̇ + Jᵀ F  (ABA on each stage);
 //   4. the divergence checks, and the handle's kinematics at the new state for the next period.
-// No allocation happens in `step`: every buffer is sized in the constructor.
+// No allocation happens in `advance`: every buffer is sized in the constructor.
 
 #include <pinocchio/multibody.hpp>
 #include <pinocchio/algorithm/aba.hpp>
