@@ -3,8 +3,8 @@
     python benchmarks/simulate.py [--json PATH] [--repeat N] [--duration S]
 
 Runs examples/penducobot_paper.toml (no log) ``--repeat`` times with the controller's ``auto`` backend (native
-when built: the compiled loop, comanip/native/simloop.cpp) and as many times with its ``python`` backend (the
-Python loop, comanip/sim/loop.py), and reports the median real-time factor of each (``real_time_factor``,
+when built: the compiled loop, comanip/native/simulate.cpp) and as many times with its ``python`` backend (the
+Python loop, comanip.sim.simulate.PeriodLoop), and reports the median real-time factor of each (``real_time_factor``,
 ``real_time_factor_python``), with the native period split into its parts, each timed in the same run: the
 compiled loop alone (``NativeLoop.run`` on one block, no log), and within it the controller update and the
 plant step as called from Python one period at a time (the binding's crossing included, so they bound the
@@ -25,7 +25,7 @@ from _common import write_json  # benchmarks/ is on sys.path when a script runs
 
 from comanip.scenario import load_scenario, paper_scenario_path
 from comanip.scenario.build import load_arm
-from comanip.sim.native_loop import NativeLoop
+from comanip.sim.native import NativeLoop
 from comanip.sim.plant import NonlinearPlant
 from comanip.sim.recording import Recording
 from comanip.sim.simulate import build_controller, build_operator, build_sensor, initial_configuration, simulate

@@ -1,4 +1,5 @@
-"""The simulator's compiled loop (comanip/native/simloop.cpp) against its specification, comanip/sim/loop.py.
+"""The simulator's compiled loop (comanip/native/simulate.cpp) against its specification,
+comanip.sim.simulate.PeriodLoop.
 
 Two comparisons per case:
 - the loop alone: the compiled loop against the Python loop driving the same native controller and compiled
@@ -21,7 +22,7 @@ import pytest
 
 from comanip.compiled import NATIVE_AVAILABLE
 from comanip.scenario import load_scenario, paper_scenario_path
-from comanip.sim import native_loop
+from comanip.sim import native as sim_native
 from comanip.sim.recording import Recording
 from comanip.sim.simulate import simulate
 
@@ -66,7 +67,7 @@ def _csv(tmp_path, planar: bool) -> str:
 
 def _python_loop(monkeypatch) -> None:
     """Make simulate() take the Python loop whatever the backend (the specification, same components)."""
-    monkeypatch.setattr(native_loop.NativeLoop, "supports", staticmethod(lambda *args: False))
+    monkeypatch.setattr(sim_native.NativeLoop, "supports", staticmethod(lambda *args: False))
 
 
 def _assert_same_rows(a: Recording, b: Recording, atol: float) -> None:
@@ -174,7 +175,7 @@ def test_interruption_and_on_row_on_both_loops(paper, monkeypatch):
 def test_a_full_event_buffer_only_splits_the_block(paper, monkeypatch):
     scenario = paper.with_values(CASES["table"])
     whole = _run(scenario, "native")
-    monkeypatch.setattr(native_loop.NativeLoop, "event_capacity", 8)  # one period's events
+    monkeypatch.setattr(sim_native.NativeLoop, "event_capacity", 8)  # one period's events
     split = _run(scenario, "native")
     assert len(whole.recording.events) > 8
     _assert_same_rows(whole.recording, split.recording, atol=0.0)

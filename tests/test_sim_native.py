@@ -16,7 +16,6 @@ from comanip.exceptions import DivergenceError, InvalidParameter
 from comanip.model import PlanarArm
 from comanip.sim import NonlinearPlant
 from comanip.sim import plant as plant_module
-from comanip.sim import plant_model
 
 pytestmark = pytest.mark.skipif(not plant_module.NATIVE_AVAILABLE, reason="comanip was installed without C++")
 
@@ -149,7 +148,7 @@ def test_backend_choice_is_checked(monkeypatch):
     arm = ROBOTS["penducobot"]()
     with pytest.raises(InvalidParameter, match="'auto', 'native' or 'python'"):
         NonlinearPlant(arm, 1e-3, backend="cuda")
-    monkeypatch.setattr(plant_model, "_native", None)
+    monkeypatch.setattr(plant_module, "_native", None)
     with pytest.raises(InvalidParameter, match="reinstall with a C\\+\\+ compiler, or use 'python'"):
         NonlinearPlant(arm, 1e-3, backend="native")
     assert NonlinearPlant(arm, 1e-3).backend == "python"  # auto falls back
@@ -162,7 +161,7 @@ def test_plant_model_on_the_cycle_contract(backend):
     from comanip.cycle import PlantOutput, Status
 
     arm = ROBOTS["penducobot"]()
-    model = plant_model.PlantModel.build(arm, 1e-3, limits=plant_model.DivergenceLimits(max_velocity=2.0),
+    model = plant_module.PlantModel.build(arm, 1e-3, limits=plant_module.DivergenceLimits(max_velocity=2.0),
                                          backend=backend)
     data = model.create_data()
     inp, out = model.create_input(data), model.create_output(data)

@@ -96,10 +96,10 @@ if(NOT nanobind_FOUND)
 endif()
 
 nanobind_add_module(_native NB_STATIC plant.cpp otg.cpp otg2d.cpp controller.cpp ik.cpp schedule.cpp
-                    otg_bindings.cpp controller_bindings.cpp simloop.cpp simloop_bindings.cpp)
+                    otg_bindings.cpp controller_bindings.cpp simulate.cpp)
 # the trajectory generator and the simulator's operator and sensor repeat the Python's arithmetic exactly: no
 # fused multiply-add
-set_source_files_properties(otg.cpp otg2d.cpp simloop.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
+set_source_files_properties(otg.cpp otg2d.cpp simulate.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 target_include_directories(_native SYSTEM PRIVATE "${_pin_prefix}/include" "${EIGEN3_INCLUDE_DIR}" "${BOOST_INCLUDE_DIR}")
 # Pinocchio's compile definitions (its CMake package's), and its algorithms taken from libpinocchio_default.so
 # (PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION declares them extern): plant.cpp instantiates none of them, which

@@ -1,6 +1,6 @@
 // The nonlinear plant's control period (plant.cpp): M q'' + h = S u - D q' + J^T F, `substeps` classic RK4
 // steps on Pinocchio's ABA, the force held in the handle frame over the period. Pinocchio's types stay in
-// plant.cpp (PlantDynamics), so that the simulator's loop (simloop.cpp) compiles without its headers.
+// plant.cpp (PlantDynamics), so that the simulator's loop (simulate.cpp) compiles without its headers.
 #pragma once
 
 #include <Eigen/Core>

@@ -1,5 +1,5 @@
 """Closed-loop co-manipulation simulation: plants, sensor, operators, metrics."""
 
-from comanip.sim.plant import DivergenceLimits, LinearPlant, NonlinearPlant
+from comanip.sim.plant import DivergenceLimits, LinearPlant, NonlinearPlant, PlantModel
 
-__all__ = ["DivergenceLimits", "LinearPlant", "NonlinearPlant"]
+__all__ = ["DivergenceLimits", "LinearPlant", "NonlinearPlant", "PlantModel"]

@@ -8,10 +8,11 @@ row, so that a run of any length needs the memory of one block (see :func:`coman
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-__all__ = ["Event", "Recording"]
+__all__ = ["Event", "Recording", "otg_event"]
 
 
 @dataclass(frozen=True)
@@ -25,6 +26,21 @@ class Event:
     name: str
     message: str
     level: int = 2
+
+
+_EVENT_LEVEL = {"RISING": 2, "FALLING": 2, "REVERSAL": 2, "PHASE": 1, "FAULT": 4}
+
+
+def otg_event(ev: Any) -> Event:
+    """A trajectory generator's event (:class:`comanip.otg.OTGEvent`) as a log event."""
+    kind = ev.kind.name
+    if kind == "PHASE":
+        msg = f"phase {ev.previous.name} → {ev.phase.name} (speed {ev.speed:.4f} m/s)"
+    elif kind == "FAULT":
+        msg = f"sensor fault {ev.fault.name}: smooth stop from {ev.speed:.4f} m/s"
+    else:
+        msg = f"{kind.lower()} crossing, force {ev.force:+.3f} N (speed {ev.speed:.4f} m/s)"
+    return Event(float(ev.t), f"otg.{kind.lower()}", msg, _EVENT_LEVEL.get(kind, 2))
 
 
 @dataclass

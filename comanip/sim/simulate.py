@@ -1,9 +1,9 @@
 """One closed-loop co-manipulation run: operator → sensor → controller → plant, at the control rate.
 
 Each control period ``k`` (time ``t = k·dt``) the operator pushes, the sensor measures, the controller
-computes the torques and the plant integrates one period (:mod:`comanip.sim.loop`, the specification). The
-periods run in blocks: in compiled code (:class:`~comanip.sim.native_loop.NativeLoop`) with the native
-controller, the compiled plant and a compiled operator, else in Python (:class:`~comanip.sim.loop.PeriodLoop`);
+computes the torques and the plant integrates one period (:class:`PeriodLoop`, the specification). The
+periods run in blocks: in compiled code (:class:`~comanip.sim.native.NativeLoop`) with the native
+controller, the compiled plant and a compiled operator, else in Python (:class:`PeriodLoop`);
 once per block :func:`simulate` checks for SIGINT/SIGTERM, hands full blocks to the log and the metrics and
 updates the progress bar. Everything the loop needs is built and validated before the first period; the loop
 itself only calls per-cycle code and writes preallocated arrays. The log (MCAP) is written about every
@@ -29,13 +29,14 @@ from pathlib import Path
 
 import numpy as np
 
+from comanip.cycle import Status
 from comanip.exceptions import ComanipError, DivergenceError, InvalidParameter
 from comanip.model import PlanarArm
+from comanip.otg import events_of
 from comanip.scenario import Scenario, check_duration
 from comanip.scenario.build import load_arm
-from comanip.sim.loop import PeriodLoop
 from comanip.sim.metrics import Metrics, MetricsAccumulator
-from comanip.sim.native_loop import NativeLoop
+from comanip.sim.native import NativeLoop
 from comanip.sim.operators import (
     CSVForce,
     Direction,
@@ -47,10 +48,10 @@ from comanip.sim.operators import (
     VirtualOperator,
 )
 from comanip.sim.plant import DivergenceLimits, LinearPlant, NonlinearPlant
-from comanip.sim.recording import Event, Recording
+from comanip.sim.recording import Event, Recording, otg_event
 from comanip.sim.sensor import ForceSensor, SensorFault, SensorParams
 
-__all__ = ["SimulationResult", "build_controller", "build_operator", "simulate"]
+__all__ = ["PeriodLoop", "SimulationResult", "build_controller", "build_operator", "simulate"]
 
 _log = logging.getLogger("comanip")
 
@@ -189,6 +190,87 @@ def plant_arm(scenario: Scenario, arm: PlanarArm) -> PlanarArm:
         raise ComanipError("the plant's model has no URDF text to perturb; load the robot from a URDF file")
     xml = perturbed_urdf(base.urdf, mass_scale=p.mass_scale, damping=p.damping)
     return load_arm(scenario, xml=xml, source=f"{base.source} (plant: perturbed)")
+
+
+# --------------------------------------------------------------------------- #
+# the per-period loop                                                         #
+# --------------------------------------------------------------------------- #
+class PeriodLoop:
+    """The per-period loop in plain Python, for any operator, controller and plant: the specification of
+    :class:`~comanip.sim.native.NativeLoop`, which runs the same blocks compiled and is tested against it.
+
+    Each control period ``k`` (time ``t = k·dt``):
+
+    1. the operator looks at the plant's handle (position, velocity, and the unit tangent ``J[:, a] / ‖J[:, a]‖``
+       of the first active joint ``a``) and applies a force ``F`` (in-plane, [N]);
+    2. the sensor turns ``F`` into a measurement (noise, bias, filter, dropouts, latency, faults);
+    3. the controller (OTG → IK → feedforward → LQR) computes the active torques from the plant's joint state
+       and the measured force;
+    4. the row of the period is recorded: the state at ``t`` and what is applied from ``t`` on;
+    5. the plant integrates one period under those torques (zero-order hold) and ``F``; the applied (saturated)
+       torques complete the row.
+
+    Both loops append the block's events to the recording and raise
+    :class:`~comanip.exceptions.DivergenceError` for a period whose step diverged, its row recorded.
+
+    Args:
+        operator, sensor: the operator and the force sensor, reset.
+        controller: a controller model (either backend); its data is made here.
+        plant: the plant (nonlinear or linear), reset at the initial state.
+        rec: the recording (or block of it) the rows go to.
+        first_active: the model index of the first active joint (its Jacobian column gives the tangent).
+    """
+
+    #: Periods per block of :func:`simulate` (about 25 ms of wall time).
+    block_rows = 250
+
+    def __init__(self, operator: Operator, sensor: ForceSensor, controller: Any, plant: Any, rec: Recording,
+                 first_active: int) -> None:
+        self.operator, self.sensor, self.controller, self.plant, self.rec = operator, sensor, controller, plant, rec
+        self.first_active = first_active
+        self.dt = float(controller.dt)
+        self.data = controller.create_data()
+        self.inp, self.out = controller.create_input(self.data), controller.create_output(self.data)
+        self.force = np.zeros(2)  # the operator's true force, held by the plant over the period
+
+    def run(self, k0: int, row0: int, count: int) -> int:
+        """Periods ``k0 … k0 + count − 1`` into rows ``row0 …`` of the recording; returns ``count``.
+
+        Raises:
+            DivergenceError: the plant diverged; ``rec.count`` includes that period's row.
+        """
+        operator, sensor, controller, plant, rec = self.operator, self.sensor, self.controller, self.plant, self.rec
+        inp, out, task = self.inp, self.out, self.out.task
+        for j in range(count):
+            k, i = k0 + j, row0 + j
+            t = k * self.dt
+            jx, jy = plant.handle_jac[:, self.first_active].tolist()
+            norm = math.hypot(jx, jy) or 1.0
+            fx, fy = operator.force(t, plant.handle_pos, plant.handle_vel, (jx / norm, jy / norm))
+            mx, my, fresh = sensor.measure(t, fx, fy)
+            inp.t, inp.fresh = t, fresh
+            inp.q[:] = plant.q
+            inp.v[:] = plant.v
+            inp.force[:] = (mx, my)
+            status = controller.update(self.data, inp, out)
+            rec.plant_state[i] = plant.snapshot  # q, v, the handle's position and velocity at t
+            rec.q_ref[i] = out.q_ref
+            rec.v_ref[i] = out.v_ref
+            rec.u_ff[i] = out.u_ff
+            rec.tau_cmd[i] = out.tau
+            rec.forces[i] = (fx, fy, mx, my)
+            rec.ref_speed[i] = task.speed
+            rec.phase[i] = task.phase
+            rec.state[i] = task.state
+            rec.fault[i] = task.fault != 0
+            rec.fresh[i] = fresh
+            rec.events.extend(otg_event(ev) for ev in events_of(task))
+            rec.count = i + 1  # the row is recorded: a divergence of the step below keeps it
+            self.force[:] = (fx, fy)
+            plant.step(out.tau, self.force)
+            rec.tau[i] = plant.applied_torque
+            rec.saturated[i] = plant.saturated or bool(status & Status.SATURATED)
+        return count
 
 
 # --------------------------------------------------------------------------- #

@@ -1,7 +1,7 @@
-// The simulator's per-period loop (simloop.hpp): the same steps, in the same order and with the same
-// arithmetic, as comanip/sim/loop.py, comanip/sim/operators.py and comanip/sim/sensor.py.
+// The simulator's per-period loop (simulate.hpp): the same steps, in the same order and with the same
+// arithmetic, as comanip/sim/simulate.py (PeriodLoop), comanip/sim/operators.py and comanip/sim/sensor.py.
 
-#include "simloop.hpp"
+#include "simulate.hpp"
 
 #include <algorithm>
 #include <cmath>

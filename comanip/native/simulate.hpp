@@ -1,5 +1,5 @@
 // The simulator's per-period loop in C++ (the "native" loop of comanip.sim): operator -> sensor -> controller
-// update -> record the row -> plant step, the order and arithmetic of comanip/sim/loop.py, which is the
+// update -> record the row -> plant step, the order and arithmetic of comanip/sim/simulate.py (PeriodLoop), which is the
 // specification this code is tested against (tests/test_sim_loop.py).
 //
 // SimLoop::run runs up to `count` periods without returning to Python, writing the Recording's preallocated

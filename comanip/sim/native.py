@@ -1,12 +1,12 @@
-"""The simulator's per-period loop compiled (``comanip/native/simloop.cpp``): :class:`NativeLoop`.
+"""The simulator's per-period loop compiled (``comanip/native/simulate.cpp``): :class:`NativeLoop`.
 
-The same block of periods as :class:`comanip.sim.loop.PeriodLoop` (the specification), run in C++ with the
+The same block of periods as :class:`comanip.sim.simulate.PeriodLoop` (the specification), run in C++ with the
 native controller and the compiled plant, without returning to Python between periods and with the GIL
 released. The operator's profiles (sine, step, ramp, table, CSV along the tangent, a fixed or a rotating
 direction) and the virtual operator are compiled; any other operator (a subclass written in Python) runs on
-:class:`~comanip.sim.loop.PeriodLoop`. The sensor's random draws are made in Python before each block, from its
-seeded ``random.Random`` in the order the Python sensor makes them (:meth:`ForceSensor.draw`), so that a seeded
-run is the same on both loops.
+:class:`~comanip.sim.simulate.PeriodLoop`. The sensor's random draws are made in Python before each block,
+from its seeded ``random.Random`` in the order the Python sensor makes them (:meth:`ForceSensor.draw`), so that
+a seeded run is the same on both loops.
 """
 
 from __future__ import annotations
@@ -18,32 +18,25 @@ import numpy as np
 from comanip.compiled import native_module
 from comanip.cycle import EVENT_DTYPE, TaskReference
 from comanip.otg import events_of
-from comanip.sim.loop import otg_event
-from comanip.sim.operators import (
-    CSVForce,
-    Operator,
-    PiecewiseLinearForce,
-    RampForce,
-    SineForce,
-    StepForce,
-    VirtualOperator,
-)
+from comanip.sim import operators as ops
 from comanip.sim.plant import NonlinearPlant
-from comanip.sim.recording import Recording
+from comanip.sim.recording import Recording, otg_event
 from comanip.sim.sensor import ForceSensor
 
 __all__ = ["NativeLoop"]
 
-_KINDS = {SineForce: 0, StepForce: 1, RampForce: 2, PiecewiseLinearForce: 3, CSVForce: 4, VirtualOperator: 5}
+# the compiled operators by class (comanip::OperatorKind); a subclass may override force(): not compiled
+_KINDS = {ops.SineForce: 0, ops.StepForce: 1, ops.RampForce: 2, ops.PiecewiseLinearForce: 3, ops.CSVForce: 4,
+          ops.VirtualOperator: 5}
 _DIRECTIONS = {"tangent": 0, "fixed": 1, "rotating": 2}
 _DIVERGED = 1  # comanip::LOOP_DIVERGED
 
 
-def _operator_settings(op: Operator) -> Any:
+def _operator_settings(op: ops.Operator) -> Any:
     """``comanip::OperatorSettings`` from the operator's public attributes."""
     s = native_module().OperatorSettings()
     s.kind = _KINDS[type(op)]
-    if isinstance(op, VirtualOperator):
+    if isinstance(op, ops.VirtualOperator):
         s.goal_x, s.goal_y = op.goal
         for name in ("stiffness", "damping", "f_max", "release_distance", "release_speed", "regrab_distance",
                      "t_start"):
@@ -52,12 +45,12 @@ def _operator_settings(op: Operator) -> Any:
         return s
     d = op.direction
     s.direction, s.angle, s.rate = _DIRECTIONS[d.kind], float(d.angle), float(d.rate)
-    if isinstance(op, CSVForce):
+    if isinstance(op, ops.CSVForce):
         s.times = list(op.times)
         s.values = list(op.samples[0])
         s.planar = bool(op.planar)
         s.second = list(op.samples[1]) if op.planar else []
-    elif isinstance(op, PiecewiseLinearForce):
+    elif isinstance(op, ops.PiecewiseLinearForce):
         s.times, s.values = [float(x) for x in op.times], [float(x) for x in op.values]
     else:
         for name in ("amplitude", "period", "phase", "offset", "level", "t_on", "t_off", "t_start", "rise",
@@ -81,7 +74,7 @@ def _sensor_settings(sensor: ForceSensor) -> Any:
 
 
 class NativeLoop:
-    """:class:`comanip.sim.loop.PeriodLoop`'s blocks in compiled code (same arguments; see :meth:`supports`)."""
+    """:class:`comanip.sim.simulate.PeriodLoop`'s blocks in compiled code (same arguments; see :meth:`supports`)."""
 
     #: Periods per block of :func:`~comanip.sim.simulate.simulate` (about 25 ms of wall time).
     block_rows = 5000
@@ -89,12 +82,12 @@ class NativeLoop:
     event_capacity = 1024
 
     @staticmethod
-    def supports(operator: Operator, controller: Any, plant: Any) -> bool:
+    def supports(operator: ops.Operator, controller: Any, plant: Any) -> bool:
         """Whether this loop runs these: the native controller, the compiled nonlinear plant, a compiled operator."""
         return (getattr(controller, "backend", None) == "native" and isinstance(plant, NonlinearPlant)
                 and plant.compiled is not None and type(operator) in _KINDS)
 
-    def __init__(self, operator: Operator, sensor: ForceSensor, controller: Any, plant: NonlinearPlant,
+    def __init__(self, operator: ops.Operator, sensor: ForceSensor, controller: Any, plant: NonlinearPlant,
                  rec: Recording, first_active: int) -> None:
         self.sensor, self.plant, self.rec = sensor, plant, rec
         self.data = controller.create_data()
