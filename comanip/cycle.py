@@ -19,7 +19,7 @@ controller that chains them) is split as in crocoddyl into a *model* and its *da
 The controller has two backends of this contract: ``"python"``, plain numpy written as the paper's equations (the
 specification), and ``"native"``, the same cycle compiled (``comanip/native/``), tested against it.
 
-The simulated plant (:class:`comanip.sim.plant_model.PlantModel`) has the same shape and the same two backends,
+The simulated plant (:class:`comanip.sim.plant.PlantModel`) has the same shape and the same two backends,
 with :class:`PlantInput` and :class:`PlantOutput`; a divergence is its ``Status.DIVERGED``.
 """
 
@@ -233,7 +233,7 @@ class CycleOutput(_Record):
 
 
 class PlantInput(_Record):
-    """Input of one plant period (:class:`comanip.sim.plant_model.PlantModel`).
+    """Input of one plant period (:class:`comanip.sim.plant.PlantModel`).
 
     Attributes:
         torque: the active joints' torques [N·m] (n_active,), held over the period (clipped to the effort limits).
