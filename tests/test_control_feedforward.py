@@ -183,7 +183,9 @@ def test_each_period_satisfies_the_inverse_dynamics_at_its_midpoint(which):
     a_prev_active = None
     for k in range(300):
         t = k * DT
-        joint.q[:], joint.v[:], joint.a[:] = q0 + amp * np.sin(w * t), amp * w * np.cos(w * t), -amp * w * w * np.sin(w * t)
+        joint.q[:] = q0 + amp * np.sin(w * t)
+        joint.v[:] = amp * w * np.cos(w * t)
+        joint.a[:] = -amp * w * w * np.sin(w * t)
         qp, vp, ap_prev, first = data.q_passive, data.v_passive, data.a_passive, data.first
         ff.update(data, joint, out)
         ap = data.a_passive

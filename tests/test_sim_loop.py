@@ -95,7 +95,7 @@ def _scenario(paper, tmp_path, case):
     return paper.with_values(CASES[case]) if CASES[case] else paper
 
 
-ALL = sorted(CASES) + ["csv-planar", "csv-magnitude"]
+ALL = [*sorted(CASES), "csv-planar", "csv-magnitude"]
 
 
 @pytest.mark.parametrize("case", ALL)

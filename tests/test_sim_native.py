@@ -169,10 +169,10 @@ def test_plant_model_on_the_cycle_contract(backend):
     inp.torque[:] = 5000.0  # beyond the effort limit
     status = model.update(data, inp, out)
     assert status == Status.SATURATED and out.saturated and out.applied_torque[0] == arm.effort_limit[0]
-    pos, vel, jac = arm.handle_kinematics(np.array(out.q), np.array(out.v))
+    pos, _, jac = arm.handle_kinematics(np.array(out.q), np.array(out.v))
     np.testing.assert_allclose(out.handle_position, pos, atol=1e-12)
     np.testing.assert_allclose(out.handle_jacobian, jac, atol=1e-12)
-    for k in range(2000):
+    for k in range(2000):  # noqa: B007 (k is the last period, read after the loop)
         status = model.update(data, inp, out)
         if status & Status.DIVERGED:
             break

@@ -42,7 +42,7 @@ from comanip.exceptions import DivergenceError, InvalidParameter
 from comanip.live.robot import RobotIO
 from comanip.otg import events_of
 from comanip.otg.events import Phase
-from comanip.sim.recording import Event, Recording
+from comanip.sim.recording import Event, Recording, otg_event
 
 __all__ = ["LoopStats", "RealTimeLoop"]
 
@@ -236,8 +236,6 @@ class RealTimeLoop:
     def run(self, duration: float | None = None, stop_requested: Callable[[], bool] | None = None) -> LoopStats:
         """Run until ``duration`` [s] of wall clock (None: until stopped), then stop smoothly; returns the
         statistics (also in :attr:`stats`)."""
-        from comanip.sim.simulate import _event as otg_event  # the log's text of an OTG event
-
         dt, robot, rec = self.dt, self.robot, self.rec
         reading = robot.create_reading()
         n, na = self.arm.n, len(self.arm.active_indices)

@@ -348,7 +348,8 @@ class NonlinearPlant:
         self._inp, self._out = self.model.create_input(self.data), self.model.create_output(self.data)
         out = self._out
         self.q, self.v, self.snapshot = out.q, out.v, out.snapshot
-        self.handle_pos, self.handle_vel, self.handle_jac = out.handle_position, out.handle_velocity, out.handle_jacobian
+        self.handle_pos, self.handle_vel = out.handle_position, out.handle_velocity
+        self.handle_jac = out.handle_jacobian
         self.applied_torque, self.applied_force = out.applied_torque, out.applied_force
         self.saturated = False
 

@@ -411,8 +411,8 @@ def simulate(
                     on_row(k - 1)
                 if rec.count - flushed >= flush_rows:
                     rec.fill_time(flushed, rec.count)
-                    if logger is not None:
-                        logger.write_rows(rec, flushed, rec.count)
+                    if logger is not None:  # copied and written by the log's thread while the loop goes on
+                        logger.write_rows(rec, flushed, rec.count, wait=False)
                     if recycle:  # the block's rows are measured, then dropped
                         acc.add_recording(rec, flushed, rec.count)
                         rec.recycle()
