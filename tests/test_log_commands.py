@@ -12,8 +12,8 @@ import pytest
 
 from comanip import cli
 from comanip.data import penducobot_urdf
-from comanip.log import TF_TOPIC, layout_path, part_path
-from comanip.log.schemas import MESHES_TOPIC, STATE_FIELDS, TOPICS
+from comanip.log import Topic, layout_path, part_path
+from comanip.log.schemas import STATE_FIELDS, TOPICS
 from comanip.model import PlanarArm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -36,7 +36,7 @@ def test_inspect_lists_topics_counts_duration_and_metrics(run, capsys):
     assert cli.main(["inspect", str(run)]) == 0
     out = capsys.readouterr().out
     for topic, schema in TOPICS.items():
-        if topic == MESHES_TOPIC:  # written only for a robot with mesh visuals (the penducobot has none)
+        if topic == Topic.MESHES:  # written only for a robot with mesh visuals (the penducobot has none)
             assert topic not in out
             continue
         assert topic in out and schema in out
@@ -46,7 +46,7 @@ def test_inspect_lists_topics_counts_duration_and_metrics(run, capsys):
     assert cli.main(["inspect", "--json", str(run)]) == 0
     data = json.loads(capsys.readouterr().out)
     counts = {t["topic"]: t["count"] for t in data["topics"]}
-    assert counts["/comanip/state"] == 4000 and counts[TF_TOPIC] == 200  # 4 s at 50 Hz
+    assert counts["/comanip/state"] == 4000 and counts[Topic.TF] == 200  # 4 s at 50 Hz
     assert data["metrics"]["peak_speed"] == 0.21 and data["duration_s"] == pytest.approx(3.999)
 
 

@@ -17,7 +17,7 @@ from comanip import cli
 from comanip.data import shipped_urdfs
 from comanip.log import layout_path, read_log
 from comanip.log.layout import PENDUCOBOT_LAYOUT, layout_text, robot_layout
-from comanip.log.schemas import ARROWS_TOPIC, TOPICS
+from comanip.log.schemas import TOPICS, Topic
 
 
 @pytest.fixture(scope="module")
@@ -100,7 +100,7 @@ def test_comanip_layout_on_the_3_joint_crane_names_every_joint(crane_log, tmp_pa
                 assert log.topic(cfg[key]), (pid, cfg[key])
     three_d = panels["3D!comanip"]
     assert three_d["scene"]["transforms"]["enablePreloading"] is True
-    assert three_d["topics"][ARROWS_TOPIC]["visible"] is True
+    assert three_d["topics"][Topic.ARROWS]["visible"] is True
     target = three_d["cameraState"]["target"]
     handle = log.state["handle_pos"]
     assert len(target) == 3 and three_d["cameraState"]["distance"] >= 2.0
@@ -159,15 +159,15 @@ def test_a_layout_refuses_inconsistent_names():
 def test_display_topics_stay_under_the_viewers_60_hz(crane_log):
     """Only the state (for plots) runs at the control rate; what the 3D panel and the other panels show is at or
     under the 60 Hz the viewers advise (the crane's scenario takes comanip's defaults)."""
-    from comanip.log import STATE_TOPIC, summarize_log
+    from comanip.log import summarize_log
 
     s = summarize_log(crane_log)
     duration = s.duration + 1e-3  # one period more: the span between the first and the last message
     for t in s.topics:
         rate = t.count / duration
-        if t.topic == STATE_TOPIC:
+        if t.topic == Topic.STATE:
             assert rate == pytest.approx(1000, rel=1e-3)
         else:
             assert rate <= 60, (t.topic, rate)
     counts = {t.topic: t.count for t in s.topics}
-    assert counts["/tf"] == counts[ARROWS_TOPIC] >= 30 * 1.5
+    assert counts["/tf"] == counts[Topic.ARROWS] >= 30 * 1.5

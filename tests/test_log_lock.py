@@ -17,7 +17,7 @@ import pytest
 from mcap.reader import make_reader
 
 from comanip.data import penducobot_urdf
-from comanip.log import STATE_TOPIC, LogInUse, McapLogger, part_path, read_log, recover, summarize_log
+from comanip.log import LogInUse, McapLogger, Topic, part_path, read_log, recover, summarize_log
 from comanip.model import PlanarArm
 
 HERE = Path(__file__).resolve().parent
@@ -93,7 +93,7 @@ def test_a_second_run_on_the_same_out_is_refused_naming_the_first(tmp_path, arm)
     log = read_log(out)
     assert len(log.state["t"]) == 10_000 and log.status["status"] == "completed"
     report = recover(out, tmp_path / "copy.mcap")
-    assert report.complete and report.kept == _messages(out) and report.per_topic[STATE_TOPIC] == 10_000
+    assert report.complete and report.kept == _messages(out) and report.per_topic[Topic.STATE] == 10_000
     assert summarize_log(out).status["status"] == "completed"
     assert not part_path(out).exists()
 

@@ -26,8 +26,8 @@ from scipy.spatial import cKDTree
 
 from comanip.data import example_robot_data_urdf, penducobot_urdf
 from comanip.exceptions import InvalidParameter, MalformedURDF, URDFFileNotFound
-from comanip.log.meshes import GLB_MEDIA_TYPE, MESHES_TOPIC, mesh_scene, resolve_mesh_filename
-from comanip.log.schemas import SCHEMAS, viewer_rule_violations
+from comanip.log.meshes import GLB_MEDIA_TYPE, mesh_scene, resolve_mesh_filename
+from comanip.log.schemas import SCHEMAS, Topic, viewer_rule_violations
 
 DATA = Path(__file__).parent / "data"
 SCHEMA_DIR = Path(__file__).parent / "schemas"
@@ -115,7 +115,7 @@ def test_double_pendulum_has_one_embedded_model_per_mesh_visual():
         (model,) = e["models"]
         assert model["url"] == "" and model["media_type"] == GLB_MEDIA_TYPE
     json.dumps(scene.update, allow_nan=False)  # what the log writes: finite numbers only
-    assert MESHES_TOPIC == "/comanip/meshes"
+    assert Topic.MESHES == "/comanip/meshes"
 
 
 def test_embedded_stl_meshes_are_the_files_own_drawn_in_place():
@@ -347,9 +347,9 @@ def test_a_mesh_robots_log_has_one_embedded_model_per_mesh_visual(tmp_path):
     assert code == 0
     meshes, tf_children = [], set()
     with open(out, "rb") as f:
-        for _, channel, message in make_reader(f).iter_messages(topics=[MESHES_TOPIC, "/tf"]):
+        for _, channel, message in make_reader(f).iter_messages(topics=[Topic.MESHES, "/tf"]):
             payload = json.loads(message.data)
-            if channel.topic == MESHES_TOPIC:
+            if channel.topic == Topic.MESHES:
                 meshes.append(payload)
             else:
                 tf_children.update(t["child_frame_id"] for t in payload["transforms"])
@@ -375,4 +375,4 @@ def test_a_robot_without_mesh_visuals_has_no_meshes_channel(tmp_path):
     assert main(["simulate", "--duration", "0.2", "--out", str(out), "-q"]) == 0
     with open(out, "rb") as f:
         topics = {c.topic for c in make_reader(f).get_summary().channels.values()}
-    assert MESHES_TOPIC not in topics and "/comanip/state" in topics
+    assert Topic.MESHES not in topics and "/comanip/state" in topics

@@ -22,14 +22,7 @@ from mcap.records import Chunk, Message
 from mcap.stream_reader import breakup_chunk
 
 from comanip.data import penducobot_urdf
-from comanip.log import (
-    STATE_TOPIC,
-    TF_TOPIC,
-    LogError,
-    part_path,
-    read_log,
-    recover,
-)
+from comanip.log import LogError, Topic, part_path, read_log, recover
 from comanip.model import PlanarArm
 
 HERE = Path(__file__).resolve().parent
@@ -334,13 +327,13 @@ def test_sigkill_half_way_loses_at_most_the_second_in_progress(tmp_path):
         read_log(part_path(path))
     report = recover(part_path(path), path)  # the canonical call: run.mcap.part -> run.mcap
     assert report.out == path and not any(p.name.endswith(".recovering") for p in tmp_path.iterdir())
-    n_state = report.per_topic[STATE_TOPIC]
+    n_state = report.per_topic[Topic.STATE]
     # every row up to the last flush is back; at most the one second being written after it is lost
     assert flushed <= n_state <= flushed + 1000
     log = read_log(path)
     assert len(log.state["t"]) == n_state and np.all(np.diff(log.state["t"]) > 0)
     assert log.state["t"][-1] == pytest.approx(n_state * 1e-3 - 1e-3)
-    assert len(log.messages[TF_TOPIC]) == n_state // 20  # /tf at 50 Hz
+    assert len(log.messages[Topic.TF]) == n_state // 20  # /tf at 50 Hz
     assert log.scenario["name"] == "synthetic" and log.robot_description
 
 

@@ -15,7 +15,7 @@ import pytest
 from mcap.reader import make_reader
 
 from comanip.data import penducobot_urdf
-from comanip.log import METRICS_TOPIC, read_log, summarize_log
+from comanip.log import Topic, read_log, summarize_log
 from comanip.model import PlanarArm
 from comanip.sim.metrics import compute_metrics
 
@@ -76,7 +76,7 @@ def test_running_metrics_at_2_hz_match_a_fresh_computation(logged):
 def test_the_final_metrics_come_last_and_readers_tell_them_apart(logged):
     path, _, final = logged
     log = read_log(path)
-    msgs = log.messages[METRICS_TOPIC]
+    msgs = log.messages[Topic.METRICS]
     assert "running" not in msgs[-1][1] and all(m.get("running") is True for _, m in msgs[:-1])
     assert msgs[-1][0] >= msgs[-2][0]
     expected = {k: v for k, v in final.items() if v is not None}
@@ -89,9 +89,9 @@ def test_one_schema_declares_the_running_and_the_final_metrics(logged):
     path, _, _ = logged
     with open(path, "rb") as f:
         reader = make_reader(f)
-        (channel,) = [c for c in reader.get_summary().channels.values() if c.topic == METRICS_TOPIC]
+        (channel,) = [c for c in reader.get_summary().channels.values() if c.topic == Topic.METRICS]
         schema = json.loads(reader.get_summary().schemas[channel.schema_id].data)
-        msgs = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=[METRICS_TOPIC])]
+        msgs = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=[Topic.METRICS])]
     strict = copy.deepcopy(schema)
     strict["additionalProperties"] = False  # every field written is declared, with its type
     validator = jsonschema.Draft202012Validator(strict)

@@ -24,9 +24,9 @@ from mcap.reader import make_reader
 
 from comanip.data import penducobot_urdf
 from comanip.log import (
-    STATE_TOPIC,
     LogError,
     McapLogger,
+    Topic,
     finish_on_signals,
     ignore_signals_after_stop,
     part_path,
@@ -192,7 +192,7 @@ def _state_rows(part: Path, tmp: Path) -> int:
     probe = tmp / "probe.mcap.part"
     try:
         probe.write_bytes(part.read_bytes())
-        return recover(probe, tmp / "probe.mcap").per_topic.get(STATE_TOPIC, 0)
+        return recover(probe, tmp / "probe.mcap").per_topic.get(Topic.STATE, 0)
     except (OSError, LogError):  # not there yet, or caught before its header was complete
         return 0
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from comanip.log import STATE_TOPIC, LogError, part_path, read_log, recover
+from comanip.log import LogError, Topic, part_path, read_log, recover
 from comanip.log.plot import plot_log
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -60,7 +60,7 @@ def _rows(data: bytes, tmp: Path) -> int:
     """State messages in the complete chunks of ``data`` (an unfinished file)."""
     (tmp / "probe.mcap.part").write_bytes(data)
     try:
-        return recover(tmp / "probe.mcap.part", tmp / "probe.mcap").per_topic.get(STATE_TOPIC, 0)
+        return recover(tmp / "probe.mcap.part", tmp / "probe.mcap").per_topic.get(Topic.STATE, 0)
     except LogError:  # caught before its header was complete
         return 0
 
@@ -103,7 +103,7 @@ def test_simulate_killed_with_sigkill_is_recovered_up_to_its_last_flush(simulato
     assert part.read_bytes() == on_disk and not out.exists()
     report = recover(part, out)
     # every flushed row is back, in whole flushes: a flush caught half-written is dropped, never half-read
-    n = report.per_topic[STATE_TOPIC]
+    n = report.per_topic[Topic.STATE]
     assert n >= seen >= 5000 and n % round(every / dt) == 0, (n, seen)
     log = read_log(out)
     t = log.state["t"]

@@ -17,18 +17,7 @@ from mcap.reader import make_reader
 
 from comanip import cli
 from comanip.data import penducobot_urdf
-from comanip.log import (
-    ROBOT_DESCRIPTION_TOPIC,
-    SCENARIO_TOPIC,
-    STATE_TOPIC,
-    TF_TOPIC,
-    LogError,
-    McapLogger,
-    part_path,
-    read_log,
-    recover,
-    summarize_log,
-)
+from comanip.log import LogError, McapLogger, Topic, part_path, read_log, recover, summarize_log
 from comanip.model import PlanarArm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -58,12 +47,12 @@ def _raw(path: Path) -> list[tuple[str, int, dict]]:
 def test_log_times_are_the_start_plus_simulated_time(dated):
     path, rec = dated
     raw = _raw(path)
-    state = [(ns, m) for topic, ns, m in raw if topic == STATE_TOPIC]
+    state = [(ns, m) for topic, ns, m in raw if topic == Topic.STATE]
     assert [ns for ns, _ in state] == [T0 + round(m["t"] * 1e9) for _, m in state]
     assert state[0][0] == T0 and len(state) == rec.count
-    for topic in (ROBOT_DESCRIPTION_TOPIC, SCENARIO_TOPIC):
+    for topic in (Topic.ROBOT_DESCRIPTION, Topic.SCENARIO):
         assert [ns for t, ns, _ in raw if t == topic] == [T0]
-    tfs = [(ns, m) for topic, ns, m in raw if topic == TF_TOPIC]
+    tfs = [(ns, m) for topic, ns, m in raw if topic == Topic.TF]
     assert tfs
     for ns, m in tfs:
         for tr in m["transforms"]:
@@ -78,7 +67,7 @@ def test_readers_report_times_from_the_run_start(dated, tmp_path, capsys):
     path, rec = dated
     log = read_log(path)
     assert log.start_ns == T0
-    ns = np.array([n for n, _ in log.messages[STATE_TOPIC]])
+    ns = np.array([n for n, _ in log.messages[Topic.STATE]])
     np.testing.assert_array_equal(ns, np.rint(rec.t * 1e9).astype(np.int64))
     s = summarize_log(path)
     assert s.run_start_ns == T0 and s.start_ns == 0 and s.end_ns == round(rec.t[-1] * 1e9)

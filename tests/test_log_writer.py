@@ -16,20 +16,7 @@ import pytest
 from mcap.reader import make_reader
 
 from comanip.data import penducobot_urdf
-from comanip.log import (
-    ARROWS_TOPIC,
-    EVENTS_TOPIC,
-    METRICS_TOPIC,
-    ROBOT_DESCRIPTION_TOPIC,
-    SCENARIO_TOPIC,
-    STATE_TOPIC,
-    TF_TOPIC,
-    LogError,
-    McapLogger,
-    part_path,
-    read_log,
-    viewer_rule_violations,
-)
+from comanip.log import LogError, McapLogger, Topic, part_path, read_log, viewer_rule_violations
 from comanip.log.schemas import SCHEMAS, STATE_FIELDS, metrics_schema
 from comanip.model import PlanarArm
 from comanip.model.chains import planar_chain_urdf
@@ -144,14 +131,14 @@ def test_every_topic_reads_back_as_written(logged):
             got.setdefault(ch.topic, []).append((msg.log_time, msg.data))
             assert msg.publish_time == msg.log_time
         counts = reader.get_summary().statistics.channel_message_counts
-    assert set(got) == set(tap.sent) == {ROBOT_DESCRIPTION_TOPIC, SCENARIO_TOPIC, STATE_TOPIC, TF_TOPIC, ARROWS_TOPIC,
-                                         EVENTS_TOPIC, METRICS_TOPIC}
+    assert set(got) == set(tap.sent) == {Topic.ROBOT_DESCRIPTION, Topic.SCENARIO, Topic.STATE, Topic.TF, Topic.ARROWS,
+                                         Topic.EVENTS, Topic.METRICS}
     for topic in got:
         assert got[topic] == tap.sent[topic], topic
         assert tap.message_counts[topic] == len(got[topic])
     assert sum(counts.values()) == sum(len(v) for v in got.values())
-    assert len(got[STATE_TOPIC]) == rec.count
-    assert len(got[TF_TOPIC]) == len(got[ARROWS_TOPIC]) == 150  # 3 s at 50 Hz
+    assert len(got[Topic.STATE]) == rec.count
+    assert len(got[Topic.TF]) == len(got[Topic.ARROWS]) == 150  # 3 s at 50 Hz
 
 
 def test_every_message_validates_and_has_no_nan(logged):
@@ -228,7 +215,7 @@ def test_state_matches_the_recording_and_the_nan_convention(logged, arm):
 def test_events_scenario_metrics_and_metadata(logged, arm):
     path, rec, _ = logged
     log = read_log(path)
-    evs = log.messages[EVENTS_TOPIC]
+    evs = log.messages[Topic.EVENTS]
     assert [m["message"] for _, m in evs] == [e.message for e in rec.events]
     assert [m["level"] for _, m in evs] == [e.level for e in rec.events]
     for (ns, m), e in zip(evs, rec.events):  # times from the run's start; the message's own stamp is the log time
@@ -272,8 +259,8 @@ def test_tf_reproduces_pinocchio_forward_kinematics(tmp_path, which, arm, arm3):
     rec = synthetic_recording(a, duration=1.0, dt=2e-3, events=False)
     path = tmp_path / "tf.mcap"
     write_log(path, a, rec, tf_rate=80.0)
-    log = read_log(path, topics=[TF_TOPIC])
-    msgs = log.messages[TF_TOPIC]
+    log = read_log(path, topics=[Topic.TF])
+    msgs = log.messages[Topic.TF]
     assert len(msgs) == 80 >= 50
     model = a.model
     data = model.createData()
@@ -293,9 +280,9 @@ def test_tf_reproduces_pinocchio_forward_kinematics(tmp_path, which, arm, arm3):
 
 def test_arrows_point_along_force_and_velocity(logged, arm):
     path, rec, _ = logged
-    log = read_log(path, topics=[ARROWS_TOPIC])
+    log = read_log(path, topics=[Topic.ARROWS])
     t_rows = np.rint(rec.t[: rec.count] * 1e9).astype(np.int64)
-    for ns, m in log.messages[ARROWS_TOPIC][::37]:
+    for ns, m in log.messages[Topic.ARROWS][::37]:
         k = int(np.searchsorted(t_rows, ns))
         ents = {e["id"]: e for e in m["entities"]}
         handle = arm.plane.origin + arm.plane.basis @ rec.handle_pos[k]
@@ -375,7 +362,7 @@ def test_non_finite_rows_are_flagged_and_written_as_numbers(tmp_path, arm):
     np.testing.assert_array_equal(st["q"][100:105, 1], 0.0)
     assert st["tau"][110, 0] == 1e308 and st["v"][120, 0] == -1e308
     # no pose for a row without a configuration: /tf skips it
-    assert len(log.messages[TF_TOPIC]) == rec.count - 5
+    assert len(log.messages[Topic.TF]) == rec.count - 5
 
 
 def test_flushed_at_least_every_simulated_second_and_renamed_at_the_end(tmp_path, arm):
@@ -397,7 +384,7 @@ def test_flushed_at_least_every_simulated_second_and_renamed_at_the_end(tmp_path
     state_spans = [(a, b) for a, b in spans if b > 0]
     assert len(state_spans) >= 4
     assert all(b - a < 1e9 for a, b in state_spans)
-    (state_id,) = [cid for cid, c in summary.channels.items() if c.topic == STATE_TOPIC]
+    (state_id,) = [cid for cid, c in summary.channels.items() if c.topic == Topic.STATE]
     assert summary.statistics.channel_message_counts[state_id] == rec.count
 
 
@@ -423,10 +410,10 @@ def test_arm_without_urdf_says_so(tmp_path, arm, caplog):
     path = tmp_path / "bare.mcap"
     write_log(path, bare, rec)
     log = read_log(path)
-    assert ROBOT_DESCRIPTION_TOPIC not in log.messages
+    assert Topic.ROBOT_DESCRIPTION not in log.messages
     assert log.events[0]["name"] == "no_urdf" and "URDF" in log.events[0]["message"]
     assert "no URDF text" in caplog.text
-    assert len(log.messages[TF_TOPIC]) == 10  # 0.2 s at 50 Hz
+    assert len(log.messages[Topic.TF]) == 10  # 0.2 s at 50 Hz
 
 
 def test_errors_name_the_problem(tmp_path, arm):

@@ -17,7 +17,7 @@ from mcap.writer import Writer
 
 from comanip import cli
 from comanip.data import penducobot_urdf
-from comanip.log import METRICS_TOPIC, STATE_TOPIC
+from comanip.log import Topic
 from comanip.model import PlanarArm
 from comanip.scenario import load_scenario, paper_scenario_path
 from comanip.sim.metrics import MetricsAccumulator, compute_metrics
@@ -234,11 +234,11 @@ CRAFTED = {
 def test_a_crafted_state_message_is_one_line_naming_it(good_log, tmp_path, capsys, case):
     change, why = CRAFTED[case]
     bad = tmp_path / "bad.mcap"
-    ns = craft(good_log, bad, STATE_TOPIC, 617, change)
+    ns = craft(good_log, bad, Topic.STATE, 617, change)
     assert cli.main(["plot", str(bad), "-o", str(tmp_path / "p.png")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err, err
-    assert STATE_TOPIC in err and f"log time {ns} ns" in err and "t = 0.617000 s" in err, err
+    assert Topic.STATE in err and f"log time {ns} ns" in err and "t = 0.617000 s" in err, err
     assert why in err and "comanip simulate" in err, err
     assert not (tmp_path / "p.png").exists()
 
@@ -247,12 +247,12 @@ def test_a_crafted_state_message_is_one_line_naming_it(good_log, tmp_path, capsy
 def test_a_crafted_metrics_message_is_one_line_for_inspect(good_log, tmp_path, capsys, case):
     change, why = CRAFTED[case]
     bad = tmp_path / "bad.mcap"
-    ns = craft(good_log, bad, METRICS_TOPIC, 0, change)
+    ns = craft(good_log, bad, Topic.METRICS, 0, change)
     for command in (["inspect", str(bad)], ["inspect", "--json", str(bad)], ["plot", str(bad), "-o",
                                                                             str(tmp_path / "p.png")]):
         assert cli.main(command) == 2, command
         err = capsys.readouterr().err
-        assert err.count("\n") == 1 and METRICS_TOPIC in err and f"log time {ns} ns" in err and why in err, err
+        assert err.count("\n") == 1 and Topic.METRICS in err and f"log time {ns} ns" in err and why in err, err
 
 
 def test_crafted_joint_names_are_one_line(good_log, tmp_path, capsys):
@@ -266,7 +266,7 @@ def test_crafted_joint_names_are_one_line(good_log, tmp_path, capsys):
         cids = {}
         for cid, c in summary.channels.items():
             meta = dict(c.metadata)
-            if c.topic == STATE_TOPIC:
+            if c.topic == Topic.STATE:
                 meta["joint_names"] = "{not a list"
             cids[cid] = w.register_channel(c.topic, c.message_encoding, sids[c.schema_id], meta)
         for _, ch, msg in reader.iter_messages():
@@ -274,4 +274,4 @@ def test_crafted_joint_names_are_one_line(good_log, tmp_path, capsys):
         w.finish()
     assert cli.main(["plot", str(bad), "-o", str(tmp_path / "p.png")]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "joint_names" in err and STATE_TOPIC in err, err
+    assert err.count("\n") == 1 and "joint_names" in err and Topic.STATE in err, err

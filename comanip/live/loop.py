@@ -238,8 +238,7 @@ class RealTimeLoop:
         statistics (also in :attr:`stats`)."""
         dt, robot, rec = self.dt, self.robot, self.rec
         reading = robot.create_reading()
-        n, na = self.arm.n, len(self.arm.active_indices)
-        r_plant, r_ref, r_torques, r_forces = rec.plant_state, rec.reference, rec.torques, rec.forces
+        r_plant, r_forces = rec.plant_state, rec.forces
         applied = robot.applied_torque
         clock, sleep = time.perf_counter, time.sleep
         hist = [0] * _BINS
@@ -309,16 +308,9 @@ class RealTimeLoop:
                 c1 = clock()
                 task = cmd.task
                 r_plant[i] = reading.state  # q, v, the handle's position and velocity
-                r_ref[i, :n] = cmd.q_ref
-                r_ref[i, n:] = cmd.v_ref
-                r_torques[i, :na] = cmd.u_ff
-                r_torques[i, na:] = cmd.tau
+                rec.record_command(i, cmd)
                 r_forces[i, :2] = reading.force
                 r_forces[i, 2:] = cin.force
-                rec.ref_speed[i] = task.speed
-                rec.phase[i] = task.phase
-                rec.state[i] = task.state
-                rec.fault[i] = task.fault != 0
                 rec.fresh[i] = reading.fresh
                 if task.n_events:
                     for ev in events_of(task):

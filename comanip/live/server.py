@@ -34,18 +34,8 @@ from comanip.live.operator import OperatorInput
 from comanip.live.params import LIVE_PARAMETERS, LiveParameters
 from comanip.log.layout import LIVE_FORCE_TOPIC
 from comanip.log.meshes import arm_mesh_scene
-from comanip.log.schemas import (
-    ARROWS_TOPIC,
-    EVENTS_TOPIC,
-    MESHES_TOPIC,
-    ROBOT_DESCRIPTION_TOPIC,
-    SCENARIO_TOPIC,
-    SCHEMAS,
-    STATE_TOPIC,
-    TF_TOPIC,
-    TOPICS,
-)
-from comanip.log.texts import TF_HEAD, MessageTexts, clean, json_text
+from comanip.log.schemas import Topic
+from comanip.log.texts import TF_HEAD, MessageTexts, clean, json_channels, json_text
 from comanip.model import PlanarArm
 from comanip.sim.recording import Event, Recording
 
@@ -55,8 +45,8 @@ _log = logging.getLogger("comanip")
 
 #: the client topics whose messages are the operator's force
 FORCE_TOPICS = (LIVE_FORCE_TOPIC, "/cmd_vel")
-_SERVED = (ROBOT_DESCRIPTION_TOPIC, SCENARIO_TOPIC, MESHES_TOPIC, STATE_TOPIC, TF_TOPIC, ARROWS_TOPIC, EVENTS_TOPIC)
-_LATCHED = (ROBOT_DESCRIPTION_TOPIC, SCENARIO_TOPIC, MESHES_TOPIC)
+_SERVED = (Topic.ROBOT_DESCRIPTION, Topic.SCENARIO, Topic.MESHES, Topic.STATE, Topic.TF, Topic.ARROWS, Topic.EVENTS)
+_LATCHED = (Topic.ROBOT_DESCRIPTION, Topic.SCENARIO, Topic.MESHES)
 
 
 class _Listener:
@@ -165,20 +155,15 @@ class LiveServer:
         """Start the server and its publishing thread."""
         self._ctx = ctx = foxglove.Context()
         arm = self.arm
-        meta = {"joint_names": json_text(list(arm.joint_names)), "active_names": json_text(list(arm.active_names))}
-        for topic in _SERVED:
-            name = TOPICS[topic]
-            schema = foxglove.Schema(name=name, encoding="jsonschema", data=json_text(SCHEMAS[name]).encode())
-            self._ch[topic] = foxglove.Channel(topic, message_encoding="json", schema=schema, context=ctx,
-                                               metadata=meta if topic == STATE_TOPIC else {})
+        self._ch = json_channels(ctx, _SERVED, arm)
         if arm.urdf is not None:
-            self._latched[ROBOT_DESCRIPTION_TOPIC] = json_text({"data": arm.urdf}).encode()
+            self._latched[Topic.ROBOT_DESCRIPTION] = json_text({"data": arm.urdf}).encode()
         meshes, _ = arm_mesh_scene(arm, self.start_ns)
         if meshes is not None:
-            self._latched[MESHES_TOPIC] = json_text(meshes).encode()
+            self._latched[Topic.MESHES] = json_text(meshes).encode()
         if self.scenario is not None:
             sc = clean(self.scenario)
-            self._latched[SCENARIO_TOPIC] = json_text({"name": str(sc.get("name", "")),
+            self._latched[Topic.SCENARIO] = json_text({"name": str(sc.get("name", "")),
                                                        "description": str(sc.get("description", "")),
                                                        "json": json_text(sc)}).encode()
         self._server = foxglove.start_server(
@@ -257,7 +242,7 @@ class LiveServer:
                 while self._events:
                     ev = self._events.popleft()
                     ns = self._ns(ev.t)
-                    ch[EVENTS_TOPIC].log(json_text({
+                    ch[Topic.EVENTS].log(json_text({
                         "timestamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000},
                         "level": int(ev.level), "message": ev.message, "name": ev.name, "file": "", "line": 0,
                     }).encode(), log_time=ns)
@@ -270,14 +255,14 @@ class LiveServer:
                 t = float(row.t[0])
                 ns = self._ns(t)
                 datas, _ = self._texts.state_messages(row, 0, 1)
-                ch[STATE_TOPIC].log(datas[0], log_time=ns)
+                ch[Topic.STATE].log(datas[0], log_time=ns)
                 if t >= next_tf:
                     next_tf = t + self.tf_period - 0.5 * loop.dt
                     head = TF_HEAD % (ns // 1_000_000_000, ns % 1_000_000_000)
                     body = self._texts.transforms(row.q)[0]
                     fe, ve = self._texts.arrows(row.handle_pos, row.force, row.handle_vel)[0]
-                    ch[TF_TOPIC].log(b'{"transforms":[' + b",".join([head + x for x in body]) + b"]}", log_time=ns)
-                    ch[ARROWS_TOPIC].log(b'{"deletions":[],"entities":[' + head + fe + b"," + head + ve + b"]}",
+                    ch[Topic.TF].log(b'{"transforms":[' + b",".join([head + x for x in body]) + b"]}", log_time=ns)
+                    ch[Topic.ARROWS].log(b'{"deletions":[],"entities":[' + head + fe + b"," + head + ve + b"]}",
                                          log_time=ns)
             except Exception:  # the viewer's feed must not stop the session
                 _log.exception("live: publishing failed")

@@ -19,27 +19,11 @@ from comanip.log.files import LogError, LogInUse, part_path
 from comanip.log.layout import log_layout, robot_layout, write_layout
 from comanip.log.reader import LogData, LogSummary, read_log, summarize_log
 from comanip.log.recover import RecoveryReport, recover
-from comanip.log.schemas import (
-    ARROWS_TOPIC,
-    EVENTS_TOPIC,
-    METRICS_TOPIC,
-    ROBOT_DESCRIPTION_TOPIC,
-    SCENARIO_TOPIC,
-    STATE_TOPIC,
-    TF_TOPIC,
-    viewer_rule_violations,
-)
+from comanip.log.schemas import Topic, viewer_rule_violations
 from comanip.log.signals import StopRequest, finish_on_signals, ignore_signals_after_stop
 from comanip.log.writer import McapLogger
 
 __all__ = [
-    "ARROWS_TOPIC",
-    "EVENTS_TOPIC",
-    "METRICS_TOPIC",
-    "ROBOT_DESCRIPTION_TOPIC",
-    "SCENARIO_TOPIC",
-    "STATE_TOPIC",
-    "TF_TOPIC",
     "LogData",
     "LogError",
     "LogInUse",
@@ -47,6 +31,7 @@ __all__ = [
     "McapLogger",
     "RecoveryReport",
     "StopRequest",
+    "Topic",
     "finish_on_signals",
     "ignore_signals_after_stop",
     "layout_path",

@@ -30,15 +30,7 @@ from typing import Any
 import numpy as np
 
 from comanip.log.files import LogError
-from comanip.log.schemas import (
-    ARROWS_TOPIC,
-    EVENTS_TOPIC,
-    MESHES_TOPIC,
-    METRICS_TOPIC,
-    ROBOT_DESCRIPTION_TOPIC,
-    STATE_TOPIC,
-    TF_TOPIC,
-)
+from comanip.log.schemas import Topic
 
 __all__ = ["LIVE_FORCE_TOPIC", "PENDUCOBOT_LAYOUT", "layout_text", "live_layout", "log_layout", "robot_layout",
            "write_layout"]
@@ -46,7 +38,7 @@ __all__ = ["LIVE_FORCE_TOPIC", "PENDUCOBOT_LAYOUT", "layout_text", "live_layout"
 #: The penducobot's joints (the shipped layout): (joint names, active names, passive name).
 PENDUCOBOT_LAYOUT = (("theta", "phi"), ("theta",), "phi")
 
-_S = STATE_TOPIC
+_S = Topic.STATE
 
 #: the client topic of the operator's force in a live session (:mod:`comanip.live`)
 LIVE_FORCE_TOPIC = "/comanip/operator_force"
@@ -80,9 +72,9 @@ def _split(direction: str, items: Sequence[Any], shares: Sequence[float] | None 
 
 def _three_d(scene_topics: Sequence[str], target: Sequence[float], distance: float) -> dict[str, Any]:
     # the meshes' topic is listed for every robot (a log without mesh visuals has none: nothing is drawn)
-    topics = {t: {"visible": True} for t in sorted({ARROWS_TOPIC, MESHES_TOPIC, *scene_topics})}
-    topics[ROBOT_DESCRIPTION_TOPIC] = {"visible": False}  # drawn by the URDF layer
-    topics[TF_TOPIC] = {"visible": True}
+    topics = {t: {"visible": True} for t in sorted({Topic.ARROWS, Topic.MESHES, *scene_topics})}
+    topics[Topic.ROBOT_DESCRIPTION] = {"visible": False}  # drawn by the URDF layer
+    topics[Topic.TF] = {"visible": True}
     return _titled("robot; red thin: operator force (its head at the handle); blue wide: handle velocity", {
         "cameraState": {
             "distance": float(distance), "perspective": True, "phi": 80, "thetaOffset": 0,
@@ -102,7 +94,7 @@ def _three_d(scene_topics: Sequence[str], target: Sequence[float], distance: flo
             },
             "comanip-urdf": {
                 "layerId": "foxglove.Urdf", "instanceId": "comanip-urdf", "label": "robot (/robot_description)",
-                "visible": True, "frameLocked": True, "sourceType": "topic", "topic": ROBOT_DESCRIPTION_TOPIC,
+                "visible": True, "frameLocked": True, "sourceType": "topic", "topic": Topic.ROBOT_DESCRIPTION,
                 "url": "", "filePath": "", "parameter": "", "framePrefix": "", "displayMode": "auto",
                 "fallbackColor": "#c0c0c0", "order": 2,
             },
@@ -180,10 +172,10 @@ def robot_layout(
     ])
     right.append("Plot!torque")
     panels["RosOut!events"] = _titled("OTG events and faults", {
-        "searchTerms": [], "minLogLevel": 1, "topicToRender": EVENTS_TOPIC,
+        "searchTerms": [], "minLogLevel": 1, "topicToRender": Topic.EVENTS,
     })
     panels["RawMessages!metrics"] = _titled("metrics (running while replaying; the full set at the end)", {
-        "topicPath": METRICS_TOPIC, "diffTopicPath": "", "diffMethod": "custom", "diffEnabled": False,
+        "topicPath": Topic.METRICS, "diffTopicPath": "", "diffMethod": "custom", "diffEnabled": False,
         "showFullMessageForDiff": False, "expansion": "all",
     })
     left = _split("column", ["3D!comanip", "StateTransitions!phase",
@@ -253,7 +245,7 @@ def _camera_from_tf(path: str | os.PathLike[str], samples: int = 200) -> tuple[l
     messages) and a distance [m] from which the camera (45° field of view) shows all of it."""
     from comanip.log.reader import read_log
 
-    msgs = read_log(path, topics=[TF_TOPIC]).topic(TF_TOPIC)
+    msgs = read_log(path, topics=[Topic.TF]).topic(Topic.TF)
     if not msgs:
         return None
     step = max(1, len(msgs) // samples)

@@ -5,7 +5,7 @@ A web viewer (Foxglove, Lichtblick) resolves neither ``package://`` nor relative
 yourdfpy, loads every ``<mesh>`` with trimesh, and returns one ``foxglove.SceneUpdate`` holding, per mesh
 visual, a ``SceneEntity`` frame-locked to the visual's link (the log's ``/tf`` publishes every link frame) whose
 one ``ModelPrimitive`` embeds the mesh as glTF-binary. The log writes it once, at the start, on
-:data:`MESHES_TOPIC`, with the log's ``foxglove.SceneUpdate`` schema (:data:`comanip.log.schemas.SCHEMAS`):
+``/comanip/meshes``, with the log's ``foxglove.SceneUpdate`` schema (:data:`comanip.log.schemas.SCHEMAS`):
 its ``models[].data`` must carry ``contentEncoding: base64``, without which the viewers leave the base64 text
 undecoded and draw nothing. Boxes, cylinders and spheres are left to the URDF layer, which draws them.
 
@@ -47,14 +47,12 @@ from typing import Any
 import numpy as np
 
 from comanip.exceptions import ComanipError, InvalidParameter, MalformedURDF, URDFFileNotFound
-from comanip.log.schemas import MESHES_TOPIC
 from comanip.model import PlanarArm
 from comanip.model.urdf import urdf_tree
 
 __all__ = [
     "DEFAULT_MAX_BYTES",
     "GLB_MEDIA_TYPE",
-    "MESHES_TOPIC",
     "MeshModel",
     "MeshScene",
     "arm_mesh_scene",

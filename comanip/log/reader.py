@@ -24,14 +24,7 @@ from typing import Any
 import numpy as np
 
 from comanip.log.files import LogError
-from comanip.log.schemas import (
-    EVENTS_TOPIC,
-    METRICS_TOPIC,
-    ROBOT_DESCRIPTION_TOPIC,
-    SCENARIO_TOPIC,
-    STATE_FIELDS,
-    STATE_TOPIC,
-)
+from comanip.log.schemas import STATE_FIELDS, Topic
 
 __all__ = [
     "LogData",
@@ -295,9 +288,9 @@ def summarize_log(path: str | os.PathLike[str]) -> LogSummary:
         t0 = run_start_ns(info)
         for key in ("joint_names", "active_names"):
             _names(path, "the 'comanip' metadata record", key, info.get(key))
-        if any(t.topic == METRICS_TOPIC for t in topics):
-            for _, _, msg in _messages(path, reader, [METRICS_TOPIC]):
-                m = decode_message(path, METRICS_TOPIC, msg.log_time, t0, msg.data)
+        if any(t.topic == Topic.METRICS for t in topics):
+            for _, _, msg in _messages(path, reader, [Topic.METRICS]):
+                m = decode_message(path, Topic.METRICS, msg.log_time, t0, msg.data)
                 if is_running_metrics(m):
                     running += 1
                 else:
@@ -343,31 +336,31 @@ class LogData:
 
     @property
     def robot_description(self) -> str | None:
-        msgs = self.topic(ROBOT_DESCRIPTION_TOPIC)
+        msgs = self.topic(Topic.ROBOT_DESCRIPTION)
         return msgs[0]["data"] if msgs else None
 
     @property
     def scenario(self) -> dict[str, Any] | None:
-        msgs = self.messages.get(SCENARIO_TOPIC, [])
+        msgs = self.messages.get(Topic.SCENARIO, [])
         if not msgs:
             return None
         ns, m = msgs[0]
-        return _scenario(m, _where(self.path, SCENARIO_TOPIC, ns + self.start_ns, self.start_ns))
+        return _scenario(m, _where(self.path, Topic.SCENARIO, ns + self.start_ns, self.start_ns))
 
     @property
     def metrics(self) -> dict[str, Any] | None:
         """The run's final metrics (None if the run did not write them: the running metrics do not count)."""
-        final = [m for m in self.topic(METRICS_TOPIC) if not is_running_metrics(m)]
+        final = [m for m in self.topic(Topic.METRICS) if not is_running_metrics(m)]
         return final[-1] if final else None
 
     @property
     def running_metrics(self) -> list[tuple[int, dict[str, Any]]]:
         """The metrics written during the run: (time [ns] from the run's start, message)."""
-        return [(ns, m) for ns, m in self.messages.get(METRICS_TOPIC, []) if is_running_metrics(m)]
+        return [(ns, m) for ns, m in self.messages.get(Topic.METRICS, []) if is_running_metrics(m)]
 
     @property
     def events(self) -> list[dict[str, Any]]:
-        return self.topic(EVENTS_TOPIC)
+        return self.topic(Topic.EVENTS)
 
     @property
     def status(self) -> dict[str, str]:
@@ -405,7 +398,7 @@ def _state_columns(path: str | os.PathLike[str], msgs: list[dict[str, Any]], tim
                    names: Sequence[str], sizes: dict[str, int]) -> dict[str, np.ndarray]:
     """The fields ``names`` of a batch of state messages as arrays, every value checked."""
     def fail(i: int, problem: str) -> None:
-        raise LogError(f"{_where(path, STATE_TOPIC, times[i], t0)}: its {problem}: {_REWRITE}")
+        raise LogError(f"{_where(path, Topic.STATE, times[i], t0)}: its {problem}: {_REWRITE}")
 
     out: dict[str, np.ndarray] = {}
     for name in names:
@@ -440,20 +433,20 @@ def read_log(path: str | os.PathLike[str], topics: list[str] | None = None) -> L
         for _, channel, msg in _messages(path, reader, topics):
             messages.setdefault(channel.topic, []).append(
                 (msg.log_time - t0, decode_message(path, channel.topic, msg.log_time, t0, msg.data)))
-            if channel.topic == STATE_TOPIC:
+            if channel.topic == Topic.STATE:
                 state_times.append(msg.log_time)
     jn, an = _channel_names(path, summary)
     data = LogData(Path(path), messages, schemas, names, meta, jn, an, start_ns=t0)
-    data.state = _state_arrays(path, data.topic(STATE_TOPIC), state_times, t0, jn, an)
+    data.state = _state_arrays(path, data.topic(Topic.STATE), state_times, t0, jn, an)
     return data
 
 
 def _channel_names(path: str | os.PathLike[str], summary: Any) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """The joint and active-joint names of the state channel's metadata (empty without them)."""
-    state_ch = next((c for c in summary.channels.values() if c.topic == STATE_TOPIC), None)
+    state_ch = next((c for c in summary.channels.values() if c.topic == Topic.STATE), None)
     if state_ch is None or "joint_names" not in state_ch.metadata:
         return (), ()
-    where = f"the {STATE_TOPIC} channel's metadata"
+    where = f"the {Topic.STATE} channel's metadata"
     return (_names(path, where, "joint_names", state_ch.metadata["joint_names"]),
             _names(path, where, "active_names", state_ch.metadata.get("active_names", "[]")))
 
@@ -485,7 +478,7 @@ class LogStream:
             stats = summary.statistics
             counts = dict(stats.channel_message_counts) if stats else {}
             self.state_count = sum(int(counts.get(cid, 0)) for cid, ch in summary.channels.items()
-                                   if ch.topic == STATE_TOPIC)
+                                   if ch.topic == Topic.STATE)
             self.span = ((int(stats.message_start_time) - self.start_ns) * 1e-9,
                          (int(stats.message_end_time) - self.start_ns) * 1e-9) if stats else (0.0, 0.0)
         except BaseException:
@@ -524,18 +517,18 @@ class LogStream:
         msgs: list[dict[str, Any]] = []
         times: list[int] = []
         sizes: dict[str, int] | None = None
-        for _, channel, msg in _messages(path, reader, [STATE_TOPIC, SCENARIO_TOPIC, METRICS_TOPIC],
+        for _, channel, msg in _messages(path, reader, [Topic.STATE, Topic.SCENARIO, Topic.METRICS],
                                          log_time_order=False):
             topic = channel.topic
             m = decode_message(path, topic, msg.log_time, t0, msg.data)
-            if topic == STATE_TOPIC:
+            if topic == Topic.STATE:
                 msgs.append(m)
                 times.append(msg.log_time)
                 if len(msgs) >= batch:
                     sizes = sizes or _sizes(self.joint_names, self.active_names, msgs[0])
                     yield _state_columns(path, msgs, times, t0, fields, sizes)
                     msgs, times = [], []
-            elif topic == SCENARIO_TOPIC:
+            elif topic == Topic.SCENARIO:
                 self.scenario = _scenario(m, _where(path, topic, msg.log_time, t0))
             elif not is_running_metrics(m):
                 self.metrics = m

@@ -21,29 +21,25 @@ from typing import Any
 from comanip.otg.events import MotionState, Phase
 
 __all__ = [
-    "ARROWS_TOPIC",
-    "EVENTS_TOPIC",
-    "MESHES_TOPIC",
-    "METRICS_TOPIC",
-    "ROBOT_DESCRIPTION_TOPIC",
     "RUNNING_METRICS_FIELDS",
-    "SCENARIO_TOPIC",
     "SCHEMAS",
-    "STATE_TOPIC",
-    "TF_TOPIC",
     "TOPICS",
+    "Topic",
     "metrics_schema",
     "viewer_rule_violations",
 ]
 
-ROBOT_DESCRIPTION_TOPIC = "/robot_description"
-TF_TOPIC = "/tf"
-STATE_TOPIC = "/comanip/state"
-EVENTS_TOPIC = "/comanip/events"
-ARROWS_TOPIC = "/comanip/arrows"
-SCENARIO_TOPIC = "/comanip/scenario"
-METRICS_TOPIC = "/comanip/metrics"
-MESHES_TOPIC = "/comanip/meshes"  # written only for a robot with mesh visuals (comanip.log.meshes)
+class Topic:
+    """The log's topics (also the live server's), one name each."""
+
+    ROBOT_DESCRIPTION = "/robot_description"
+    TF = "/tf"
+    STATE = "/comanip/state"
+    EVENTS = "/comanip/events"
+    ARROWS = "/comanip/arrows"
+    SCENARIO = "/comanip/scenario"
+    METRICS = "/comanip/metrics"
+    MESHES = "/comanip/meshes"  # written only for a robot with mesh visuals (comanip.log.meshes)
 
 
 def _num(description: str) -> dict[str, Any]:
@@ -330,14 +326,14 @@ SCHEMAS: dict[str, dict[str, Any]] = {
 
 #: Topic -> schema name of every topic a log may hold (metrics: schema built from the metric names).
 TOPICS: dict[str, str] = {
-    ROBOT_DESCRIPTION_TOPIC: "std_msgs/String",
-    TF_TOPIC: "foxglove.FrameTransforms",
-    STATE_TOPIC: "comanip.State",
-    EVENTS_TOPIC: "foxglove.Log",
-    ARROWS_TOPIC: "foxglove.SceneUpdate",
-    MESHES_TOPIC: "foxglove.SceneUpdate",
-    SCENARIO_TOPIC: "comanip.Scenario",
-    METRICS_TOPIC: "comanip.Metrics",
+    Topic.ROBOT_DESCRIPTION: "std_msgs/String",
+    Topic.TF: "foxglove.FrameTransforms",
+    Topic.STATE: "comanip.State",
+    Topic.EVENTS: "foxglove.Log",
+    Topic.ARROWS: "foxglove.SceneUpdate",
+    Topic.MESHES: "foxglove.SceneUpdate",
+    Topic.SCENARIO: "comanip.Scenario",
+    Topic.METRICS: "comanip.Metrics",
 }
 
 

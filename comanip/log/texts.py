@@ -10,14 +10,15 @@ from __future__ import annotations
 import datetime
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from typing import Any
 
+import foxglove
 import numpy as np
 import pinocchio as pin
 
 from comanip.compiled import native_module
-from comanip.log.schemas import STATE_FIELDS
+from comanip.log.schemas import SCHEMAS, STATE_FIELDS, TOPICS, Topic, metrics_schema
 from comanip.model import PlanarArm
 from comanip.otg.events import MotionState, Phase
 from comanip.sim.recording import Recording
@@ -31,6 +32,7 @@ __all__ = [
     "clean",
     "finite_numbers",
     "iso_time",
+    "json_channels",
     "json_text",
     "metrics_message",
 ]
@@ -396,3 +398,18 @@ class MessageTexts:
              f'"state_name":"{sname}","saturated":{b(4)},"fault":{b(8)},"fresh":{b(16)},"finite":{b(32)}').encode()
         self._suffix[code] = s
         return s
+
+
+def json_channels(context: foxglove.Context, topics: Iterator[str] | list[str] | tuple[str, ...],
+                  arm: PlanarArm) -> dict[str, foxglove.Channel]:
+    """One JSON channel per topic of ``topics`` on ``context`` (an MCAP file, a WebSocket server), each with its
+    schema (:data:`~comanip.log.schemas.TOPICS`); the state's channel carries the joint names as metadata."""
+    schemas = {**SCHEMAS, "comanip.Metrics": metrics_schema()}
+    names = {"joint_names": json_text(list(arm.joint_names)), "active_names": json_text(list(arm.active_names))}
+    channels = {}
+    for topic in topics:
+        name = TOPICS[topic]
+        schema = foxglove.Schema(name=name, encoding="jsonschema", data=json_text(schemas[name]).encode())
+        channels[topic] = foxglove.Channel(topic, message_encoding="json", schema=schema, context=context,
+                                           metadata=names if topic == Topic.STATE else {})
+    return channels

@@ -84,25 +84,14 @@ from comanip.log.background import WriterThread, copy_rows
 from comanip.log.files import LogError, open_locked, part_path
 from comanip.log.meshes import arm_mesh_scene
 from comanip.log.running import RunningMetrics, slot_starts
-from comanip.log.schemas import (
-    ARROWS_TOPIC,
-    EVENTS_TOPIC,
-    MESHES_TOPIC,
-    METRICS_TOPIC,
-    ROBOT_DESCRIPTION_TOPIC,
-    SCENARIO_TOPIC,
-    SCHEMAS,
-    STATE_TOPIC,
-    TF_TOPIC,
-    TOPICS,
-    metrics_schema,
-)
+from comanip.log.schemas import TOPICS, Topic
 from comanip.log.texts import (
     STATE_NUMBER_FORMAT,
     TF_HEAD,
     MessageTexts,
     clean,
     iso_time,
+    json_channels,
     json_text,
     metrics_message,
 )
@@ -261,19 +250,10 @@ class McapLogger:
         except RuntimeError as e:  # foxglove's error for a file it cannot write
             self._file.close()
             raise LogError(f"cannot write the log {str(self.part)!r}: {e}") from e
-        all_schemas = {**SCHEMAS, "comanip.Metrics": metrics_schema()}
-        schemas = {name: foxglove.Schema(name=name, encoding="jsonschema", data=json_text(s).encode())
-                   for name, s in all_schemas.items()}
         arm = self.arm
         meshes, mesh_warnings = arm_mesh_scene(arm, self._start_ns)
-        names_meta = {"joint_names": json_text(list(arm.joint_names)),
-                      "active_names": json_text(list(arm.active_names))}
-        for topic, schema in TOPICS.items():
-            if (topic == ROBOT_DESCRIPTION_TOPIC and arm.urdf is None) or (topic == MESHES_TOPIC and meshes is None):
-                continue
-            meta = names_meta if topic == STATE_TOPIC else {}
-            self._ch[topic] = foxglove.Channel(topic, message_encoding="json", schema=schemas[schema], context=ctx,
-                                               metadata=meta)
+        self._ch = json_channels(ctx, [t for t in TOPICS if not ((t == Topic.ROBOT_DESCRIPTION and arm.urdf is None)
+                                                                  or (t == Topic.MESHES and meshes is None))], arm)
         self._topic_of = {ch: topic for topic, ch in self._ch.items()}
         pl = arm.plane
         info = {
@@ -301,7 +281,7 @@ class McapLogger:
         self._write_metadata("comanip", info)
         t0 = self._start_ns
         if arm.urdf is not None:
-            self._add(ROBOT_DESCRIPTION_TOPIC, t0, json_text({"data": arm.urdf}))
+            self._add(Topic.ROBOT_DESCRIPTION, t0, json_text({"data": arm.urdf}))
         else:
             msg = (f"no URDF text for {arm.model.name!r} (the arm was built from a pinocchio.Model): "
                    "/robot_description is not written, the 3D panel shows the /tf frames only")
@@ -309,14 +289,14 @@ class McapLogger:
             self._log_event(t0, "no_urdf", msg, 3)
             self._metrics.events_written += 1
         if meshes is not None:
-            self._add(MESHES_TOPIC, t0, json_text(meshes))
+            self._add(Topic.MESHES, t0, json_text(meshes))
         for msg in mesh_warnings:
             _log.warning("%s", msg)
             self._log_event(t0, "mesh_missing", msg, 3)
             self._metrics.events_written += 1
         if self.scenario is not None:
             sc = clean(self.scenario)
-            self._add(SCENARIO_TOPIC, t0, json_text({
+            self._add(Topic.SCENARIO, t0, json_text({
                 "name": str(sc.get("name", "")), "description": str(sc.get("description", "")),
                 "json": json_text(sc)}))
         self._flush()
@@ -344,9 +324,9 @@ class McapLogger:
         text = json_text({"timestamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}, "level": lvl,
                           "message": str(message), "name": str(name), "file": "", "line": 0})
         if out is None:
-            self._add(EVENTS_TOPIC, ns, text)
+            self._add(Topic.EVENTS, ns, text)
         else:
-            out.append((self._ch[EVENTS_TOPIC], ns, text.encode()))
+            out.append((self._ch[Topic.EVENTS], ns, text.encode()))
 
     def _flush(self) -> None:
         """Finish the current chunk (compressed, with its message index) and hand it to the OS."""
@@ -464,8 +444,8 @@ class McapLogger:
         metrics_at = self._metrics.segment(rec, a, b, q - qr, hv, f, finite, events)
 
         times = ns.tolist()
-        cid = self._ch[STATE_TOPIC]
-        tf_cid, ar_cid, m_cid = self._ch[TF_TOPIC], self._ch[ARROWS_TOPIC], self._ch[METRICS_TOPIC]
+        cid = self._ch[Topic.STATE]
+        tf_cid, ar_cid, m_cid = self._ch[Topic.TF], self._ch[Topic.ARROWS], self._ch[Topic.METRICS]
         out: list[tuple[foxglove.Channel, int, bytes]] = []
         cids = itertools.repeat(cid)
         done = 0  # state rows [0, done) are in `out`
@@ -543,7 +523,7 @@ class McapLogger:
                 self._thread.check()
             self._write_remaining_events()
             if metrics is not None:  # after the running metrics, at the last row's time
-                self._add(METRICS_TOPIC, self._last_ns, json_text(metrics_message(metrics)))
+                self._add(Topic.METRICS, self._last_ns, json_text(metrics_message(metrics)))
             self._close(status)
         except BaseException as e:
             if self._state != "closed":  # what was written stays in the .part; release it

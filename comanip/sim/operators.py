@@ -30,6 +30,7 @@ import numpy as np
 
 from comanip.exceptions import InvalidParameter
 from comanip.scenario import KEY_RANGES, ScenarioError
+from comanip.scenario.schema import OperatorSection
 
 Vec2 = Sequence[float] | np.ndarray  # an in-plane vector: a pair of floats or a (2,) array
 
@@ -44,6 +45,9 @@ __all__ = [
     "StepForce",
     "VirtualOperator",
 ]
+
+
+_DEFAULT = OperatorSection  # the scenario's [operator] defaults: one default per value
 
 
 def _finite(name: str, value: float, *, positive: bool = False, nonneg: bool = False) -> float:
@@ -120,10 +124,10 @@ class _Profile(Operator):
 class SineForce(_Profile):
     """f(t) = offset + amplitude · sin(2π t / period + phase) [N] (the paper's Figure 7)."""
 
-    amplitude: float = 10.0
-    period: float = 10.0
-    phase: float = 0.0
-    offset: float = 0.0
+    amplitude: float = _DEFAULT.amplitude
+    period: float = _DEFAULT.period
+    phase: float = _DEFAULT.phase
+    offset: float = _DEFAULT.offset
 
     def __post_init__(self) -> None:
         _finite("operator.amplitude", self.amplitude)
@@ -139,9 +143,9 @@ class SineForce(_Profile):
 class StepForce(_Profile):
     """``level`` [N] between ``t_on`` and ``t_off`` [s], 0 elsewhere."""
 
-    level: float = 10.0
-    t_on: float = 1.0
-    t_off: float = math.inf
+    level: float = _DEFAULT.level
+    t_on: float = _DEFAULT.t_on
+    t_off: float = _DEFAULT.t_off
 
     def __post_init__(self) -> None:
         _finite("operator.level", self.level)

@@ -110,6 +110,19 @@ class Recording:
         return sum(getattr(self, name).itemsize * (getattr(self, name)[0].size if self.rows else 0)
                    for name in self.ARRAYS)
 
+    def record_command(self, i: int, out: Any) -> None:
+        """Row ``i``'s controller part from a controller output (:class:`~comanip.cycle.CycleOutput`): the
+        reference, the feedforward and commanded torques, and the OTG's speed, phase, state and fault."""
+        task = out.task
+        self.q_ref[i] = out.q_ref
+        self.v_ref[i] = out.v_ref
+        self.u_ff[i] = out.u_ff
+        self.tau_cmd[i] = out.tau
+        self.ref_speed[i] = task.speed
+        self.phase[i] = task.phase
+        self.state[i] = task.state
+        self.fault[i] = task.fault != 0
+
     def fill_time(self, start: int, stop: int) -> None:
         """Set ``t`` on rows ``start:stop`` (row i is period ``first_row + i``, at that number times ``dt``;
         written in blocks, not per period)."""

@@ -11,6 +11,7 @@ import numpy as np
 
 from comanip.exceptions import InvalidParameter
 from comanip.scenario import KEY_RANGES
+from comanip.scenario.schema import SensorSection
 
 __all__ = ["ForceSensor", "SensorFault", "SensorParams"]
 
@@ -45,12 +46,12 @@ class SensorParams:
         faults: injected faults.
     """
 
-    noise: float = 0.0
+    noise: float = SensorSection.noise  # the scenario's [sensor] defaults: one default per value
     bias: tuple[float, float] = (0.0, 0.0)
-    cutoff: float = 0.0
-    dropout: float = 0.0
-    latency: float = 0.0
-    seed: int = 0
+    cutoff: float = SensorSection.cutoff
+    dropout: float = SensorSection.dropout
+    latency: float = SensorSection.latency
+    seed: int = SensorSection.seed
     faults: tuple[SensorFault, ...] = ()
 
     def __post_init__(self) -> None:

@@ -255,15 +255,8 @@ class PeriodLoop:
             inp.force[:] = (mx, my)
             status = controller.update(self.data, inp, out)
             rec.plant_state[i] = plant.snapshot  # q, v, the handle's position and velocity at t
-            rec.q_ref[i] = out.q_ref
-            rec.v_ref[i] = out.v_ref
-            rec.u_ff[i] = out.u_ff
-            rec.tau_cmd[i] = out.tau
+            rec.record_command(i, out)
             rec.forces[i] = (fx, fy, mx, my)
-            rec.ref_speed[i] = task.speed
-            rec.phase[i] = task.phase
-            rec.state[i] = task.state
-            rec.fault[i] = task.fault != 0
             rec.fresh[i] = fresh
             rec.events.extend(otg_event(ev) for ev in events_of(task))
             rec.count = i + 1  # the row is recorded: a divergence of the step below keeps it
