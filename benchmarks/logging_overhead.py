@@ -7,7 +7,7 @@ machine noise is shared); the figures are medians over the repeats of the whole 
 reported: the logger alone writing the same run's Recording again (µs per row: state message, /tf and arrows
 at ``run.tf_rate``, events, flushes), and the file size per simulated minute.
 
-Target: ``ratio`` (with log / without) ≤ 1.3.
+Target: ``ratio`` (with log / without) ≤ 1.5 (issue 14: at the compiled loop's period).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-TARGET_RATIO = 1.3
+TARGET_RATIO = 1.5
 
 
 def logger_alone(result, path: Path, tf_rate: float, flush_every: float) -> float:
