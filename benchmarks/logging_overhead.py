@@ -7,7 +7,7 @@ machine noise is shared); the figures are medians over the repeats of the whole 
 reported: the logger alone writing the same run's Recording again (µs per row: state message, /tf and arrows
 at ``run.tf_rate``, events, flushes), and the file size per simulated minute.
 
-Target: ``ratio`` (with log / without) ≤ 1.5 (issue 14: at the compiled loop's period).
+Target: ``ratio`` (with log / without) ≤ 1.5.
 """
 
 from __future__ import annotations
