@@ -80,6 +80,12 @@ def _native_backend() -> tuple[type | None, str]:
     return NativeController, ""
 
 
+def _all_finite(a: np.ndarray) -> bool:
+    """Every entry of the vector ``a`` is finite (tested on its Python floats: for the few entries of a measured
+    state, cheaper than a numpy reduction)."""
+    return all(map(math.isfinite, a.tolist()))
+
+
 def _is_weight(value: object) -> bool:
     try:
         a = np.asarray(value, dtype=float)
@@ -352,8 +358,8 @@ class ControllerModel:
         """One control period (steps 1–6 of the module docstring): reads ``inp``, writes ``out``."""
         q, v, force = inp.q, inp.v, inp.force
         qa = q[self.active]
-        q_finite = bool(np.isfinite(q).all())
-        valid = q_finite and bool(np.isfinite(v).all()) and bool(np.isfinite(force).all())
+        q_finite = _all_finite(q)
+        valid = q_finite and _all_finite(v) and _all_finite(force)
         # the handle's Jacobian at the measured configuration (unknown at a non-finite angle)
         J = self.ik.chain.jacobian(qa) if q_finite else np.full((2, self.na), math.nan)
         # 1. the generator's force (the signed force along the arc ⟨F, t̂⟩ in 1-D, t̂ = J / r), possibly withheld

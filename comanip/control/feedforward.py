@@ -71,18 +71,22 @@ class FeedforwardData:
     Attributes:
         q_passive, v_passive: the passive reference [rad, rad/s] at the next sample.
         a_passive: the passive acceleration at the last period's midpoint [rad/s²].
-        a_active: the active reference acceleration of the last sample [rad/s²] (for the jerk).
+        sample: the active reference at the last sample, rows ``(q, q̇, q̈, Δq̈)`` (4, n_active), ``Δq̈`` the
+            change of ``q̈`` from the sample before (``jerk · dt``).
+        mid: ``(q, q̇, q̈)`` at the period's midpoint (3, n), model order; q_mid, v_mid, a_mid: its rows.
         first: no previous sample (no jerk estimate, no previous passive acceleration).
     """
 
-    __slots__ = ("a_active", "a_passive", "first", "mid", "pin_data", "pin_data_0", "q_passive", "v_passive")
+    __slots__ = ("a_mid", "a_passive", "first", "mid", "pin_data", "pin_data_0", "q_mid", "q_passive", "sample",
+                 "v_mid", "v_passive")
 
     def __init__(self, arm: PlanarArm, model_0: pin.Model) -> None:
         n = arm.n
         self.pin_data = arm.model.createData()
         self.pin_data_0 = model_0.createData()
-        self.mid = np.zeros((3, n))  # (q, q̇, q̈) at the period's midpoint; the passive q̈ stays 0 (rnea's input)
-        self.a_active = np.zeros(n - 1)
+        self.mid = np.zeros((3, n))  # the passive q̈ stays 0 (rnea's input)
+        self.q_mid, self.v_mid, self.a_mid = self.mid
+        self.sample = np.zeros((4, n - 1))
         self.q_passive = self.v_passive = self.a_passive = 0.0
         self.first = True
 
@@ -111,8 +115,9 @@ class Feedforward:
         self.unit_passive = np.zeros(self.n)
         self.unit_passive[self.passive] = 1.0
         h = 0.5 * self.dt
-        # (q, q̇, q̈) at t + h from (q, q̇, q̈, jerk) at t: the Taylor expansion of step 1
-        self.taylor = np.array([[1.0, h, 0.5 * h * h, 0.0], [0.0, 1.0, h, 0.5 * h * h], [0.0, 0.0, 1.0, h]])
+        # (q, q̇, q̈) at t + h from (q, q̇, q̈, Δq̈) at t, Δq̈ = jerk · dt: the Taylor expansion of step 1
+        dt = self.dt
+        self.taylor = np.array([[1.0, h, 0.5 * h * h, 0.0], [0.0, 1.0, h, 0.5 * h * h / dt], [0.0, 0.0, 1.0, h / dt]])
 
     def create_data(self, q_passive: float = 0.0, v_passive: float = 0.0) -> FeedforwardData:
         """A new run's state, the passive reference starting at ``q_passive`` [rad], ``v_passive`` [rad/s]."""
@@ -127,7 +132,7 @@ class Feedforward:
         """Start the passive reference at ``q_passive`` [rad], ``v_passive`` [rad/s]; forget the jerk history."""
         data.q_passive, data.v_passive = float(q_passive), float(v_passive)
         data.a_passive = 0.0
-        data.a_active[:] = 0.0
+        data.sample[:] = 0.0
         data.first = True
 
     def update(self, data: FeedforwardData, ref: JointReference, out: FeedforwardOutput) -> Status:
@@ -136,12 +141,16 @@ class Feedforward:
         dt, h = self.dt, 0.5 * self.dt
         act, p = self.active, self.passive
         model, pdata, model_0, pdata_0 = self.arm.model, data.pin_data, self.model_0, data.pin_data_0
-        # 1. the active reference at the midpoint by its Taylor expansion (no jerk without a previous sample)
-        jerk = np.zeros(len(act)) if data.first else (ref.a - data.a_active) / dt
-        data.a_active[:] = ref.a
-        mid = data.mid  # rows (q, q̇, q̈) at the midpoint, model order
-        mid[:, act] = self.taylor @ (ref.q, ref.v, ref.a, jerk)
-        qm, vm, am = mid
+        # 1. the active reference at the midpoint by its Taylor expansion, the jerk from the previous sample's
+        # acceleration (none without a previous sample)
+        x = data.sample  # rows (q, q̇, q̈, Δq̈)
+        if data.first:
+            x[3] = 0.0
+        else:
+            np.subtract(ref.a, x[2], out=x[3])
+        x[0], x[1], x[2] = ref.q, ref.v, ref.a
+        data.mid[:, act] = self.taylor @ x
+        qm, vm, am = data.q_mid, data.v_mid, data.a_mid
         # 2.-3. the passive state at the midpoint, its acceleration from its zero-torque row; the first time
         # without a previous passive acceleration: estimated by a first evaluation
         qp, vp = data.q_passive, data.v_passive

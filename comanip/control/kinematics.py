@@ -87,6 +87,7 @@ class PlanarChain:
         placement = np.zeros((nc, self.n_active))
         placement[np.arange(nc), self.chain] = self.sigma
         self._angle_sums = np.tril(np.ones((nc, nc))) @ placement
+        self._i_angle_sums = 1j * self._angle_sums  # i L: e^{iΦ} = exp(i L q)
         self._jacobian_map = 1j * placement.T @ np.triu(np.ones((nc, nc)))
         self._segments_c = self.segments[:, 0] + 1j * self.segments[:, 1]
         for a in (self.chain, self.sigma, self.base, self.segments):
@@ -94,7 +95,7 @@ class PlanarChain:
 
     def _rotated_segments(self, q_active: np.ndarray) -> np.ndarray:
         """``Rot(Φ_k) d_k`` as complex numbers ``e^{iΦ_k} d_k`` (len(chain),), ``Φ = L q``."""
-        return self._segments_c * np.exp(1j * (self._angle_sums @ q_active))
+        return self._segments_c * np.exp(self._i_angle_sums @ q_active)
 
     def _jacobian(self, rotated: np.ndarray) -> np.ndarray:
         columns = self._jacobian_map @ rotated  # ∂x/∂q_k = i σ_k (x − c_k) as complex numbers (n_active,)
