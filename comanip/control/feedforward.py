@@ -103,6 +103,7 @@ class Feedforward:
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
             raise InvalidParameter("dt", dt, "a control period > 0 [s]")
         self.arm = arm
+        self.model = arm.model  # Pinocchio's model of the arm
         self.dt = float(dt)
         self.n = arm.n
         self.passive = arm.passive_index
@@ -140,7 +141,7 @@ class Feedforward:
         docstring); ``out`` gets the reference at this sample and ``U_d``."""
         dt, h = self.dt, 0.5 * self.dt
         act, p = self.active, self.passive
-        model, pdata, model_0, pdata_0 = self.arm.model, data.pin_data, self.model_0, data.pin_data_0
+        model, pdata, model_0, pdata_0 = self.model, data.pin_data, self.model_0, data.pin_data_0
         # 1. the active reference at the midpoint by its Taylor expansion, the jerk from the previous sample's
         # acceleration (none without a previous sample)
         x = data.sample  # rows (q, q̇, q̈, Δq̈)
