@@ -184,6 +184,29 @@ def test_a_command_keeps_ignoring_signals_after_its_log_is_finished(arm, tmp_pat
     assert read_log(path).status["status"] == "interrupted"
 
 
+def test_a_command_that_exits_after_a_stop_keeps_ignoring_signals_until_it_exits(arm, tmp_path, previous_sigterm):
+    """``until_exit`` (``comanip simulate``, ``comanip live``): after a stop the block leaves SIGINT and SIGTERM
+    ignored rather than putting the previous handlers back, so that a signal during the exit cannot turn the exit
+    code 128 + signum into a kill; without a stop, the previous handlers come back."""
+    sentinel, _ = previous_sigterm
+    with ignore_signals_after_stop(until_exit=True):
+        pass
+    assert signal.getsignal(signal.SIGTERM) is sentinel
+    previous_int = signal.getsignal(signal.SIGINT)
+    try:
+        with ignore_signals_after_stop(until_exit=True) as command:
+            log = McapLogger(tmp_path / "run.mcap", arm)
+            log.start()
+            with finish_on_signals(log) as stop:
+                _send(signal.SIGTERM, lambda: stop.count)
+            log.finish(None, status="interrupted")
+        assert command.requested
+        assert signal.getsignal(signal.SIGTERM) == signal.SIG_IGN
+        assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, previous_int)
+
+
 # --------------------------------------------------------------------------- #
 # real runs                                                                    #
 # --------------------------------------------------------------------------- #

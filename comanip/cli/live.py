@@ -61,7 +61,7 @@ def _live(args: argparse.Namespace) -> int:
             print(f"comanip live: warning: listening on {args.host}: anyone who reaches port {live.port} can push "
                   "the robot", file=sys.stderr)
 
-    with ignore_signals_after_stop(), finish_on_signals(None) as stop:
+    with ignore_signals_after_stop(until_exit=True), finish_on_signals(None) as stop:
         # the log is opened by the session's run; the handlers are this block's, so Ctrl-C is a smooth stop
         stats = session.run(args.duration, stop_requested=lambda: stop.requested, on_start=started)
     print(stats.table())

@@ -117,7 +117,7 @@ def _simulate(args: argparse.Namespace) -> int:
     from comanip.log import ignore_signals_after_stop
 
     # once a signal stopped the run, later ones cannot cut its log, the results printed or --json short
-    with ignore_signals_after_stop():
+    with ignore_signals_after_stop(until_exit=True):
         code = _run_simulate(args)
         sys.stdout.flush()
         return code

@@ -159,13 +159,17 @@ def finish_on_signals(
 
 
 @contextlib.contextmanager
-def ignore_signals_after_stop(signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[StopRequest]:
+def ignore_signals_after_stop(
+    signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM), *, until_exit: bool = False
+) -> Iterator[StopRequest]:
     """Around a command that runs under :func:`finish_on_signals` (``comanip simulate``): once the run inside
     took its first SIGINT/SIGTERM, every later one is reported (one line on stderr) and ignored until this block
     ends, also after the log is finished, while the command prints its results and writes its other files.
     Until then a signal acts as it did before the block (SIGINT raises :class:`KeyboardInterrupt`, SIGTERM ends
     the process). ``stop.requested`` and ``stop.signum`` say whether and by which signal the run was stopped.
-    In another thread than the main one, nothing is installed."""
+    With ``until_exit`` (a command whose process exits with ``128 + signum`` right after the block), the signals
+    stay ignored after a stop instead of getting their previous handlers back. In another thread than the main
+    one, nothing is installed."""
     stop = StopRequest()
     previous = _current_handlers(signals)
 
@@ -183,5 +187,11 @@ def ignore_signals_after_stop(signals: tuple[int, ...] = (signal.SIGINT, signal.
     try:
         yield _install(handler, stop, previous)
     finally:
-        _reinstate(previous)
+        if stop.requested and until_exit:
+            # the command now exits with 128 + signum: a later signal (the interpreter's shutdown puts the default
+            # actions back for the handlers it installed) would turn that exit into a kill
+            for s in previous:  # none outside the main thread
+                signal.signal(s, signal.SIG_IGN)
+        else:
+            _reinstate(previous)
 
