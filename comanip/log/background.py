@@ -11,25 +11,12 @@ from __future__ import annotations
 
 import queue
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Any
 
-from comanip.sim.recording import Event, Recording
-
-__all__ = ["WriterThread", "copy_rows"]
+__all__ = ["WriterThread"]
 
 _STOP = object()  # the last item of the queue: the thread ends after it
-
-
-def copy_rows(rec: Recording, start: int, stop: int, events: Sequence[Event]) -> Recording:
-    """Rows ``[start, stop)`` of ``rec`` as a Recording of their own (copies: ``rec`` may be reused at once),
-    numbered from the run's period ``rec.first_row + start``, with ``events``."""
-    out = Recording(rec.dt, 0, rec.joint_names, rec.active_names, stop - start, list(events),
-                    rec.first_row + start)
-    out.rows = stop - start
-    for name in Recording.ARRAYS:
-        setattr(out, name, getattr(rec, name)[start:stop].copy())
-    return out
 
 
 class WriterThread:

@@ -80,7 +80,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from comanip import __version__
 from comanip.exceptions import InvalidParameter
-from comanip.log.background import WriterThread, copy_rows
+from comanip.log.background import WriterThread
 from comanip.log.files import LogError, open_locked, part_path
 from comanip.log.meshes import arm_mesh_scene
 from comanip.log.running import RunningMetrics, slot_starts
@@ -398,7 +398,7 @@ class McapLogger:
 
     def _hand_over(self, rec: Recording, start: int, stop: int) -> Recording:
         """Rows ``[start, stop)`` of ``rec`` and its events not handed over yet, as a copy for the writer."""
-        block = copy_rows(rec, start, stop, rec.events[max(self._shipped_event - rec.first_event, 0):])
+        block = rec.copy_rows(start, stop, rec.events[max(self._shipped_event - rec.first_event, 0):])
         self._shipped_row = rec.first_row + stop
         self._shipped_event = rec.first_event + len(rec.events)
         return block

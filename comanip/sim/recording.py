@@ -136,10 +136,16 @@ class Recording:
         self.count = 0
         self.events.clear()
 
+    def copy_rows(self, start: int, stop: int, events: list[Event] | None = None) -> Recording:
+        """Rows ``[start, stop)`` as a Recording of their own (copies: this one may be reused at once), numbered
+        from the run's period ``first_row + start``, with ``events`` (default: this recording's)."""
+        out = Recording(self.dt, 0, self.joint_names, self.active_names, stop - start,
+                        list(self.events if events is None else events), self.first_row + start, self.first_event)
+        out.rows = stop - start
+        for name in self.ARRAYS:
+            setattr(out, name, getattr(self, name)[start:stop].copy())
+        return out
+
     def trimmed(self) -> Recording:
         """A copy holding only the filled rows."""
-        out = Recording(self.dt, self.count, self.joint_names, self.active_names, self.count, list(self.events),
-                        self.first_row, self.first_event)
-        for name in self.ARRAYS:
-            setattr(out, name, getattr(self, name)[: self.count].copy())
-        return out
+        return self.copy_rows(0, self.count)
