@@ -172,3 +172,15 @@ def test_the_shipped_layout_is_a_classic_foxglove_layout_of_this_log():
         for topic in three_d["topics"]:
             assert topic in TOPICS
     assert panels["RosOut!events"]["topicToRender"] == "/comanip/events"
+
+
+@pytest.mark.parametrize("command", ["inspect", "plot", "recover", "layout"])
+def test_help_keeps_its_description_under_python_OO(command):
+    """``python -OO`` strips docstrings: the subcommands' --help text must not come from them."""
+    import subprocess
+
+    out = subprocess.run([sys.executable, "-OO", "-m", "comanip.cli", command, "--help"], capture_output=True,
+                         text=True, timeout=120, check=True).stdout
+    usage, description = out.split("\n\n")[:2]
+    assert usage.startswith(f"usage: comanip {command}")
+    assert len(description.split()) >= 10 and not description.lstrip().startswith(("positional", "options")), out

@@ -18,6 +18,28 @@ if TYPE_CHECKING:
 __all__ = ["register"]
 
 
+# each subcommand's --help description (strings, not docstrings: `python -OO` strips docstrings)
+_DESCRIPTIONS = {
+    "inspect": (
+        "Show what an MCAP log holds: topics with their schemas and message counts, the time span, the run's status "
+        "and metrics."
+    ),
+    "layout": (
+        "Write the layout (classic configById/layout JSON) for the robot that FILE logged: the 3D view, force, speed,"
+        " OTG phase and state, every joint's angle, every active joint's tracking error and torque, the load's error,"
+        " the events and the metrics."
+    ),
+    "plot": (
+        "Regenerate the Figure 7 (force, reference velocity, thresholds, phases) and Figures 8-9 (tracking) plots "
+        "from a log, without running anything."
+    ),
+    "recover": (
+        "Read BROKEN from its start, keep every complete message (and its schemas, channels, metadata), and write "
+        "them into OUT, a finished and indexed MCAP file. Says how many messages it kept."
+    ),
+}
+
+
 def _size(n: int) -> str:
     for unit in ("B", "kB", "MB", "GB"):
         if n < 1000 or unit == "GB":
@@ -35,8 +57,6 @@ def _value(v: Any) -> str:
 
 
 def _inspect(args: argparse.Namespace) -> int:
-    """Show what an MCAP log holds: topics with their schemas and message counts, the time span, the run's status
-    and metrics."""
     s = summarize_log(args.file)
     if args.json:
         print(json.dumps(s.to_dict(), indent=2, allow_nan=False))
@@ -85,9 +105,6 @@ def _default_layout_path(log: Path) -> Path:
 
 
 def _layout(args: argparse.Namespace) -> int:
-    """Write the layout (classic configById/layout JSON) for the robot that FILE logged: the 3D view, force,
-    speed, OTG phase and state, every joint's angle, every active joint's tracking error and torque, the load's
-    error, the events and the metrics."""
     from comanip.log.layout import layout_text, log_layout
 
     if args.output == "-":
@@ -102,8 +119,6 @@ def _layout(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
-    """Regenerate the Figure 7 (force, reference velocity, thresholds, phases) and Figures 8-9 (tracking) plots
-    from a log, without running anything."""
     from comanip.log.plot import plot_log
 
     out = plot_log(args.file, args.output, dpi=args.dpi)  # one streaming pass: any log size
@@ -112,8 +127,6 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _recover(args: argparse.Namespace) -> int:
-    """Read BROKEN from its start, keep every complete message (and its schemas, channels, metadata), and write
-    them into OUT, a finished and indexed MCAP file. Says how many messages it kept."""
     report = recover(args.broken, args.out)
     print(report.summary())
     return 0
@@ -121,9 +134,9 @@ def _recover(args: argparse.Namespace) -> int:
 
 def _command(subparsers: Subcommands, name: str, func: Callable[[argparse.Namespace], int], help: str,
              *, reads_log: bool = True) -> CommandParser:
-    """The subcommand ``name`` that runs ``func``, described by ``func``'s docstring; ``reads_log``: it reads one
-    log, FILE (``inspect``, ``plot`` and ``layout``)."""
-    p = subparsers.add_parser(name, help=help, description=func.__doc__)
+    """The subcommand ``name`` that runs ``func``, described by its entry in ``_DESCRIPTIONS``; ``reads_log``: it
+    reads one log, FILE (``inspect``, ``plot`` and ``layout``)."""
+    p = subparsers.add_parser(name, help=help, description=_DESCRIPTIONS[name])
     if reads_log:
         p.add_argument("file", metavar="FILE", help="an MCAP log written by comanip")
     p.set_defaults(func=func)
