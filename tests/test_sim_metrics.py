@@ -96,3 +96,40 @@ def test_the_accumulator_needs_rows_and_ends_once(arm):
     assert m == compute_metrics(arm, v0=0.2, rows=10, **kw)
     with pytest.raises(RuntimeError, match="result"):
         acc.add(**kw)
+
+
+@pytest.mark.parametrize("robot", ["penducobot", "chain3"])
+def test_hanging_equilibria_equal_the_per_row_equilibrium(arm, robot):
+    """The batch the metrics sample with gives, row by row, what hanging_equilibrium gives (angle continued from
+    the row before, stiffness) and the passive inertia of mass_matrix there, to 1e-12; bad shapes are refused."""
+    from comanip.exceptions import InvalidParameter
+    from comanip.model.chains import planar_chain_urdf
+
+    a = arm if robot == "penducobot" else PlanarArm.from_xml(planar_chain_urdf(3, load_mass=1.5, pivot=0.5))
+    na, p = len(a.active_indices), a.passive_index
+    rng = np.random.default_rng(7)
+    qa = np.cumsum(rng.uniform(-0.4, 0.4, (40, na)), axis=0)  # a wandering path: the angles wrap past ±π
+    near = 2.5
+    angles, stiffness, inertia = a.hanging_equilibria(qa, near=near)
+    for i in range(len(qa)):
+        eq = a.hanging_equilibrium(qa[i], near=near)
+        near = eq.q_passive
+        assert angles[i] == pytest.approx(eq.q_passive, abs=1e-12)
+        assert stiffness[i] == pytest.approx(eq.stiffness, rel=1e-12)
+        assert inertia[i] == pytest.approx(a.mass_matrix(eq.q)[p, p], rel=1e-12)
+    assert np.all(np.abs(np.diff(angles)) < math.pi)
+    assert a.hanging_equilibria(qa[:0])[0].shape == (0,)
+    with pytest.raises(InvalidParameter, match="q_active"):
+        a.hanging_equilibria(qa[:, :1] if na > 1 else np.zeros((3, 2)))
+
+
+def test_kinetic_energy_samples_equal_the_arm_s(arm):
+    """The metrics' batch of kinetic energies is PlanarArm.kinetic_energy row by row, and so ½ vᵀ M v."""
+    from comanip.sim.metrics import _kinetic_energies
+
+    rng = np.random.default_rng(3)
+    q, v = rng.uniform(-2, 2, (25, 2)), rng.uniform(-1, 1, (25, 2))
+    ke = _kinetic_energies(arm, q, v)
+    for i in range(25):
+        assert ke[i] == pytest.approx(arm.kinetic_energy(q[i], v[i]), rel=1e-12)
+        assert ke[i] == pytest.approx(0.5 * v[i] @ arm.mass_matrix(q[i]) @ v[i], rel=1e-12)

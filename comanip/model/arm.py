@@ -455,12 +455,61 @@ class PlanarArm:
         """
         q = self.configuration(q_active, 0.0)
         p = self._passive
-        g0 = float(self.gravity(q)[p])
+        stiffness = self._hang(q, near, self._weight())
+        g = self.gravity(q)
+        return Equilibrium(
+            q=readonly(q),
+            active_torque=readonly(g[self._active_arr]),
+            stiffness=stiffness,
+            stable=stiffness > 0.0,
+            passive_index=p,
+        )
+
+    def hanging_equilibria(self, q_active: ArrayLike, near: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`hanging_equilibrium` for each row of ``q_active`` (K × n_active), checked once: the same
+        closed form and the same Pinocchio calls, without building an :class:`Equilibrium` per row.
+
+        Each row's angle is taken within π of the row before's (the first within π of ``near``), so that a
+        sequence of configurations gets a continuous sequence of angles.
+
+        Returns:
+            ``(q_passive, stiffness, inertia)``, each (K,): the hanging angles φ* [rad], the stiffnesses
+            ∂g_p/∂φ at them [N·m/rad] and the passive joint's inertia ``M_pp`` there [kg·m²] (the load's swing
+            frequency with the arm held is √(stiffness / M_pp)).
+
+        Raises:
+            InvalidParameter: ``q_active`` is not K rows of angles, or a row has no hanging position.
+        """
+        na = len(self._active)
+        qa = np.asarray(q_active, dtype=float)
+        if qa.ndim != 2 or qa.shape[1] != na:
+            raise InvalidParameter("q_active", q_active, f"rows of {na} angles [rad], one per active joint "
+                                   f"{list(self.active_names)} (a K × {na} array)")
+        k, p = qa.shape[0], self._passive
+        phi, stiffness, inertia = np.empty(k), np.empty(k), np.empty(k)
+        q = np.zeros(self.n)
+        weight = self._weight()
+        for i in range(k):
+            q[self._active_arr] = qa[i]
+            stiffness[i] = self._hang(q, near, weight)
+            near = phi[i] = q[p]
+            inertia[i] = pin.crba(self._model, self._data, q)[p, p]
+        return phi, stiffness, inertia
+
+    def _weight(self) -> float:
+        """|g| times the arm's total mass [N]: the scale of "no hanging position"."""
+        return float(np.linalg.norm(self._model.gravity.linear)) * pin.computeTotalMass(self._model)
+
+    def _hang(self, q: np.ndarray, near: float, weight: float) -> float:
+        """Set ``q``'s passive angle (q: a checked configuration) to its hanging angle within π of ``near``
+        (the closed form of :meth:`hanging_equilibrium`) and return the stiffness ∂g_p/∂φ there."""
+        model, data, p = self._model, self._data, self._passive
+        q[p] = 0.0
+        g0 = float(pin.computeGeneralizedGravity(model, data, q)[p])
         q[p] = 0.5 * np.pi
-        g1 = float(self.gravity(q)[p])
+        g1 = float(pin.computeGeneralizedGravity(model, data, q)[p])
         # g_p(0) = −R sin φ*, g_p(π/2) = R cos φ*
         r = float(np.hypot(g0, g1))
-        weight = float(np.linalg.norm(self._model.gravity.linear)) * pin.computeTotalMass(self._model)
         if r <= 1e-12 * max(1.0, weight):
             raise InvalidParameter(
                 "passive joint", self.passive_name,
@@ -471,14 +520,6 @@ class PlanarArm:
         if phi <= near - np.pi:
             phi += 2.0 * np.pi
         q[p] = phi
-        g = self.gravity(q)
         # stiffness ∂g_p/∂φ = R cos(φ − φ*) = R at the minimum; check it with Pinocchio's derivatives
-        dg = pin.computeGeneralizedGravityDerivatives(self._model, self._data, q)
-        stiffness = float(dg[p, p])
-        return Equilibrium(
-            q=readonly(q),
-            active_torque=readonly(g[self._active_arr]),
-            stiffness=stiffness,
-            stable=stiffness > 0.0,
-            passive_index=p,
-        )
+        dg = pin.computeGeneralizedGravityDerivatives(model, data, q)
+        return float(dg[p, p])

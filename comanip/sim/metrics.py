@@ -19,7 +19,9 @@ from collections import deque
 from dataclasses import asdict, dataclass
 
 import numpy as np
+import pinocchio as pin
 
+from comanip.exceptions import InvalidParameter
 from comanip.model import PlanarArm
 from comanip.otg.events import MotionState, Phase
 
@@ -121,13 +123,23 @@ def sample_strides(rows: int, dt: float) -> tuple[int, int]:
     return hang, energy
 
 
-def _hanging_at(arm: PlanarArm, q_active: np.ndarray, near: float) -> tuple[float, float]:
-    """The passive joint's hanging angle for ``q_active`` (within π of ``near``) and the load's swing
-    frequency there with the arm held, ω = √(k / M_pp) [rad/s], k the hanging stiffness ∂g_p/∂q_p."""
-    eq = arm.hanging_equilibrium(q_active, near=near)
-    p = arm.passive_index
-    omega = math.sqrt(max(eq.stiffness, 1e-12) / float(arm.mass_matrix(eq.q)[p, p]))
-    return eq.q_passive, omega
+def _hanging_at(arm: PlanarArm, q_active: np.ndarray, near: float) -> tuple[np.ndarray, np.ndarray]:
+    """The passive joint's hanging angles for the rows of ``q_active`` (K × n_active; each within π of the one
+    before, the first within π of ``near``) and the load's swing frequencies there with the arm held,
+    ω = √(k / M_pp) [rad/s], k the hanging stiffness ∂g_p/∂q_p."""
+    angles, stiffness, inertia = arm.hanging_equilibria(q_active, near=near)
+    return angles, np.sqrt(np.maximum(stiffness, 1e-12) / inertia)
+
+
+def _kinetic_energies(arm: PlanarArm, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """½ q̇ᵀ M(q) q̇ [J] for each row of ``q``, ``v`` (K × n): :meth:`PlanarArm.kinetic_energy`'s Pinocchio call,
+    the arrays checked once rather than per row."""
+    q, v = np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(v, dtype=float)
+    if q.ndim != 2 or q.shape[1] != arm.n or v.shape != q.shape:
+        raise InvalidParameter("q, v", (q.shape, v.shape), f"two arrays of the same shape K × {arm.n}: the joint "
+                               "angles [rad] and velocities [rad/s] of K samples")
+    model, data = arm.model, arm.data
+    return np.array([pin.computeKineticEnergy(model, data, qi, vi) for qi, vi in zip(q, v)], dtype=float)
 
 
 def _sample_points(n_rows: int, stride: int) -> list[int]:
@@ -145,11 +157,7 @@ def _hanging_samples(arm: PlanarArm, q: np.ndarray, stride: int) -> tuple[np.nda
     act = list(arm.active_indices)
     near = float(q[0, arm.passive_index])
     idx = _sample_points(n_rows, stride)
-    vals, omegas = [], []
-    for i in idx:
-        near, omega = _hanging_at(arm, q[i, act], near)
-        vals.append(near)
-        omegas.append(omega)
+    vals, omegas = _hanging_at(arm, q[np.ix_(idx, act)], near)
     x = np.arange(n_rows)
     return np.interp(x, idx, vals), np.interp(x, idx, omegas)
 
@@ -229,7 +237,7 @@ def compute_metrics(
             settle = 0.0
         elif above[-1] < len(envelope[k0:]) - 1:
             settle = float(t[k0 + above[-1] + 1] - t[k0])
-    ke = np.array([arm.kinetic_energy(q[i], v[i]) for i in range(0, n_rows, ke_stride)])
+    ke = _kinetic_energies(arm, q[::ke_stride], v[::ke_stride])
     work = float(np.sum(np.einsum("ij,ij->i", force, handle_velocity)) * dt)
     return Metrics(
         collinearity_cruise_mean_deg=c_mean,
@@ -415,8 +423,9 @@ class MetricsAccumulator:
         self._totals.add(q - b["q_ref"], speed, b["torque"], np.einsum("ij,ij->i", f, hv),
                          np.count_nonzero(b["saturated"]))
         k = self._ke_stride
-        for i in range((-i0) % k, m, k):  # the rows whose number in the run is a multiple of the stride
-            self._ke = float(np.maximum(self._ke, self.arm.kinetic_energy(q[i], v[i])))
+        first = (-i0) % k  # the rows whose number in the run is a multiple of the stride
+        if first < m:
+            self._ke = float(np.maximum(self._ke, np.max(_kinetic_energies(self.arm, q[first::k], v[first::k]))))
         self.count += m
         self._t_last = float(t[-1])
         self._last_phase = int(phase[-1])
@@ -451,11 +460,10 @@ class MetricsAccumulator:
             near = self._h_last[1]
         else:
             near = float(rows["qp"][0])  # the first sample continues from the load's first angle
-        for j in due:
-            near, omega = _hanging_at(self.arm, rows["qa"][j], near)
-            xp.append(int(i_all[j]))
-            hp.append(near)
-            wp.append(omega)
+        angles, omegas = _hanging_at(self.arm, rows["qa"][due], near)
+        xp.extend(i_all[due].tolist())
+        hp.extend(angles.tolist())
+        wp.extend(omegas.tolist())
         self._h_last = (xp[-1], hp[-1], wp[-1])
         cut = due[-1] + 1
         x = i_all[:cut]
