@@ -4,8 +4,8 @@
 
 Each repeat runs ``simulate(scenario, out=None)`` and ``simulate(scenario, out=path)`` back to back (so that
 machine noise is shared); the figures are medians over the repeats of the whole ``simulate`` call. Also
-reported: the logger alone writing the same run's Recording again (µs per row: state message, /tf and arrows
-at ``run.tf_rate``, events, flushes), and the file size per simulated minute.
+reported: the logger alone writing the same run's Recording again (µs per row, wall and CPU time: state message,
+/tf and arrows at ``run.tf_rate``, events, flushes), and the file size per simulated minute.
 
 Target: ``ratio`` (with log / without) ≤ 1.5.
 """
@@ -24,18 +24,19 @@ from pathlib import Path
 TARGET_RATIO = 1.5
 
 
-def logger_alone(result, path: Path, tf_rate: float, flush_every: float) -> float:
-    """µs per row of McapLogger writing ``result.recording`` again, one simulated second per call."""
+def logger_alone(result, path: Path, tf_rate: float, flush_every: float) -> tuple[float, float]:
+    """µs per row of McapLogger writing ``result.recording`` again, one simulated second per call: wall time,
+    and the process's CPU time (the writer thread's, as this thread only waits for it)."""
     from comanip.log import McapLogger
 
     rec = result.recording
     step = max(1, round(flush_every / rec.dt))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     with McapLogger(path, result.arm, tf_rate=tf_rate, scenario=result.scenario.to_dict()) as log:
         for s in range(0, rec.count, step):
             log.write_rows(rec, s, min(s + step, rec.count))
         log.finish(result.metrics.to_dict() if result.metrics else None)
-    return (time.perf_counter() - t0) / rec.count * 1e6
+    return (time.perf_counter() - t0) / rec.count * 1e6, (time.process_time() - c0) / rec.count * 1e6
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -85,7 +86,8 @@ def main(argv: list[str] | None = None) -> int:
         "target_ratio": TARGET_RATIO,
         "cycle_us_without_log": t_off / rows * 1e6,
         "overhead_us_per_row": (t_on - t_off) / rows * 1e6,
-        "logger_alone_us_per_row": statistics.median(alone),
+        "logger_alone_us_per_row": statistics.median(a for a, _ in alone),
+        "logger_alone_cpu_us_per_row": statistics.median(c for _, c in alone),
         "file_bytes": sizes[-1],
         "mb_per_simulated_minute": sizes[-1] / simulated * 60 / 1e6,
         "python": platform.python_version(),
@@ -95,7 +97,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  without log        {t_off:8.3f} s   ({out['cycle_us_without_log']:.1f} µs per period)")
     print(f"  with log           {t_on:8.3f} s   (+{out['overhead_us_per_row']:.1f} µs per period)")
     print(f"  ratio              {out['ratio']:8.3f}     (target ≤ {TARGET_RATIO})")
-    print(f"  logger alone       {out['logger_alone_us_per_row']:8.1f} µs per row")
+    print(f"  logger alone       {out['logger_alone_us_per_row']:8.1f} µs per row "
+          f"({out['logger_alone_cpu_us_per_row']:.1f} µs of CPU)")
     print(f"  file size          {out['mb_per_simulated_minute']:8.2f} MB per simulated minute "
           f"({sizes[-1] / 1e6:.2f} MB for {simulated:g} s)")
     if args.json:
