@@ -123,13 +123,20 @@ def test_hanging_equilibria_equal_the_per_row_equilibrium(arm, robot):
         a.hanging_equilibria(qa[:, :1] if na > 1 else np.zeros((3, 2)))
 
 
-def test_kinetic_energy_samples_equal_the_arm_s(arm):
-    """The metrics' batch of kinetic energies is PlanarArm.kinetic_energy row by row, and so ½ vᵀ M v."""
-    from comanip.sim.metrics import _kinetic_energies
+def test_peak_kinetic_energy_is_the_largest_half_vt_m_v(arm):
+    """The sampled kinetic energies (every row of a short run), computed in one batch, peak where ½ vᵀ M(q) v does,
+    in compute_metrics and in the accumulator fed in uneven blocks."""
+    from comanip.sim.metrics import MetricsAccumulator
 
     rng = np.random.default_rng(3)
-    q, v = rng.uniform(-2, 2, (25, 2)), rng.uniform(-1, 1, (25, 2))
-    ke = _kinetic_energies(arm, q, v)
-    for i in range(25):
-        assert ke[i] == pytest.approx(arm.kinetic_energy(q[i], v[i]), rel=1e-12)
-        assert ke[i] == pytest.approx(0.5 * v[i] @ arm.mass_matrix(q[i]) @ v[i], rel=1e-12)
+    n = 25
+    q, v = rng.uniform(-2, 2, (n, 2)), rng.uniform(-1, 1, (n, 2))
+    kw = dict(t=np.arange(n) * 1e-3, q=q, v=v, q_ref=q, torque=np.zeros((n, 1)), saturated=np.zeros(n, bool),
+              force=np.zeros((n, 2)), handle_velocity=np.zeros((n, 2)), phase=np.zeros(n, np.int8),
+              state=np.zeros(n, np.int8))
+    peak = max(0.5 * v[i] @ arm.mass_matrix(q[i]) @ v[i] for i in range(n))
+    assert compute_metrics(arm, v0=0.2, **kw).peak_kinetic_energy == pytest.approx(peak, rel=1e-12)
+    acc = MetricsAccumulator(arm, v0=0.2, rows=n)
+    for a, b in ((0, 1), (1, 9), (9, 25)):
+        acc.add(**{k: x[a:b] for k, x in kw.items()})
+    assert acc.result().peak_kinetic_energy == pytest.approx(peak, rel=1e-12)

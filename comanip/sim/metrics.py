@@ -21,7 +21,6 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import pinocchio as pin
 
-from comanip.exceptions import InvalidParameter
 from comanip.model import PlanarArm
 from comanip.otg.events import MotionState, Phase
 
@@ -132,12 +131,9 @@ def _hanging_at(arm: PlanarArm, q_active: np.ndarray, near: float) -> tuple[np.n
 
 
 def _kinetic_energies(arm: PlanarArm, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """½ q̇ᵀ M(q) q̇ [J] for each row of ``q``, ``v`` (K × n): :meth:`PlanarArm.kinetic_energy`'s Pinocchio call,
-    the arrays checked once rather than per row."""
+    """½ q̇ᵀ M(q) q̇ [J] for each row of ``q``, ``v`` (K × n, the run's recorded rows): the Pinocchio call of
+    :meth:`PlanarArm.kinetic_energy`, without its per-call argument checks."""
     q, v = np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(v, dtype=float)
-    if q.ndim != 2 or q.shape[1] != arm.n or v.shape != q.shape:
-        raise InvalidParameter("q, v", (q.shape, v.shape), f"two arrays of the same shape K × {arm.n}: the joint "
-                               "angles [rad] and velocities [rad/s] of K samples")
     model, data = arm.model, arm.data
     return np.array([pin.computeKineticEnergy(model, data, qi, vi) for qi, vi in zip(q, v)], dtype=float)
 
