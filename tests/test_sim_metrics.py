@@ -96,3 +96,47 @@ def test_the_accumulator_needs_rows_and_ends_once(arm):
     assert m == compute_metrics(arm, v0=0.2, rows=10, **kw)
     with pytest.raises(RuntimeError, match="result"):
         acc.add(**kw)
+
+
+@pytest.mark.parametrize("robot", ["penducobot", "chain3"])
+def test_hanging_equilibria_equal_the_per_row_equilibrium(arm, robot):
+    """The batch the metrics sample with gives, row by row, what hanging_equilibrium gives (angle continued from
+    the row before, stiffness) and the passive inertia of mass_matrix there, to 1e-12; bad shapes are refused."""
+    from comanip.exceptions import InvalidParameter
+    from comanip.model.chains import planar_chain_urdf
+
+    a = arm if robot == "penducobot" else PlanarArm.from_xml(planar_chain_urdf(3, load_mass=1.5, pivot=0.5))
+    na, p = len(a.active_indices), a.passive_index
+    rng = np.random.default_rng(7)
+    qa = np.cumsum(rng.uniform(-0.4, 0.4, (40, na)), axis=0)  # a wandering path: the angles wrap past ±π
+    near = 2.5
+    angles, stiffness, inertia = a.hanging_equilibria(qa, near=near)
+    for i in range(len(qa)):
+        eq = a.hanging_equilibrium(qa[i], near=near)
+        near = eq.q_passive
+        assert angles[i] == pytest.approx(eq.q_passive, abs=1e-12)
+        assert stiffness[i] == pytest.approx(eq.stiffness, rel=1e-12)
+        assert inertia[i] == pytest.approx(a.mass_matrix(eq.q)[p, p], rel=1e-12)
+    assert np.all(np.abs(np.diff(angles)) < math.pi)
+    assert a.hanging_equilibria(qa[:0])[0].shape == (0,)
+    with pytest.raises(InvalidParameter, match="q_active"):
+        a.hanging_equilibria(qa[:, :1] if na > 1 else np.zeros((3, 2)))
+
+
+def test_peak_kinetic_energy_is_the_largest_half_vt_m_v(arm):
+    """The sampled kinetic energies (every row of a short run), computed in one batch, peak where ½ vᵀ M(q) v does,
+    in compute_metrics and in the accumulator fed in uneven blocks."""
+    from comanip.sim.metrics import MetricsAccumulator
+
+    rng = np.random.default_rng(3)
+    n = 25
+    q, v = rng.uniform(-2, 2, (n, 2)), rng.uniform(-1, 1, (n, 2))
+    kw = dict(t=np.arange(n) * 1e-3, q=q, v=v, q_ref=q, torque=np.zeros((n, 1)), saturated=np.zeros(n, bool),
+              force=np.zeros((n, 2)), handle_velocity=np.zeros((n, 2)), phase=np.zeros(n, np.int8),
+              state=np.zeros(n, np.int8))
+    peak = max(0.5 * v[i] @ arm.mass_matrix(q[i]) @ v[i] for i in range(n))
+    assert compute_metrics(arm, v0=0.2, **kw).peak_kinetic_energy == pytest.approx(peak, rel=1e-12)
+    acc = MetricsAccumulator(arm, v0=0.2, rows=n)
+    for a, b in ((0, 1), (1, 9), (9, 25)):
+        acc.add(**{k: x[a:b] for k, x in kw.items()})
+    assert acc.result().peak_kinetic_energy == pytest.approx(peak, rel=1e-12)
