@@ -1,16 +1,20 @@
 """The live loop's timing: jitter, missed deadlines and the controller's share of the period at 1 kHz.
 
-    python benchmarks/live_loop.py [--seconds 60] [--robot crane_2dof] [--serve] [--log] [--json PATH]
+    python benchmarks/live_loop.py [--seconds 60] [--robot crane_2dof] [--backend both] [--setup both]
+                                   [--spin S] [--priority P] [--json PATH]
 
 Runs :class:`comanip.live.LiveSession` on the default scenario of ``--robot`` for ``--seconds`` of wall clock,
-pushed from Python as a viewer would (a 9 N force along e1, on for 3 s and off for 2 s, sent at 100 Hz), with
-the WebSocket server (``--serve``) and the session's MCAP log (``--log``) if asked: the whole live path.
+pushed from Python as a viewer would (a 9 N force along e1, on for 3 s and off for 2 s, sent at 100 Hz), for
+each loop (``--backend``: ``native``, the compiled loop; ``python``, the specification; ``both``) and each
+set-up (``--setup``: ``bare``, the loop alone; ``full``, with the WebSocket server and the session's MCAP log;
+``both``), one run after the other. ``--spin`` sets the busy-wait before each deadline (default: each loop's), ``--priority`` the native loop
+thread's scheduling (a nice value, or SCHED_FIFO; default: unchanged).
 
 Reported (from the loop's :class:`~comanip.live.LoopStats`): jitter (how late periods start after their
 deadlines) p50 / p99 / max, missed deadlines (work that ended after the next deadline), skipped periods
-(stalls beyond 20 ms), watchdog stops, the controller's mean and worst time and its share of the period, the
-whole period's work, simulated time over wall time. Targets on an idle machine: p99 jitter ≤ 200 µs and
-missed ≤ 0.1 %. The load average is in the JSON: on a loaded machine the scheduler preempts the loop and the
+(stalls beyond 20 ms), watchdog stops, rows lost to a log overrun, the controller's mean time and its share of
+the period, simulated time over wall time. Targets on an idle machine: p99 jitter ≤ 200 µs and missed ≤ 0.1 %.
+The load average is printed and in the JSON: on a loaded machine the scheduler preempts the loop and the
 figures say so.
 """
 
@@ -43,51 +47,58 @@ def _operator(session: LiveSession, stop: threading.Event) -> None:
         time.sleep(0.01)
 
 
+def _run(scenario, backend: str, full: bool, seconds: float, options: dict):  # type: ignore[no-untyped-def]
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "live.mcap" if full else None
+        session = LiveSession(scenario, port=0, serve=full, out=out, loop=backend,
+                              loop_options={k: v for k, v in options.items() if backend == "native" or k == "spin"})
+        stop = threading.Event()
+        pusher = threading.Thread(target=_operator, args=(session, stop), daemon=True)
+        load = os.getloadavg()[0]
+        pusher.start()
+        stats = session.run(duration=seconds)
+        stop.set()
+        pusher.join()
+    return stats, load, session.loop.spin
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--robot", default="crane_2dof")
-    ap.add_argument("--serve", action="store_true", help="with the WebSocket server (port 0: a free one)")
-    ap.add_argument("--log", action="store_true", help="with the session's MCAP log")
+    ap.add_argument("--backend", choices=("native", "python", "both"), default="both")
+    ap.add_argument("--setup", choices=("bare", "full", "both"), default="both")
+    ap.add_argument("--spin", type=float, help="[s] busy-wait before each deadline (default: the loop's)")
+    ap.add_argument("--priority", type=int,
+                    help="the native loop thread's scheduling: a nice value -20..-1 or a SCHED_FIFO priority 1..99")
     ap.add_argument("--json", metavar="PATH")
     args = ap.parse_args()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ComanipWarning)
         scenario = default_scenario(args.robot).with_values({"controller.schedule_tol": 0.05})
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "live.mcap" if args.log else None
-        session = LiveSession(scenario, port=0, serve=args.serve, out=out)
-        stop = threading.Event()
-        pusher = threading.Thread(target=_operator, args=(session, stop), daemon=True)
-        load_before = os.getloadavg()
-        pusher.start()
-        stats = session.run(duration=args.seconds)
-        stop.set()
-        pusher.join()
+    backends = ("native", "python") if args.backend == "both" else (args.backend,)
+    setups = (False, True) if args.setup == "both" else (args.setup == "full",)
     us = 1e6
-    rows = [
-        ("jitter p50 [us]", stats.jitter_p50 * us, None),
-        ("jitter p99 [us]", stats.jitter_p99 * us, TARGET_P99 * us),
-        ("jitter max [us]", stats.jitter_max * us, None),
-        ("missed [%]", 100 * stats.missed_fraction, 100 * TARGET_MISSED),
-        ("skipped periods", stats.skipped, None),
-        ("watchdog stops", stats.watchdog_stops, None),
-        ("controller mean [us]", stats.controller_mean * us, None),
-        ("controller max [us]", stats.controller_max * us, None),
-        ("controller share [%]", 100 * stats.controller_share, None),
-        ("period's work mean [us]", stats.work_mean * us, None),
-        ("sim / wall time", stats.real_time_ratio, None),
-    ]
-    print(f"live loop: {args.robot}, {stats.periods} periods at {1 / stats.dt:g} Hz ({args.seconds:g} s), server "
-          f"{'on' if args.serve else 'off'}, log {'on' if args.log else 'off'}; load average {load_before[0]:.2f}")
-    print(f"{'figure':<26}{'value':>12}{'target':>10}")
-    for name, value, target in rows:
-        print(f"{name:<26}{value:>12.4g}{'' if target is None else f'{target:>10g}'}")
-    write_json(args.json, {
-        "benchmark": "live_loop", "robot": args.robot, "seconds": args.seconds, "serve": args.serve,
-        "log": args.log, "load_average_before": load_before, **stats.to_dict(),
-        "meets_targets": stats.jitter_p99 <= TARGET_P99 and stats.missed_fraction <= TARGET_MISSED,
-    })
+    print(f"live loop: {args.robot}, {args.seconds:g} s at {1 / scenario.run.dt:g} Hz per run; targets p99 jitter "
+          f"<= {TARGET_P99 * us:g} us, missed <= {100 * TARGET_MISSED:g} %")
+    print(f"{'loop':<8}{'setup':<13}{'spin us':>8}{'load':>6}{'p50 us':>8}{'p99 us':>8}{'max us':>9}"
+          f"{'missed %':>10}{'skipped':>8}{'wdog':>5}{'overrun':>8}{'ctl us':>7}{'ctl %':>6}{'sim/wall':>9}")
+    results = []
+    for backend in backends:
+        for full in setups:
+            options = {k: v for k, v in (("spin", args.spin), ("priority", args.priority)) if v is not None}
+            stats, load, spin = _run(scenario, backend, full, args.seconds, options)
+            setup = "server+log" if full else "bare"
+            print(f"{backend:<8}{setup:<13}{spin * us:>8.0f}{load:>6.2f}{stats.jitter_p50 * us:>8.0f}"
+                  f"{stats.jitter_p99 * us:>8.0f}{stats.jitter_max * us:>9.0f}{100 * stats.missed_fraction:>10.3f}"
+                  f"{stats.skipped:>8}{stats.watchdog_stops:>5}{stats.log_overrun:>8}"
+                  f"{stats.controller_mean * us:>7.1f}{100 * stats.controller_share:>6.2f}"
+                  f"{stats.real_time_ratio:>9.4f}", flush=True)
+            results.append({"loop": backend, "setup": setup, "spin": spin, "load_average_before": load,
+                            **stats.to_dict(), "meets_targets": stats.jitter_p99 <= TARGET_P99
+                            and stats.missed_fraction <= TARGET_MISSED})
+    write_json(args.json, {"benchmark": "live_loop", "robot": args.robot, "seconds": args.seconds,
+                           "runs": results})
 
 
 if __name__ == "__main__":

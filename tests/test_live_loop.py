@@ -1,5 +1,6 @@
 """The live loop without a server: the operator's messages, the live parameters, the loop's pacing, its watchdog
-and the controller swap at STOP (the simulated 2-joint crane, in real time: each loop test runs 1–4 s)."""
+and the controller swap at STOP (the simulated 2-joint crane, in real time: each loop test runs 1–4 s), on both
+loops (``loop``: the compiled one and the Python specification) where the test is about the loop."""
 
 from __future__ import annotations
 
@@ -30,6 +31,12 @@ def crane_controller():
 @pytest.fixture(scope="module")
 def crane():
     return crane_controller()
+
+
+@pytest.fixture(params=["native", "python"])
+def loop(request):
+    """The real-time loop of the session (LiveSession's ``loop``)."""
+    return request.param
 
 
 class FakeClock:
@@ -86,9 +93,9 @@ def test_the_reading_is_zero_once_no_sample_came_for_100_ms_or_its_client_left()
 
 
 # --------------------------------------------------------------------------- live parameters
-def test_every_live_parameter_reads_and_a_valid_value_is_taken(crane):
+def test_every_live_parameter_reads_and_a_valid_value_is_taken(crane, loop):
     scenario, controller = crane
-    s = LiveSession(scenario, serve=False, controller=controller)
+    s = LiveSession(scenario, serve=False, controller=controller, loop=loop)
     values = s.parameters
     assert set(values) == set(LIVE_PARAMETERS)
     c = scenario.controller
@@ -96,9 +103,9 @@ def test_every_live_parameter_reads_and_a_valid_value_is_taken(crane):
         c.v0, c.threshold_pos, c.threshold_neg, c.eps_r, c.eps_f)
     s.set_parameters(v0=0.15, eps_f=0.4, hysteresis=0.5)
     assert s.parameters["v0"] == 0.15 and s.parameters["eps_f"] == 0.4 and s.parameters["hysteresis"] == 0.5
-    pending = s.loop._pending  # the loop takes it at the next STOP
-    assert pending is not None and pending.model.params.otg.v0 == 0.15
-    assert pending.model.schedule is controller.schedule  # the gains are kept, no Riccati solve
+    pending = s.loop.pending  # the loop takes it at the next STOP
+    assert pending is not None and pending.params.otg.v0 == 0.15
+    assert pending.schedule is controller.schedule  # the gains are kept, no Riccati solve
 
 
 @pytest.mark.parametrize("values", [
@@ -115,7 +122,7 @@ def test_an_invalid_value_is_refused_as_a_scenario_value_and_nothing_changes(cra
     if key in LIVE_PARAMETERS and isinstance(values[key], float) and math.isfinite(values[key]):
         with pytest.raises(ComanipError):  # the same value in a scenario is refused too
             scenario.with_values({f"controller.{key}": values[key]})
-    assert s.parameters == before and s.loop._pending is None
+    assert s.parameters == before and s.loop.pending is None
 
 
 # --------------------------------------------------------------------------- the loop
@@ -126,9 +133,9 @@ def _push_for(session: LiveSession, fx: float, fy: float, seconds: float, rate: 
         time.sleep(1.0 / rate)
 
 
-def test_the_loop_keeps_the_wall_clock_and_reports_its_timing(crane):
+def test_the_loop_keeps_the_wall_clock_and_reports_its_timing(crane, loop):
     scenario, controller = crane
-    s = LiveSession(scenario, serve=False, controller=controller)
+    s = LiveSession(scenario, serve=False, controller=controller, loop=loop)
     t0 = time.monotonic()
     stats = s.run(duration=1.5)
     wall = time.monotonic() - t0
@@ -193,10 +200,10 @@ def test_a_stall_stops_the_robot_through_the_fault_stop_then_it_restarts(crane):
     assert any(name == "otg.rising" and t > restart[0] for name, t in names), names
 
 
-def test_new_parameters_wait_for_the_stop(crane):
+def test_new_parameters_wait_for_the_stop(crane, loop):
     scenario, controller = crane
     # a watchdog of 0.5 s: a loaded machine's stall must not stop this motion (not what is tested here)
-    s = LiveSession(scenario, serve=False, controller=controller, watchdog=0.5)
+    s = LiveSession(scenario, serve=False, controller=controller, watchdog=0.5, loop=loop)
     speeds: list[tuple[float, float, str]] = []
 
     def operator() -> None:
@@ -225,9 +232,9 @@ def test_new_parameters_wait_for_the_stop(crane):
     assert swap_t - stop_t <= 2e-3  # taken at the period the generator reached STOP
 
 
-def test_push_from_python_moves_the_handle_along_the_force(crane):
+def test_push_from_python_moves_the_handle_along_the_force(crane, loop):
     scenario, controller = crane
-    with LiveSession(scenario, serve=False, controller=controller) as s:
+    with LiveSession(scenario, serve=False, controller=controller, loop=loop) as s:
         p0 = np.array(s.state()["handle_pos"])
         _push_for(s, 0.0, -9.0, 2.0)  # along -e2
         time.sleep(0.8)

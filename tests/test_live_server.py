@@ -125,10 +125,12 @@ def crane():
     return crane_controller()
 
 
-@pytest.fixture
-def live(crane, tmp_path):
+@pytest.fixture(params=["native", "python"])
+def live(crane, tmp_path, request):
+    """A served, recorded session on each real-time loop (the compiled one, the Python specification)."""
     scenario, controller = crane
-    session = LiveSession(scenario, port=0, controller=controller, out=tmp_path / "live.mcap").start()
+    session = LiveSession(scenario, port=0, controller=controller, out=tmp_path / "live.mcap",
+                          loop=request.param).start()
     yield session
     session.stop()
 

@@ -44,7 +44,10 @@ def _live(args: argparse.Namespace) -> int:
         check_duration(args.duration, 1e-3, option="--duration")
     layout = check_output_file(args.layout, "--layout") if args.layout else None
     scenario = scenario_from_args(args)
-    session = LiveSession(scenario, host=args.host, port=args.port, out=out, state_rate=args.state_rate)
+    # --backend picks the controller (through the scenario) and the real-time loop: the compiled loop with the
+    # native controller
+    session = LiveSession(scenario, host=args.host, port=args.port, out=out, state_rate=args.state_rate,
+                          loop=args.backend or "auto")
     if layout is not None:
         arm = session.arm
         layout.write_text(layout_text(live_layout(arm.joint_names, arm.active_names, arm.passive_name,
@@ -80,7 +83,9 @@ def register(sub: Subcommands) -> None:
         description="Run the controller in real time against the simulated robot and serve it over a Foxglove "
         "WebSocket (foxglove-sdk): the viewer's user is the operator (client topic /comanip/operator_force, "
         "JSON {\"x\": N, \"y\": N}, or the Teleop panel), the parameters panel sets v0, the thresholds, the "
-        "hysteresis, eps_r and eps_f (taken at the next stop). Binds to localhost unless --host says otherwise. "
+        "hysteresis, eps_r and eps_f (taken at the next stop). --backend native runs the compiled controller "
+        "and the compiled real-time loop (a C++ thread; auto: when the controller is native), python both in "
+        "Python. Binds to localhost unless --host says otherwise. "
         "Ctrl-C stops the robot smoothly, finishes the log and exits 0.",
     )
     p.add_argument("scenario", metavar="SCENARIO", nargs="?", help="a scenario TOML file (default: the paper's)")

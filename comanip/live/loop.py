@@ -44,7 +44,7 @@ from comanip.otg import events_of
 from comanip.otg.events import Phase
 from comanip.sim.recording import Event, Recording, otg_event
 
-__all__ = ["LoopStats", "RealTimeLoop"]
+__all__ = ["LoopStats", "RealTimeLoop", "check_loop_arguments", "loop_stats"]
 
 _log = logging.getLogger("comanip")
 
@@ -67,6 +67,9 @@ class LoopStats:
             controller, record, write).
         watchdog_stops: fault stops after a stall; swaps: controllers taken at a STOP; status: ``"completed"``,
             ``"diverged"``.
+        log_overrun: rows lost because the log's side had not taken a block when the loop needed it again
+            (the native loop; the Python loop hands its block over instead); backend: ``"python"``,
+            ``"native"``.
     """
 
     dt: float
@@ -84,6 +87,8 @@ class LoopStats:
     watchdog_stops: int
     swaps: int
     status: str = "completed"
+    log_overrun: int = 0
+    backend: str = "python"
 
     @property
     def real_time_ratio(self) -> float:
@@ -114,6 +119,7 @@ class LoopStats:
             f"controller       mean {self.controller_mean * us:.1f} us ({100 * self.controller_share:.2f} % of "
             f"the period), max {self.controller_max * us:.0f} us; whole period's work {self.work_mean * us:.1f} us",
             f"watchdog stops   {self.watchdog_stops}; controllers swapped at STOP {self.swaps}",
+            f"loop             {self.backend}; rows lost to a log overrun {self.log_overrun}",
         ])
 
 
@@ -130,6 +136,76 @@ def _percentile(hist: list[int], total: int, p: float) -> float:
     return _BINS * 1e-6
 
 
+def loop_stats(dt: float, periods: int, wall: float, hist: Any, jitter_max: float, controller_sum: float,
+               work_sum: float, **counts: Any) -> LoopStats:
+    """The :class:`LoopStats` of a run from its jitter histogram (1 µs bins) and sums; ``counts``: the other
+    fields (missed, skipped, controller_max, watchdog_stops, swaps, status, ...)."""
+    total = int(sum(hist))
+    return LoopStats(dt=dt, periods=periods, sim_time=periods * dt, wall_time=max(wall, 0.0),
+                     jitter_p50=_percentile(hist, total, 0.5), jitter_p99=_percentile(hist, total, 0.99),
+                     jitter_max=jitter_max, controller_mean=controller_sum / max(periods, 1),
+                     work_mean=work_sum / max(periods, 1), **counts)
+
+
+def check_loop_arguments(controller: Any, robot: Any, publish_every: int, flush_every: float, watchdog: float,
+                         max_catchup: float, spin: float) -> float:
+    """Validate a loop's arguments (:class:`RealTimeLoop`'s); returns the period [s]."""
+    dt = float(robot.dt)
+    if abs(float(controller.dt) - dt) > 1e-12 * dt:
+        raise InvalidParameter("controller", controller.dt, f"a controller of the robot's period {dt:g} s")
+    for name, value in (("flush_every", flush_every), ("watchdog", watchdog), ("max_catchup", max_catchup)):
+        if not (isinstance(value, int | float) and math.isfinite(value) and value >= dt):
+            raise InvalidParameter(name, value, f"a time [s] of at least one period ({dt:g} s)")
+    if not (isinstance(spin, int | float) and 0.0 <= spin < dt):
+        raise InvalidParameter("spin", spin, f"a busy-wait [s] in [0, dt = {dt:g})")
+    if not (isinstance(publish_every, int) and publish_every >= 1):
+        raise InvalidParameter("publish_every", publish_every, "a number of periods >= 1")
+    return dt
+
+
+def skipped_event(t: float, late: float, lost: int, skipped: int) -> Event:
+    """The event (and the warning) of a late period whose lost periods were skipped."""
+    _log.warning("live loop %.1f ms late: %d periods skipped (%d in all)", late * 1e3, lost, skipped)
+    return Event(t, "live.skipped", f"the loop was {late * 1e3:.1f} ms late: {lost} periods skipped", 3)
+
+
+def watchdog_event(t: float, late: float) -> Event:
+    return Event(t, "live.watchdog", f"the loop stalled {late * 1e3:.0f} ms: fault stop", 4)
+
+
+def swap_event(t: float) -> Event:
+    return Event(t, "live.parameters", "new parameters taken at STOP", 2)
+
+
+def restart_event(t: float) -> Event:
+    return Event(t, "live.restart", "stopped after the fault: the controller restarts", 2)
+
+
+class LoopView:
+    """What both loops (Python, native) show other threads: the viewer's snapshot row under
+    :attr:`snapshot_lock` (with :attr:`display_seq` and the :attr:`published` event), the recent events,
+    the statistics of the run."""
+
+    def _init_view(self, dt: float, arm: Any) -> None:
+        # the viewer's snapshot: one row, copied under the lock; `published` tells the server a new one is there
+        self.snapshot_lock = threading.Lock()
+        self.published = threading.Event()
+        self.display = Recording(dt, 1, arm.joint_names, arm.active_names, count=1)
+        self.display_seq = 0
+        self.events: collections.deque[Event] = collections.deque(maxlen=1000)  # recent events, for the viewer
+        self.stats: LoopStats | None = None
+
+    def snapshot(self) -> dict[str, Any]:
+        """The latest snapshot row (the viewer's) as plain numbers: t, q, v, handle_pos, handle_vel, force,
+        ref_speed, phase (name), fault."""
+        with self.snapshot_lock:
+            d = self.display
+            return {"t": float(d.t[0]), "q": d.q[0].tolist(), "v": d.v[0].tolist(),
+                    "handle_pos": d.handle_pos[0].tolist(), "handle_vel": d.handle_vel[0].tolist(),
+                    "force": d.force[0].tolist(), "ref_speed": float(d.ref_speed[0]),
+                    "phase": Phase(int(d.phase[0])).name, "fault": bool(d.fault[0])}
+
+
 class _Controller:
     """A controller model with its run's data and records (built off the loop's thread)."""
 
@@ -141,7 +217,7 @@ class _Controller:
         self.inp, self.cmd = model.create_input(self.data), model.create_output(self.data)
 
 
-class RealTimeLoop:
+class RealTimeLoop(LoopView):
     """The fixed-rate loop of a controller against a robot (see the module documentation).
 
     Args:
@@ -162,16 +238,7 @@ class RealTimeLoop:
                  flush_every: float = 1.0, watchdog: float = 0.1, max_catchup: float = 0.02, spin: float = 1e-4,
                  event_sink: Callable[[Event], None] | None = None,
                  on_stop: Callable[[], None] | None = None) -> None:
-        dt = float(robot.dt)
-        if abs(float(controller.dt) - dt) > 1e-12 * dt:
-            raise InvalidParameter("controller", controller.dt, f"a controller of the robot's period {dt:g} s")
-        for name, value in (("flush_every", flush_every), ("watchdog", watchdog), ("max_catchup", max_catchup)):
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= dt):
-                raise InvalidParameter(name, value, f"a time [s] of at least one period ({dt:g} s)")
-        if not (isinstance(spin, int | float) and 0.0 <= spin < dt):
-            raise InvalidParameter("spin", spin, f"a busy-wait [s] in [0, dt = {dt:g})")
-        if not (isinstance(publish_every, int) and publish_every >= 1):
-            raise InvalidParameter("publish_every", publish_every, "a number of periods >= 1")
+        dt = check_loop_arguments(controller, robot, publish_every, flush_every, watchdog, max_catchup, spin)
         self.robot, self.dt, self.arm = robot, dt, robot.arm
         self.logger = logger
         self.publish_every, self.watchdog, self.max_catchup, self.spin = publish_every, watchdog, max_catchup, spin
@@ -183,19 +250,19 @@ class RealTimeLoop:
         arm = robot.arm
         rows = max(1, round(flush_every / dt))
         self.rec = Recording(dt, rows, arm.joint_names, arm.active_names)
-        # the viewer's snapshot: one row, copied under the lock; `published` tells the server a new one is there
-        self.snapshot_lock = threading.Lock()
-        self.published = threading.Event()
-        self.display = Recording(dt, 1, arm.joint_names, arm.active_names, count=1)
-        self.display_seq = 0
-        self.events: collections.deque[Event] = collections.deque(maxlen=1000)  # recent events, for the viewer
-        self.stats: LoopStats | None = None
+        self._init_view(dt, arm)
         self.k = 0  # periods run
 
     @property
     def controller(self) -> Any:
         """The controller model running now."""
         return self._ctl.model
+
+    @property
+    def pending(self) -> Any:
+        """The controller model waiting for the next STOP, or None."""
+        p = self._pending
+        return None if p is None else p.model
 
     # ------------------------------------------------------------------ from other threads
     def replace_controller(self, model: Any) -> None:
@@ -207,16 +274,6 @@ class RealTimeLoop:
     def request_stop(self) -> None:
         """End the run: the operator's force is ignored, the robot stops smoothly, then :meth:`run` returns."""
         self._stop.set()
-
-    def snapshot(self) -> dict[str, Any]:
-        """The latest snapshot row (the viewer's) as plain numbers: t, q, v, handle_pos, handle_vel, force,
-        ref_speed, phase (name), fault."""
-        with self.snapshot_lock:
-            d = self.display
-            return {"t": float(d.t[0]), "q": d.q[0].tolist(), "v": d.v[0].tolist(),
-                    "handle_pos": d.handle_pos[0].tolist(), "handle_vel": d.handle_vel[0].tolist(),
-                    "force": d.force[0].tolist(), "ref_speed": float(d.ref_speed[0]),
-                    "phase": Phase(int(d.phase[0])).name, "fault": bool(d.fault[0])}
 
     # ------------------------------------------------------------------ the loop
     def _event(self, ev: Event) -> None:
@@ -276,15 +333,11 @@ class RealTimeLoop:
                     lost = int(late / dt)
                     skipped += lost
                     deadline += lost * dt
-                    self._event(Event(k * dt, "live.skipped", f"the loop was {late * 1e3:.1f} ms late: {lost} "
-                                      "periods skipped", 3))
-                    _log.warning("live loop %.1f ms late: %d periods skipped (%d in all)", late * 1e3, lost,
-                                 skipped)
+                    self._event(skipped_event(k * dt, late, lost, skipped))
                     if late > watchdog:
                         fault_next = True
                         watchdog_stops += 1
-                        self._event(Event(k * dt, "live.watchdog", f"the loop stalled {late * 1e3:.0f} ms: fault "
-                                          "stop", 4))
+                        self._event(watchdog_event(k * dt, late))
                     late -= lost * dt
                 b = int(late * 1e6)  # after a stall: how late the period runs after the skip
                 hist[b if b < last_bin else last_bin] += 1
@@ -339,9 +392,9 @@ class RealTimeLoop:
                         self._ctl = ctl
                         self.eps_f = float(ctl.model.params.otg.eps_f)
                         swaps += 1
-                        self._event(Event(t, "live.parameters", "new parameters taken at STOP", 2))
+                        self._event(swap_event(t))
                     else:
-                        self._event(Event(t, "live.restart", "stopped after the fault: the controller restarts", 2))
+                        self._event(restart_event(t))
                     ctl.model.reset(ctl.data, q_ref)
                 if stopping and (at_stop or k >= stop_by):
                     break
@@ -359,11 +412,6 @@ class RealTimeLoop:
             _log.error("%s", e)
         wall = clock() - t0
         self._hand_block()
-        total = sum(hist)
-        self.stats = LoopStats(
-            dt=dt, periods=k, sim_time=k * dt, wall_time=max(wall, 0.0),
-            jitter_p50=_percentile(hist, total, 0.5), jitter_p99=_percentile(hist, total, 0.99), jitter_max=jmax,
-            missed=missed, skipped=skipped, controller_mean=csum / max(k, 1), controller_max=cmax,
-            work_mean=wsum / max(k, 1), watchdog_stops=watchdog_stops, swaps=swaps, status=status,
-        )
+        self.stats = loop_stats(dt, k, wall, hist, jmax, csum, wsum, missed=missed, skipped=skipped,
+                                controller_max=cmax, watchdog_stops=watchdog_stops, swaps=swaps, status=status)
         return self.stats

@@ -15,7 +15,9 @@ reading.
 
 Thread safety: messages arrive on the server's threads, the loop reads on its own. The sample is one tuple
 replaced whole (a reference assignment, atomic under the GIL), so the loop's read takes no lock and allocates
-nothing.
+nothing. The compiled loop (:mod:`comanip.live.native`) reads its force from a mailbox of its own instead:
+:attr:`OperatorInput.forward` gets each accepted sample (``set_force(fx, fy)``), ``clear()`` when its client
+leaves and ``close()`` when the operator lets go; parsing and validation stay here.
 """
 
 from __future__ import annotations
@@ -81,6 +83,8 @@ class OperatorInput:
 
     Attributes:
         accepted: valid samples taken; dropped: messages refused, by reason (``Counter``).
+        forward: where each accepted sample is forwarded too (``set_force``, ``clear``, ``close``: the native
+            loop's force mailbox), or None.
     """
 
     def __init__(self, *, force_max: float = 150.0, teleop_gain: float = DEFAULT_TELEOP_GAIN,
@@ -94,6 +98,7 @@ class OperatorInput:
         self.accepted = 0
         self.dropped: Counter[str] = Counter()
         self._closed = False
+        self.forward: Any = None
 
     @property
     def dropped_total(self) -> int:
@@ -115,6 +120,8 @@ class OperatorInput:
             return False
         self._sample = (x, y, self._clock(), source)
         self.accepted += 1
+        if self.forward is not None:
+            self.forward.set_force(x, y)
         return True
 
     def receive(self, data: bytes | str, source: object = None) -> bool:
@@ -134,11 +141,15 @@ class OperatorInput:
         sample was its."""
         if self._sample[3] == source:
             self._sample = (0.0, 0.0, -math.inf, None)
+            if self.forward is not None:
+                self.forward.clear()
 
     def close(self) -> None:
         """Let go: the reading is zero from now on and every later sample is refused (counted as ``closed``)."""
         self._closed = True
         self._sample = (0.0, 0.0, -math.inf, None)
+        if self.forward is not None:
+            self.forward.close()
 
     def current(self, out: np.ndarray) -> bool:
         """Write the reading [N] into ``out`` (2,): the newest sample, or zero once it is older than

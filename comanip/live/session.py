@@ -12,14 +12,17 @@ Python API (the loop ``comanip live`` runs)::
     print(live.stats.table())          # jitter, missed deadlines, the controller's time
 
 :class:`LiveSession` builds everything from a scenario before the loop starts (the arm, the controller with its
-gains, the simulated plant, the log and the server), then runs :class:`~comanip.live.loop.RealTimeLoop` either in
-a thread of its own (:meth:`start` … :meth:`stop`, or ``with``) or in the caller's (:meth:`run`, which the CLI
-uses under :func:`~comanip.log.finish_on_signals`). With ``out``, the session is recorded in the log format of a
-simulated run.
+gains, the simulated plant, the log and the server), then runs the real-time loop either in a thread of its own
+(:meth:`start` … :meth:`stop`, or ``with``) or in the caller's (:meth:`run`, which the CLI uses under
+:func:`~comanip.log.finish_on_signals`). With ``out``, the session is recorded in the log format of a simulated
+run.
 
-While the loop runs, the interpreter's thread switch interval is lowered to 0.2 ms (:func:`sys.setswitchinterval`;
-restored at the end), so that the loop gets the GIL back from the server's and the log's threads within a
-fraction of its period.
+The loop is compiled (:class:`~comanip.live.native.NativeRealTimeLoop`: a C++ thread that never takes the GIL,
+the calling thread only drains it) with the native controller, or the Python specification
+(:class:`~comanip.live.loop.RealTimeLoop`); ``loop="auto"`` takes the compiled one when the controller is native.
+While the Python loop runs, the interpreter's thread switch interval is lowered to 0.2 ms
+(:func:`sys.setswitchinterval`; restored at the end), so that it gets the GIL back from the server's and the log's
+threads within a fraction of its period.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from typing import Any
 
 from comanip.exceptions import ComanipError, InvalidParameter
 from comanip.live.loop import LoopStats, RealTimeLoop
+from comanip.live.native import NativeRealTimeLoop
 from comanip.live.operator import DEFAULT_TELEOP_GAIN, OperatorInput
 from comanip.live.params import LiveParameters
 from comanip.live.robot import SimulatedRobot
@@ -57,11 +61,15 @@ class LiveSession:
         backend: the controller's backend (default: the scenario's).
         controller: a controller model already built for this scenario (skips the build; tests, notebooks).
         teleop_gain: [N] per unit of a Teleop panel's Twist; watchdog: [s] a stall that stops the robot.
+        loop: the real-time loop: ``"native"`` (compiled; needs the native controller), ``"python"``, or
+            ``"auto"``: native when the controller is native; loop_options: more keyword arguments of the loop
+            (``spin``, and the native loop's ``priority``).
     """
 
     def __init__(self, scenario: Scenario, *, host: str = "127.0.0.1", port: int = 8765, serve: bool = True,
                  out: str | Path | None = None, state_rate: float = 50.0, backend: str | None = None,
-                 controller: Any = None, teleop_gain: float = DEFAULT_TELEOP_GAIN, watchdog: float = 0.1) -> None:
+                 controller: Any = None, teleop_gain: float = DEFAULT_TELEOP_GAIN, watchdog: float = 0.1,
+                 loop: str = "auto", loop_options: dict[str, Any] | None = None) -> None:
         from comanip.scenario.build import load_arm
         from comanip.sim.simulate import build_controller, initial_configuration, plant_arm
 
@@ -82,9 +90,14 @@ class LiveSession:
         self.out = Path(out) if out is not None else None
         self.logger: Any = None
         self._server: LiveServer | None = None
-        self.loop = RealTimeLoop(controller, self.robot, publish_every=max(1, round(1.0 / (state_rate * dt))),
-                                 flush_every=scenario.run.flush_every, watchdog=watchdog,
-                                 event_sink=self._queue_event, on_stop=self.operator.close)
+        if loop not in ("auto", "native", "python"):
+            raise InvalidParameter("loop", loop, "\"native\", \"python\" or \"auto\"")
+        native = loop == "native" or (loop == "auto" and getattr(controller, "backend", None) == "native"
+                                      and self.robot.plant.compiled is not None)
+        self.loop: RealTimeLoop | NativeRealTimeLoop = (NativeRealTimeLoop if native else RealTimeLoop)(
+            controller, self.robot, publish_every=max(1, round(1.0 / (state_rate * dt))),
+            flush_every=scenario.run.flush_every, watchdog=watchdog, event_sink=self._queue_event,
+            on_stop=self.operator.close, **(loop_options or {}))
         self.params = LiveParameters(scenario, controller, self.loop.replace_controller)
         self._serve, self._host, self._port = serve, host, port
         self._thread: threading.Thread | None = None
@@ -146,7 +159,8 @@ class LiveSession:
                 self._close(e)
                 raise
         previous = sys.getswitchinterval()
-        sys.setswitchinterval(_SWITCH_INTERVAL)
+        if isinstance(self.loop, RealTimeLoop):
+            sys.setswitchinterval(_SWITCH_INTERVAL)
         error: BaseException | None = None
         try:
             self.status = "running"

@@ -467,6 +467,7 @@ void bind_simloop(nb::module_ & m)
 
 void bind_otg(nb::module_& m);  // otg_bindings.cpp
 void bind_controller(nb::module_& m);  // controller_bindings.cpp
+void bind_realtime(nb::module_& m);  // realtime_bindings.cpp
 
 NB_MODULE(_native, m)
 {
@@ -519,4 +520,5 @@ NB_MODULE(_native, m)
   bind_otg(m);
   bind_controller(m);
   bind_simloop(m);
+  bind_realtime(m);
 }
