@@ -185,17 +185,22 @@ def test_a_stall_stops_the_robot_through_the_fault_stop_then_it_restarts(crane):
     pusher.start()
     stats = loop.run(duration=3.0)
     pusher.join()
+    assert 0.95 * 3.0 <= (stats.periods + stats.skipped) * stats.dt  # it did not slow down
+    assert_stall_stopped_and_restarted(loop, stats, 1.499, scenario.controller.eps_f)
+
+
+def assert_stall_stopped_and_restarted(loop, stats, t_stall: float, eps_f: float) -> None:
+    """The stall at ``t_stall`` [s] (at least 200 ms) tripped the watchdog, the generator's fault stop followed
+    at once, the controller restarted once stopped (within eps_f) and, pushed on, moved again."""
     names = [(ev.name, ev.t) for ev in loop.events]
     # (a loaded machine may stall the loop once more: the figures below hold for the stall made here)
     assert stats.watchdog_stops >= 1 and stats.skipped >= 200, stats.table()
-    assert 0.95 * 3.0 <= (stats.periods + stats.skipped) * stats.dt  # it did not slow down
-    t_stall = 1.499
     watchdog = [t for name, t in names if name == "live.watchdog" and t >= t_stall]
     fault = [t for name, t in names if name == "otg.fault" and t >= t_stall]
     restart = [t for name, t in names if name == "live.restart" and t >= t_stall]
     assert watchdog and fault and restart, names
     assert watchdog[0] <= t_stall + 2e-3 and watchdog[0] <= fault[0] <= watchdog[0] + 2e-3
-    assert fault[0] <= restart[0] <= fault[0] + scenario.controller.eps_f + 2e-3  # a stop within eps_f
+    assert fault[0] <= restart[0] <= fault[0] + eps_f + 2e-3  # a stop within eps_f
     # pushed on, it moves again after the restart
     assert any(name == "otg.rising" and t > restart[0] for name, t in names), names
 

@@ -17,7 +17,7 @@ from comanip.live import OperatorInput, RealTimeLoop, SimulatedRobot
 from comanip.live.native import NativeRealTimeLoop
 from comanip.sim.recording import Recording
 from comanip.sim.simulate import initial_configuration, plant_arm
-from tests.test_live_loop import crane_controller
+from tests.test_live_loop import assert_stall_stopped_and_restarted, crane_controller
 
 nat = native_module()
 pytestmark = pytest.mark.skipif(nat is None, reason="comanip was installed without its compiled part")
@@ -167,16 +167,8 @@ def test_a_stalled_port_stops_the_robot_through_the_fault_stop_then_it_restarts(
     loop = NativeRealTimeLoop(controller, robot, port=port, mailbox=box, on_stop=op.close)
     op.push(*FORCE)
     stats = loop.run(duration=2.0)
-    names = [(ev.name, ev.t) for ev in loop.events]
-    assert stats.watchdog_stops >= 1 and stats.skipped >= 200, stats.table()
-    t_stall = 1.0  # the stalled read is period 1000's: the next period finds it late
-    watchdog = [t for name, t in names if name == "live.watchdog" and t >= t_stall]
-    fault = [t for name, t in names if name == "otg.fault" and t >= t_stall]
-    restart = [t for name, t in names if name == "live.restart" and t >= t_stall]
-    assert watchdog and fault and restart, names
-    assert watchdog[0] <= t_stall + 2e-3 and watchdog[0] <= fault[0] <= watchdog[0] + 2e-3
-    assert fault[0] <= restart[0] <= fault[0] + scenario.controller.eps_f + 2e-3  # a stop within eps_f
-    assert any(name == "otg.rising" and t > restart[0] for name, t in names), names  # pushed on, it moves
+    # the stalled read is period 1000's: the next period finds it late
+    assert_stall_stopped_and_restarted(loop, stats, 1.0, scenario.controller.eps_f)
 
 
 def test_blocks_the_log_does_not_take_in_time_are_counted_never_waited_for(crane):

@@ -1,5 +1,8 @@
 """The real-time loop: one control period every ``dt`` of the wall clock, against a robot (:class:`RobotIO`).
 
+This is the loop's specification, in Python; :class:`~comanip.live.native.NativeRealTimeLoop` runs the same
+period compiled, on a thread that never takes the GIL (tests/test_realtime.py holds them equal).
+
 Each period ``k`` has the deadline ``t0 + (k + skipped)·dt`` on a monotonic clock (:func:`time.perf_counter`):
 the loop sleeps until ``spin`` (100 µs) before it and busy-waits the rest, then reads the robot, runs the
 controller (``status = model.update(data, inp, out)``), records the row and writes the torques. Its simulated

@@ -64,10 +64,11 @@ class NativeRealTimeLoop(LoopView):
 
     Args:
         controller: a native controller model (``backend == "native"``) of the robot's period.
-        robot: the simulated robot, on the compiled plant (its operator's samples are forwarded to the loop).
-        port: the native robot port to drive (``comanip._native.RobotPort``; default: a simulated port of the
-            robot's compiled plant, pushed through ``mailbox``); mailbox: the operator's force mailbox
-            (``comanip._native.ForceMailbox``; default: a new one with the operator's timeout).
+        robot: the simulated robot, on the compiled plant (its operator's samples are forwarded to the loop), or
+            a robot with a compiled port of its own (``robot.port``: :class:`comanip.live.udp.UdpRobot`).
+        port: the native robot port to drive (``comanip._native.RobotPort``; default: ``robot.port``, else a
+            simulated port of the robot's compiled plant, pushed through ``mailbox``); mailbox: the operator's
+            force mailbox (``comanip._native.ForceMailbox``; default: a new one with the operator's timeout).
         blocks: how many blocks of ``flush_every`` seconds the C++ thread fills before it needs the first
             again (a block not taken by then: its rows are lost, counted in ``LoopStats.log_overrun``).
         drain_every: [s] between two drains of the calling thread.
@@ -76,7 +77,7 @@ class NativeRealTimeLoop(LoopView):
         The other arguments are :class:`~comanip.live.loop.RealTimeLoop`'s.
     """
 
-    def __init__(self, controller: Any, robot: SimulatedRobot, *, logger: Any = None, publish_every: int = 20,
+    def __init__(self, controller: Any, robot: SimulatedRobot | Any, *, logger: Any = None, publish_every: int = 20,
                  flush_every: float = 1.0, watchdog: float = 0.1, max_catchup: float = 0.02,
                  spin: float = DEFAULT_SPIN, event_sink: Callable[[Event], None] | None = None,
                  on_stop: Callable[[], None] | None = None, port: Any = None, mailbox: Any = None,
@@ -87,8 +88,12 @@ class NativeRealTimeLoop(LoopView):
             raise InvalidParameter("controller", getattr(controller, "backend", controller),
                                    "a native controller (backend = \"native\") for the native loop; use the "
                                    "Python loop (--backend python) otherwise")
-        if port is None and getattr(robot.plant, "compiled", None) is None:
-            raise InvalidParameter("robot", robot, "a simulated robot on the compiled plant for the native loop")
+        if port is None:
+            port = getattr(robot, "port", None)
+        operator = getattr(robot, "operator", None)
+        if port is None and (operator is None or getattr(robot.plant, "compiled", None) is None):
+            raise InvalidParameter("robot", robot, "a simulated robot on the compiled plant for the native loop, "
+                                   "or a robot with a compiled port")
         if not (isinstance(blocks, int) and blocks >= 2):
             raise InvalidParameter("blocks", blocks, "a number of blocks >= 2")
         self.robot, self.dt, self.arm = robot, dt, robot.arm
@@ -96,8 +101,10 @@ class NativeRealTimeLoop(LoopView):
         self.publish_every, self.watchdog, self.max_catchup, self.spin = publish_every, watchdog, max_catchup, spin
         self.drain_every = float(drain_every)
         self._event_sink, self._on_stop = event_sink, on_stop
-        self.mailbox = mailbox if mailbox is not None else nat.ForceMailbox(robot.operator.timeout)
-        robot.operator.forward = self.mailbox
+        self.mailbox = None
+        if operator is not None:
+            self.mailbox = mailbox if mailbox is not None else nat.ForceMailbox(operator.timeout)
+            operator.forward = self.mailbox
         self.port = port if port is not None else nat.SimulatedPort(robot.plant.compiled, self.mailbox)
         # the controller's arm's handle, for the reset at a restart (the plant's arm may be another)
         from comanip.sim.plant import PlantModel
@@ -246,7 +253,7 @@ class NativeRealTimeLoop(LoopView):
             _log.info("live loop: the system refused the loop thread's priority %d (needs CAP_SYS_NICE): it ran "
                       "at the default scheduling", self.priority)
         status = "completed"
-        if c["diverged"]:
+        if c["diverged"] and isinstance(self.robot, SimulatedRobot):
             status = "diverged"
             try:
                 self.robot.plant.raise_divergence()

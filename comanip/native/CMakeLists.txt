@@ -97,7 +97,7 @@ endif()
 
 nanobind_add_module(_native NB_STATIC plant.cpp otg.cpp otg2d.cpp controller.cpp ik.cpp schedule.cpp
                     otg_bindings.cpp controller_bindings.cpp simulate.cpp
-                    realtime.cpp realtime_bindings.cpp)
+                    realtime.cpp realtime_bindings.cpp udp.cpp udp_bindings.cpp)
 # the trajectory generator and the simulator's operator and sensor repeat the Python's arithmetic exactly: no
 # fused multiply-add
 set_source_files_properties(otg.cpp otg2d.cpp simulate.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)

@@ -468,6 +468,7 @@ void bind_simloop(nb::module_ & m)
 void bind_otg(nb::module_& m);  // otg_bindings.cpp
 void bind_controller(nb::module_& m);  // controller_bindings.cpp
 void bind_realtime(nb::module_& m);  // realtime_bindings.cpp
+void bind_udp(nb::module_& m);  // udp_bindings.cpp
 
 NB_MODULE(_native, m)
 {
@@ -521,4 +522,5 @@ NB_MODULE(_native, m)
   bind_controller(m);
   bind_simloop(m);
   bind_realtime(m);
+  bind_udp(m);
 }

@@ -175,7 +175,7 @@ void SimulatedPort::read(double * state, double * force, bool & fresh)
   fresh = true;  // the sensor reports every period: the newest sample, or zero once it is too old
 }
 
-std::uint32_t SimulatedPort::write(const double * tau)
+std::uint32_t SimulatedPort::write(const double * tau, const double *)
 {
   const std::uint32_t r = plant_.advance(tau, f_[0], f_[1]);
   saturated_ = (r & SATURATED) != 0;
@@ -487,7 +487,7 @@ void RealTimeLoop::run(std::int64_t end_k)
       ev.t = task.events[e].t;
       push_event(ev);
     }
-    const std::uint32_t wstatus = port_.write(cd.output.tau.data());
+    const std::uint32_t wstatus = port_.write(cd.output.tau.data(), cd.output.u_ff.data());
     if (wstatus & DIVERGED)  // the row of this period is not recorded, as in the Python loop
     {
       c_.diverged = true;

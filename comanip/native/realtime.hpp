@@ -70,7 +70,7 @@ public:
   int na() const override { return plant_.na(); }
   void stop() override { plant_.write_outputs(); }
   void read(double * state, double * force, bool & fresh) override;
-  std::uint32_t write(const double * tau) override;
+  std::uint32_t write(const double * tau, const double * u_ff) override;
   void release() override { mailbox_.close(); }
   const double * applied_torque() const override { return plant_.applied_torque().data(); }
   bool saturated() const override { return saturated_; }
@@ -92,7 +92,7 @@ public:
   void start() override { inner_.start(); }
   void stop() override { inner_.stop(); }
   void read(double * state, double * force, bool & fresh) override;
-  std::uint32_t write(const double * tau) override { return inner_.write(tau); }
+  std::uint32_t write(const double * tau, const double * u_ff) override { return inner_.write(tau, u_ff); }
   void release() override { inner_.release(); }
   const double * applied_torque() const override { return inner_.applied_torque(); }
   bool saturated() const override { return inner_.saturated(); }

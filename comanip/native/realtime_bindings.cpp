@@ -7,6 +7,7 @@
 
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "realtime.hpp"
 
@@ -19,6 +20,7 @@ template <typename T, int D>
 using Arr = nb::ndarray<T, nb::ndim<D>, nb::c_contig, nb::device::cpu>;
 using Bytes = nb::ndarray<nb::numpy, std::uint8_t, nb::ndim<1>, nb::c_contig>;
 using Hist = nb::ndarray<nb::numpy, const std::int64_t, nb::ndim<1>>;
+using In1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
 // the data of the recording's array `name`: `rows` rows of `width` values (0: a 1-D array)
 template <typename T, int D>
@@ -71,9 +73,37 @@ void bind_realtime(nb::module_ & m)
          })
     .def_prop_ro("timeout", &ForceMailbox::timeout);
 
+  // read and write from Python: the tests' way to drive a port one period at a time (the loop calls them on
+  // its own thread)
   nb::class_<RobotPort>(m, "RobotPort")
     .def_prop_ro("n", &RobotPort::n)
-    .def_prop_ro("na", &RobotPort::na);
+    .def_prop_ro("na", &RobotPort::na)
+    .def("read",
+         [](RobotPort & p) {
+           std::vector<double> state(static_cast<std::size_t>(2 * p.n() + 4));
+           double force[2];
+           bool fresh = true;
+           p.read(state.data(), force, fresh);
+           nb::list s;
+           for (double x : state)
+             s.append(x);
+           return std::make_tuple(s, force[0], force[1], fresh);
+         })
+    .def("write",
+         [](RobotPort & p, In1 tau, In1 u_ff) {
+           if (tau.shape(0) != static_cast<std::size_t>(p.na()) || u_ff.shape(0) != static_cast<std::size_t>(p.na()))
+             throw std::invalid_argument("RobotPort.write: tau and u_ff need one torque per active joint");
+           return p.write(tau.data(), u_ff.data());
+         },
+         nb::arg("tau"), nb::arg("u_ff"))
+    .def_prop_ro("applied_torque",
+                 [](const RobotPort & p) {
+                   nb::list out;
+                   for (int j = 0; j < p.na(); ++j)
+                     out.append(p.applied_torque()[j]);
+                   return out;
+                 })
+    .def_prop_ro("saturated", &RobotPort::saturated);
   nb::class_<SimulatedPort, RobotPort>(m, "SimulatedPort")
     .def(nb::init<Rk4Plant &, ForceMailbox &>(), nb::arg("plant"), nb::arg("mailbox"), nb::keep_alive<1, 2>(),
          nb::keep_alive<1, 3>());

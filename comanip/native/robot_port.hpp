@@ -24,9 +24,10 @@ public:
   // the force is a new sample. A NaN force is an invalid sample (the generator's fault stop).
   virtual void read(double * state, double * force, bool & fresh) = 0;
 
-  // Apply the active torques tau (na) [N m] for the coming period. Returns Status flags (cycle.hpp):
-  // SATURATED (the robot clipped them), DIVERGED (a simulated plant left its limits: the run ends).
-  virtual std::uint32_t write(const double * tau) = 0;
+  // Apply the active torques tau (na) [N m] for the coming period; u_ff (na): the controller's feedforward
+  // alone, what a robot link sends instead while it has lost the robot's measurements. Returns Status flags
+  // (cycle.hpp): SATURATED (the robot clipped them), DIVERGED (a simulated plant left its limits: the run ends).
+  virtual std::uint32_t write(const double * tau, const double * u_ff) = 0;
 
   // The operator lets go (the loop is stopping): the force is zero from now on.
   virtual void release() {}
