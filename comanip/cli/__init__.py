@@ -45,6 +45,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "layout": ("comanip.cli.logs", "a Foxglove / Lichtblick layout for the robot of a log"),
     "sweep": ("comanip.cli.sweep", "run a parameter sweep or a Monte-Carlo study (on Dask)"),
     "live": ("comanip.cli.live", "push the simulated robot yourself from Foxglove or Lichtblick, in real time"),
+    "serve-plant": ("comanip.cli.robot",
+                    "serve the simulated robot over UDP, paced in real time (the robot side of comanip run --robot)"),
+    "run": ("comanip.cli.robot",
+            "run the controller in real time against a robot over UDP (comanip run --robot udp://HOST:PORT)"),
 }
 
 

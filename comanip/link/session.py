@@ -1,0 +1,133 @@
+"""A run of the controller against a robot behind the link: what ``comanip run --robot udp://HOST:PORT`` does.
+
+:func:`run_robot` builds the scenario's controller (gains precomputed), connects :class:`~comanip.link.udp.UdpRobot`
+(HOLD until the robot's first measurement), runs :class:`~comanip.live.loop.RealTimeLoop` for the duration, then
+sends HOLD. The loop hands its blocks of rows to :class:`_RowSink`, which measures them
+(:class:`~comanip.sim.metrics.MetricsAccumulator`, the metrics of ``comanip simulate``) and passes them to the
+MCAP log (the log format of a simulated run), as :mod:`comanip.live.session` does.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from comanip.link.udp import LinkStats, UdpRobot
+from comanip.live.loop import LoopStats, RealTimeLoop
+from comanip.scenario import Scenario
+from comanip.sim.metrics import Metrics, MetricsAccumulator
+
+__all__ = ["RobotRun", "run_robot"]
+
+_SWITCH_INTERVAL = 2e-4  # [s] the interpreter's thread switch interval while the loop runs (the log's thread)
+
+
+class _RowSink:
+    """What the loop takes for its logger: each block of rows goes to the log (if there is one) and a copy is
+    kept, measured after the run (:meth:`metrics`): measuring a block in the loop's thread takes tens of
+    milliseconds, a stall of the loop. The copies cost ``Recording.bytes_per_row`` per period (0.17 MB per second
+    of the penducobot at 1 kHz)."""
+
+    def __init__(self, logger: Any) -> None:
+        self.logger = logger
+        self.blocks: list[Any] = []
+
+    def write_rows(self, rec: Any, start: int, stop: int, *, wait: bool = True) -> None:
+        self.blocks.append(rec.copy_rows(start, stop, []))
+        if self.logger is not None:
+            self.logger.write_rows(rec, start, stop, wait=wait)
+
+    def metrics(self, arm: Any, v0: float, rows: int) -> Metrics | None:
+        """The metrics of ``simulate`` over every row kept (None below two rows)."""
+        if sum(b.count for b in self.blocks) < 2:
+            return None
+        acc = MetricsAccumulator(arm, v0=v0, rows=rows)
+        for block in self.blocks:
+            acc.add_recording(block, 0, block.count)
+        return acc.result()
+
+
+@dataclass(frozen=True)
+class RobotRun:
+    """What a run against a robot produced: ``status`` (``"completed"``, ``"diverged"``), the run's ``metrics``
+    (None if fewer than two periods ran), the loop's and the link's figures, the log written (if any)."""
+
+    status: str
+    metrics: Metrics | None
+    loop: LoopStats
+    link: LinkStats
+    log_path: Path | None
+
+    def loop_figures(self) -> dict[str, float | int]:
+        """The ``loop`` section of ``comanip run --json``: jitter [µs], missed deadlines, packet counts, RTT [µs]."""
+        s, k = self.loop, self.link
+        return {
+            "jitter_p50_us": s.jitter_p50 * 1e6, "jitter_p99_us": s.jitter_p99 * 1e6,
+            "jitter_max_us": s.jitter_max * 1e6, "missed_deadlines": s.missed,
+            "packets_lost": k.lost, "packets_late": k.late, "packets_invalid": k.invalid,
+            "packets_duplicate": k.duplicate, "rtt_p50_us": k.rtt_p50 * 1e6, "rtt_p99_us": k.rtt_p99 * 1e6,
+            "sensor_fault_periods": k.fault_periods, "periods": s.periods, "skipped": s.skipped,
+            "real_time_ratio": s.real_time_ratio,
+        }
+
+
+def run_robot(scenario: Scenario, url: str, *, out: str | Path | None = None, duration: float | None = None,
+              backend: str | None = None, spin: float = 1e-4, timeout_periods: int = 10,
+              connect_timeout: float = 5.0, stop_requested: Any = None) -> RobotRun:
+    """Run ``scenario``'s controller in real time against the robot at ``url`` (``udp://HOST:PORT``).
+
+    Args:
+        duration: [s] of wall clock (default ``run.duration``), then the loop stops smoothly.
+        out: the MCAP log to write; backend: the controller's backend (default the scenario's).
+        spin: the loop's busy-wait before each deadline [s]; timeout_periods: periods without a measurement
+            that make a sensor fault; connect_timeout: [s] to wait for the robot's first measurement.
+        stop_requested: a callable the loop polls (a signal's stop request).
+
+    Raises:
+        LinkTimeout, LinkVersionMismatch, LinkJointMismatch: the robot did not answer, or was refused.
+    """
+    from comanip.scenario.build import load_arm
+    from comanip.sim.simulate import build_controller, initial_configuration
+
+    dt = scenario.run.dt
+    duration = scenario.run.duration if duration is None else float(duration)
+    arm = load_arm(scenario)
+    controller = build_controller(scenario, arm, initial_configuration(scenario, arm), backend)
+    robot = UdpRobot.from_url(url, arm, dt, timeout_periods=timeout_periods, connect_timeout=connect_timeout)
+    sink = _RowSink(None)
+    loop = RealTimeLoop(controller, robot, logger=sink, flush_every=scenario.run.flush_every, spin=spin)
+    logger = None
+    if out is not None:
+        from comanip.log import McapLogger
+
+        logger = McapLogger(out, arm, tf_rate=scenario.run.tf_rate, scenario=scenario.to_dict(),
+                            metadata={"mode": "robot", "robot": url}, flush_every=scenario.run.flush_every,
+                            start_time_ns=time.time_ns())
+        logger.start()
+        sink.logger = logger
+    try:
+        robot.start()  # returns just after a measurement: the loop's periods start in phase with the robot's
+    except BaseException:
+        if logger is not None:
+            logger.discard()  # the run never began: no log written
+        raise
+    previous = sys.getswitchinterval()
+    try:
+        sys.setswitchinterval(_SWITCH_INTERVAL)
+        try:
+            stats = loop.run(duration, stop_requested)
+        finally:
+            sys.setswitchinterval(previous)
+            robot.stop()  # HOLD: the robot's brakes on
+        metrics = sink.metrics(arm, scenario.controller.v0, round(duration / dt))
+    except BaseException as e:
+        if logger is not None:
+            logger.abort(f"run stopped by {type(e).__name__}: {e}")
+        raise
+    if logger is not None:
+        logger.finish(metrics.to_dict() if metrics else None, status=stats.status)
+    return RobotRun(status=stats.status, metrics=metrics, loop=stats, link=robot.stats(),
+                    log_path=Path(out) if out is not None else None)
