@@ -91,7 +91,7 @@ class PlantServer:
         spin: [s] busy-wait before each deadline (the rest of the wait sleeps).
     """
 
-    def __init__(self, scenario: Scenario, *, host: str = "127.0.0.1", port: int = 0, watchdog_periods: int = 20,
+    def __init__(self, scenario: Scenario, *, host: str = "127.0.0.1", port: int = 0, watchdog_periods: int = 100,
                  grace: float = 1.0, spin: float = 1e-4) -> None:
         from comanip.scenario.build import load_arm
         from comanip.sim.plant import DivergenceLimits, NonlinearPlant

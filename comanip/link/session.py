@@ -75,7 +75,7 @@ class RobotRun:
 
 
 def run_robot(scenario: Scenario, url: str, *, out: str | Path | None = None, duration: float | None = None,
-              backend: str | None = None, spin: float = 1e-4, timeout_periods: int = 10,
+              backend: str | None = None, spin: float = 1e-4, timeout_periods: int = 20,
               connect_timeout: float = 5.0, stop_requested: Any = None) -> RobotRun:
     """Run ``scenario``'s controller in real time against the robot at ``url`` (``udp://HOST:PORT``).
 

@@ -9,7 +9,8 @@ The real-time loop (:class:`~comanip.live.loop.RealTimeLoop`) drives it as it dr
 
 Each period :meth:`read` drains the socket without blocking and takes the newest valid measurement (the packet
 format and its checks: :mod:`comanip.link.packet`); the handle's position and velocity come from the measured
-``q``, ``v`` through the arm's kinematics. After ``timeout_periods`` periods without a measurement the sample is
+``q``, ``v`` through the arm's kinematics. A period without a new measurement advances the last one's angles at its
+velocity (a robot a little late, a lost datagram). After ``timeout_periods`` periods without a measurement the sample is
 a **sensor fault**: the force read is NaN, so that the trajectory generator latches its fault and stops within
 ε_f, and the controller, whose measurement is invalid, commands its feedforward alone (``u_ff``, the inverse
 dynamics of the stopping reference: no feedback on a stale state, no jump to zero). :meth:`write` clips the
@@ -120,16 +121,23 @@ class UdpRobot:
         host, port: the robot side's address.
         timeout_periods: periods without a measurement that make the sample a sensor fault (N ≥ 1).
         connect_timeout: [s] :meth:`start` waits this long for the first measurement.
+        phase: [s] :meth:`start` returns this long after a measurement arrived (default half a period), so that
+            a loop started then reads each measurement about ``phase`` after the robot sent it: a robot or a
+            controller late by less than that still meets the other's period.
         bind: the local (host, port) to send from (default: any free port).
     """
 
-    def __init__(self, arm: PlanarArm, dt: float, host: str, port: int, *, timeout_periods: int = 10,
-                 connect_timeout: float = 5.0, bind: tuple[str, int] | None = None) -> None:
+    def __init__(self, arm: PlanarArm, dt: float, host: str, port: int, *, timeout_periods: int = 20,
+                 connect_timeout: float = 5.0, phase: float | None = None,
+                 bind: tuple[str, int] | None = None) -> None:
         if not (isinstance(timeout_periods, int) and timeout_periods >= 1):
             raise InvalidParameter("timeout_periods", timeout_periods, "a number of periods >= 1")
         if not (isinstance(connect_timeout, int | float) and connect_timeout > 0):
             raise InvalidParameter("connect_timeout", connect_timeout, "a time [s] > 0")
         self.arm, self.dt = arm, float(dt)
+        self.phase = 0.5 * self.dt if phase is None else float(phase)
+        if not 0.0 <= self.phase < self.dt:
+            raise InvalidParameter("phase", phase, f"a time [s] in [0, dt = {self.dt:g})")
         self.address = (host, int(port))
         self.timeout_periods, self.connect_timeout = timeout_periods, float(connect_timeout)
         self._bind = bind or ("0.0.0.0" if ":" not in host else "::", 0)
@@ -188,9 +196,9 @@ class UdpRobot:
         self._silent = 0
 
     def _sync(self, deadline: float) -> None:
-        """Wait (blocking) for the robot's next measurement, sent right after the robot's period: a loop
-        started now reads each measurement soon after it is sent and its command reaches the robot before the
-        robot's next period (both ends on one clock; a robot on another drifts slowly)."""
+        """Wait (blocking) for the robot's next measurement, sent right after the robot's period, then ``phase``
+        more: a loop started then runs its periods ``phase`` after the robot's (on one clock; a robot on
+        another drifts slowly)."""
         sock = self.sock
         accepted = self.reader.sequence.accepted
         try:
@@ -208,6 +216,9 @@ class UdpRobot:
                 self._accept(nbytes)
         finally:
             sock.setblocking(False)  # type: ignore[union-attr]
+        until = self._received_at + self.phase
+        while time.perf_counter() < until:
+            pass
 
     def stop(self) -> None:
         """Send HOLD (a few times: a datagram may be lost) and close the socket."""
@@ -274,10 +285,13 @@ class UdpRobot:
         return RobotReading(self.n)
 
     def read(self, reading: RobotReading) -> None:
-        """The newest measurement into ``reading``; after ``timeout_periods`` without one, a sensor fault (the
-        last state, the force NaN)."""
+        """The newest measurement into ``reading`` (its angles advanced by its velocity over the periods since it
+        came); after ``timeout_periods`` without one, a sensor fault (the force NaN)."""
         self._silent = 0 if self._drain() else self._silent + 1
-        reading.q[:] = self._q
+        # a measurement `silent` periods old is advanced to now at its velocity: the controller's feedback
+        # compares the state with the reference of its own period, and one period of motion is a large error
+        np.multiply(self._v, min(self._silent, self.timeout_periods) * self.dt, out=reading.q)
+        reading.q += self._q
         reading.v[:] = self._v
         pos, vel, _ = self.arm.handle_kinematics(self._q, self._v)
         reading.handle_pos[:] = pos
