@@ -113,8 +113,8 @@ def register(sub: Subcommands) -> None:
     _scenario_arguments(p)
     p.add_argument("--port", type=int, required=True, help="the UDP port to listen on (0: a free one, printed)")
     p.add_argument("--host", default="127.0.0.1", help="the address to listen on (default 127.0.0.1)")
-    p.add_argument("--watchdog", metavar="N", type=int, default=20,
-                   help="periods without a command before zero torque (default 20)")
+    p.add_argument("--watchdog", metavar="N", type=int, default=100,
+                   help="periods without a command before zero torque (default 100)")
     p.add_argument("--grace", metavar="S", type=float, default=1.0,
                    help="seconds of watchdog before the server ends (default 1)")
     p.add_argument("--json", metavar="FILE.json", help="write the robot side's counts as JSON at the end")
@@ -137,8 +137,8 @@ def register(sub: Subcommands) -> None:
     p.add_argument("--spin", metavar="S", type=float, default=1e-4,
                    help="busy-wait before each deadline [s] (default 1e-4; 9e-4 at 1 kHz: p99 jitter of tens of "
                    "microseconds, at the cost of a core)")
-    p.add_argument("--timeout-periods", metavar="N", type=int, default=10,
-                   help="periods without a measurement that make a sensor fault: the robot stops (default 10)")
+    p.add_argument("--timeout-periods", metavar="N", type=int, default=20,
+                   help="periods without a measurement that make a sensor fault: the robot stops (default 20)")
     p.add_argument("--connect-timeout", metavar="S", type=float, default=5.0,
                    help="seconds to wait for the robot's first measurement (default 5)")
     add_backend_argument(p)
