@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import logging
 import math
-import socket
 import time
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -43,6 +42,7 @@ from comanip.link.packet import (
     PacketReader,
     PacketWriter,
 )
+from comanip.link.udp import open_socket
 from comanip.scenario import Scenario
 
 __all__ = ["PlantServer", "ServerStats"]
@@ -128,9 +128,7 @@ class PlantServer:
         self.tau = np.zeros(na)  # the newest command's torques, held
         self._zero = np.zeros(na)
         self._force = np.zeros(2)  # the operator's force over the coming period [N]
-        self.sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind((host, int(port)))
-        self.sock.setblocking(False)
+        self.sock = open_socket(host, port)
         self.host, self.port = host, self.sock.getsockname()[1]
         self.stats: ServerStats | None = None
 

@@ -43,7 +43,7 @@ from comanip.link.packet import (
 from comanip.live.robot import RobotReading
 from comanip.model import PlanarArm
 
-__all__ = ["LinkStats", "LinkTimeout", "UdpRobot", "parse_udp_url"]
+__all__ = ["LinkStats", "LinkTimeout", "UdpRobot", "open_socket", "parse_udp_url"]
 
 _RTT_BINS = 50_000  # 1 µs bins up to 50 ms, the last one for anything later
 
@@ -72,6 +72,18 @@ def parse_udp_url(url: str) -> tuple[str, int]:
     if parts.scheme != "udp" or not parts.hostname or port is None or parts.path not in ("", "/"):
         raise InvalidParameter("--robot", url, "udp://HOST:PORT, the robot side's address (e.g. udp://127.0.0.1:9870)")
     return parts.hostname, port
+
+
+def open_socket(host: str, port: int) -> socket.socket:
+    """A non-blocking UDP socket bound to ``(host, port)`` (IPv6 when ``host`` has a colon; port 0: a free one)."""
+    sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind((host, int(port)))
+    except BaseException:
+        sock.close()
+        raise
+    sock.setblocking(False)
+    return sock
 
 
 def _quantile(hist: np.ndarray, p: float) -> float:
@@ -176,10 +188,7 @@ class UdpRobot:
             LinkTimeout: no measurement within ``connect_timeout``.
             LinkVersionMismatch, LinkJointMismatch: the robot speaks another version or has another joint count.
         """
-        family = socket.AF_INET6 if ":" in self.address[0] else socket.AF_INET
-        self.sock = socket.socket(family, socket.SOCK_DGRAM)
-        self.sock.bind(self._bind)
-        self.sock.setblocking(False)
+        self.sock = open_socket(*self._bind)
         deadline = time.perf_counter() + self.connect_timeout
         try:
             while self.reader.sequence.accepted == 0:
@@ -230,6 +239,8 @@ class UdpRobot:
         finally:
             self.sock.close()
             self.sock = None
+
+    close = stop
 
     def __enter__(self) -> UdpRobot:
         self.start()
