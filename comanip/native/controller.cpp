@@ -4,7 +4,6 @@
 #include "controller.hpp"
 
 #include <pinocchio/multibody.hpp>
-#include <pinocchio/algorithm/rnea.hpp>
 
 #include "arm_model.hpp"
 
@@ -15,48 +14,100 @@
 
 namespace comanip {
 
-// The arm's Pinocchio model and what the feedforward's passive column of M needs of it: the joint that carries
-// the passive coordinate, the joints of its subtree and each joint's motion subspace (a constant unit motion:
-// the arm has revolute joints only, one coordinate each).
+// The arm's inverse dynamics in its motion plane. Every joint axis is parallel to the plane's normal (the arm's
+// planarity, checked when it is loaded and again here), so each body turns about the normal and its points move in parallel
+// planes: the torques about the joint axes, what rnea computes, depend only on the in-plane projections of the
+// bodies' positions, accelerations and forces and on each inertia about the normal. Newton-Euler in the plane is
+// rnea's recursion with three components per body instead of six: coordinates in an in-plane basis (e1, e2) with
+// e1 x e2 = n, angles and moments about n, vectors in the world's orientation (no per-joint frames).
+// The arm's Pinocchio model is read once, at its neutral configuration (q = 0); the cycle uses Pinocchio no more.
+
+// One body and the joint that moves it.
+struct PlanarBody {
+  int parent = 0;             // parent joint (0: the base)
+  int index = 0;              // the joint's coordinate in q, v (model order)
+  double sign = 1.0;          // +1: the joint's axis along the normal, -1: against it
+  double dx = 0.0, dy = 0.0;  // the joint's axis from the parent's axis at q = 0 [m]
+  double cx = 0.0, cy = 0.0;  // the body's centre of mass from its joint's axis at q = 0 [m]
+  double mass = 0.0;          // [kg]
+  double inertia = 0.0;       // about the normal through the centre of mass [kg m^2]
+  double armature = 0.0;      // the rotor inertia rnea adds on the joint's own acceleration [kg m^2]
+};
+
+// The arm's planar model, from its Pinocchio model: the bodies in Pinocchio's order (a parent before its
+// children) and gravity in the plane.
 struct ArmDynamics {
-  ArmDynamics(const pinocchio::Model & arm, int passive) : model(arm), in_subtree(arm.njoints, false)
+  ArmDynamics(const pinocchio::Model & model, int passive_index)
+  : n(model.nv), passive(passive_index), bodies(model.njoints)
   {
     const pinocchio::Data data(model);
-    subspace.resize(model.njoints, pinocchio::Motion::Zero());
+    // each joint's placement and axis in the world at q = 0 (a revolute joint's own motion is the identity there)
+    std::vector<pinocchio::SE3> placement(model.njoints, pinocchio::SE3::Identity());
+    std::vector<Eigen::Vector3d> axis(model.njoints, Eigen::Vector3d::Zero());
     for (int j = 1; j < model.njoints; ++j)
     {
-      if (model.nvs[j] != 1)
+      if (model.nvs[j] != 1 || model.nqs[j] != 1)
         throw std::invalid_argument("ControllerModel: every joint of the arm must have one coordinate (revolute)");
-      subspace[j] = pinocchio::Motion(data.joints[j].S().matrix().col(0));
-      if (model.idx_vs[j] == passive)
-        passive_joint = j;
-      in_subtree[j] = j == passive_joint || (j > passive_joint && in_subtree[model.parents[j]]);
+      placement[j] = placement[model.parents[j]] * model.jointPlacements[j];
+      axis[j] = (placement[j].rotation() * data.joints[j].S().matrix().col(0).tail<3>()).normalized();
+    }
+    const Eigen::Vector3d normal = axis[1];
+    Eigen::Vector3d e1 = normal.unitOrthogonal();
+    const Eigen::Vector3d e2 = normal.cross(e1);
+    for (int j = 2; j < model.njoints; ++j)
+      if (axis[j].cross(normal).norm() > 1e-9)
+        throw std::invalid_argument("ControllerModel: the arm is not planar: its joint axes are not parallel");
+    gx = model.gravity.linear().dot(e1);
+    gy = model.gravity.linear().dot(e2);
+    for (int j = 1; j < model.njoints; ++j)
+    {
+      PlanarBody & b = bodies[j];
+      const pinocchio::SE3 & M = placement[j];
+      const pinocchio::Inertia & Y = model.inertias[j];
+      b.parent = model.parents[j];
+      b.index = model.idx_vs[j];
+      b.sign = axis[j].dot(normal) > 0.0 ? 1.0 : -1.0;
+      const Eigen::Vector3d d = M.translation() - placement[b.parent].translation();
+      const Eigen::Vector3d c = M.rotation() * Y.lever();
+      b.dx = d.dot(e1);
+      b.dy = d.dot(e2);
+      b.cx = c.dot(e1);
+      b.cy = c.dot(e2);
+      b.mass = Y.mass();
+      const Eigen::Vector3d nj = M.rotation().transpose() * normal;  // the normal in the body's frame
+      b.inertia = nj.dot(Y.inertia().matrix() * nj);
+      b.armature = model.armature[b.index];
     }
   }
-  pinocchio::Model model;
-  int passive_joint = 0;
-  std::vector<bool> in_subtree;  // per joint: in the passive joint's subtree (the passive one included)
-  PINOCCHIO_ALIGNED_STD_VECTOR(pinocchio::Motion) subspace;
+  int n = 0, passive = 0;
+  double gx = 0.0, gy = 0.0;        // gravity in the plane [m/s^2]
+  std::vector<PlanarBody> bodies;   // per joint of Pinocchio's model (entry 0: the base, unused)
+};
+
+// The recursion's state of one body at the configuration of the last `planar_kinematics`.
+struct PlanarBodyState {
+  double angle = 0.0;          // the body's angle from q = 0 [rad]
+  double c = 1.0, s = 0.0;     // its cos and sin
+  double px = 0.0, py = 0.0;   // the joint's axis from the parent's axis [m]
+  double rx = 0.0, ry = 0.0;   // the centre of mass from the joint's axis [m]
+  double w = 0.0, alpha = 0.0;   // angular velocity and acceleration [rad/s, rad/s^2]
+  double ax = 0.0, ay = 0.0;   // the acceleration of the joint's axis [m/s^2] (gravity as an upward one)
+  double fx = 0.0, fy = 0.0, moment = 0.0;  // what the joint carries: force [N], moment about its axis [N m]
 };
 
 struct ArmDynamicsData {
   explicit ArmDynamicsData(const ArmDynamics & dynamics)
-  : data(dynamics.model), acceleration(dynamics.model.njoints, pinocchio::Motion::Zero()),
-    force(dynamics.model.njoints, pinocchio::Force::Zero()), m_p(Eigen::VectorXd::Zero(dynamics.model.nv))
+  : bodies(dynamics.bodies.size()), tau(Eigen::VectorXd::Zero(dynamics.n)), m_p(Eigen::VectorXd::Zero(dynamics.n)),
+    rest(Eigen::VectorXd::Zero(dynamics.n)), unit_passive(Eigen::VectorXd::Unit(dynamics.n, dynamics.passive))
   {
   }
-  pinocchio::Data data;
-  // the passive column's recursion: per joint the acceleration and force, and the column M[:, p]
-  PINOCCHIO_ALIGNED_STD_VECTOR(pinocchio::Motion) acceleration;
-  PINOCCHIO_ALIGNED_STD_VECTOR(pinocchio::Force) force;
-  Eigen::VectorXd m_p;
+  std::vector<PlanarBodyState> bodies;  // per joint (entry 0: the base at rest)
+  Eigen::VectorXd tau;   // the inverse dynamics at the midpoint (n)
+  Eigen::VectorXd m_p;   // the passive column of the mass matrix M[:, p] (n)
+  Eigen::VectorXd rest, unit_passive;   // q' = 0 and the passive joint's unit acceleration e_p (n)
 };
 
 namespace {
-
-// Pinocchio's algorithms are called with the argument types of the instantiations precompiled into
-// libpinocchio_default.so (PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION declares them extern).
-using CRef = Eigen::Ref<const Eigen::VectorXd>;
 
 constexpr double TWO_PI = 2.0 * M_PI;
 
@@ -73,30 +124,63 @@ void require(bool ok, const std::string & what)
     throw std::invalid_argument("ControllerModel: " + what);
 }
 
-// The passive column of the mass matrix, M[:, p]: what rnea computes for the arm without gravity, at rest
-// (q' = 0), with the unit acceleration of the passive joint alone (comanip/control/feedforward.py), on the joint
-// placements data.liMi of the rnea just run at the same q. At rest the velocity terms vanish and outside the
-// passive joint's subtree the accelerations are zero, so the forward pass runs over that subtree only and the
-// backward pass is the force's transport to the root: O(n), without the kinematics of a second rnea.
-void passive_column(const ArmDynamics & dynamics, const pinocchio::Data & data, ArmDynamicsData & w)
+// The bodies' angles and in-plane offsets at q (model order): what the inverse dynamics at q needs of it
+void planar_kinematics(const ArmDynamics & dynamics, const Eigen::VectorXd & q, ArmDynamicsData & w)
 {
-  const pinocchio::Model & model = dynamics.model;
-  const int p = dynamics.passive_joint;
-  for (int j = 1; j < model.njoints; ++j)
+  for (std::size_t j = 1; j < dynamics.bodies.size(); ++j)
   {
-    if (!dynamics.in_subtree[j])
-    {
-      w.force[j].setZero();
-      continue;
-    }
-    w.acceleration[j] = j == p ? dynamics.subspace[j] : data.liMi[j].actInv(w.acceleration[model.parents[j]]);
-    w.force[j] = model.inertias[j] * w.acceleration[j];
+    const PlanarBody & b = dynamics.bodies[j];
+    const PlanarBodyState & parent = w.bodies[b.parent];
+    PlanarBodyState & x = w.bodies[j];
+    x.angle = parent.angle + b.sign * q[b.index];
+    x.c = std::cos(x.angle);
+    x.s = std::sin(x.angle);
+    x.px = parent.c * b.dx - parent.s * b.dy;  // turned with the parent body
+    x.py = parent.s * b.dx + parent.c * b.dy;
+    x.rx = x.c * b.cx - x.s * b.cy;            // turned with the body
+    x.ry = x.s * b.cx + x.c * b.cy;
   }
-  for (int j = model.njoints - 1; j >= 1; --j)
+}
+
+// rnea(q, v, a) on the configuration of the last planar_kinematics, with gravity (gx, gy) in the plane, into
+// tau: the forward pass carries the bodies' angular and axis accelerations from the base (moving up at -g),
+// each body's centre of mass then needs the force m a_c and, about its axis, the moment I alpha + r x m a_c;
+// the backward pass adds each body's force and moment (about the parent's axis: + p x f) into its parent's.
+// Here u x w = u_x w_y - u_y w_x (along the normal) and alpha x u = alpha (-u_y, u_x).
+void planar_rnea(const ArmDynamics & dynamics, const Eigen::VectorXd & v, const Eigen::VectorXd & a, double gx,
+                 double gy, ArmDynamicsData & w, Eigen::VectorXd & tau)
+{
+  const std::vector<PlanarBody> & bodies = dynamics.bodies;
+  const int nb = static_cast<int>(bodies.size());
+  w.bodies[0].ax = -gx;
+  w.bodies[0].ay = -gy;
+  for (int j = 1; j < nb; ++j)
   {
-    w.m_p[model.idx_vs[j]] = dynamics.subspace[j].dot(w.force[j]);
-    if (model.parents[j] > 0)
-      w.force[model.parents[j]] += data.liMi[j].act(w.force[j]);
+    const PlanarBody & b = bodies[j];
+    const PlanarBodyState & parent = w.bodies[b.parent];
+    PlanarBodyState & x = w.bodies[j];
+    const double w2 = parent.w * parent.w;
+    x.ax = parent.ax - parent.alpha * x.py - w2 * x.px;
+    x.ay = parent.ay + parent.alpha * x.px - w2 * x.py;
+    x.w = parent.w + b.sign * v[b.index];
+    x.alpha = parent.alpha + b.sign * a[b.index];
+    const double wb2 = x.w * x.w;
+    x.fx = b.mass * (x.ax - x.alpha * x.ry - wb2 * x.rx);
+    x.fy = b.mass * (x.ay + x.alpha * x.rx - wb2 * x.ry);
+    x.moment = b.inertia * x.alpha + x.rx * x.fy - x.ry * x.fx;
+  }
+  for (int j = nb - 1; j >= 1; --j)
+  {
+    const PlanarBody & b = bodies[j];
+    const PlanarBodyState & x = w.bodies[j];
+    tau[b.index] = b.sign * x.moment + b.armature * a[b.index];
+    if (b.parent > 0)
+    {
+      PlanarBodyState & parent = w.bodies[b.parent];
+      parent.fx += x.fx;
+      parent.fy += x.fy;
+      parent.moment += x.moment + x.px * x.fy - x.py * x.fx;
+    }
   }
 }
 
@@ -126,7 +210,7 @@ ControllerData::ControllerData(const ControllerModel & model)
 ControllerModel::ControllerModel(const ArmModel & arm, const ControllerSettings & s, const OTGSettings & otg)
 : dynamics_(std::make_shared<const ArmDynamics>(arm.model, s.passive)), s_(s), otg_(otg)
 {
-  n_ = dynamics_->model.nv;
+  n_ = dynamics_->n;
   na_ = n_ - 1;
   const auto nu = static_cast<std::size_t>(na_), nx = static_cast<std::size_t>(n_);
   require(na_ >= 1 && na_ <= MAX_ACTIVE, "the arm needs one passive and 1 to 64 active joints");
@@ -381,8 +465,9 @@ void ControllerModel::feedforward(
   // the midpoint scheme of comanip/control/feedforward.py: the active reference extrapolated to the middle of
   // the period with the jerk (a[k] - a[k-1]) / dt (0 at the first period), the passive state with the previous
   // passive acceleration (at the first period: with the result of a first evaluation); there
-  // a_p = -(rnea_p + d_p v_p) / M_pp and U_d = rnea_a + D_a v_a + M_ap a_p, with the column M[:, p] of
-  // passive_column; then the passive reference is advanced over the period with that constant acceleration
+  // a_p = -(rnea_p + d_p v_p) / M_pp and U_d = rnea_a + D_a v_a + M_ap a_p, with the column
+  // M[:, p] = rnea_0(q, 0, e_p) (gravity-free, at rest) on the same kinematics; then the passive reference is
+  // advanced over the period with that constant acceleration
   const double dt = s_.dt, h = 0.5 * dt, hh = 0.5 * h * h;
   const int p = s_.passive;
   // no previous acceleration at the first period: no jerk, and one more evaluation for the passive one
@@ -399,9 +484,9 @@ void ControllerModel::feedforward(
     d.aa_prev[k] = a;
   }
   d.am[p] = 0.0;
-  const pinocchio::Model & model = dynamics_->model;
+  const ArmDynamics & arm = *dynamics_;
   ArmDynamicsData & dyn = *d.dynamics;
-  const Eigen::VectorXd & tau = dyn.data.tau, & m_p = dyn.m_p;
+  const Eigen::VectorXd & tau = dyn.tau, & m_p = dyn.m_p;
   const double qp = d.qp, vp = d.vp;
   double ap = 0.0;
   for (int pass = 0; pass < passes; ++pass)
@@ -409,8 +494,9 @@ void ControllerModel::feedforward(
     const double ap0 = d.ap_prev;
     d.qm[p] = qp + h * vp + hh * ap0;
     d.vm[p] = vp + h * ap0;
-    pinocchio::rnea(model, dyn.data, CRef(d.qm), CRef(d.vm), CRef(d.am));
-    passive_column(*dynamics_, dyn.data, dyn);
+    planar_kinematics(arm, d.qm, dyn);
+    planar_rnea(arm, d.vm, d.am, arm.gx, arm.gy, dyn, dyn.tau);
+    planar_rnea(arm, dyn.rest, dyn.unit_passive, 0.0, 0.0, dyn, dyn.m_p);  // M[:, p]: at rest, no gravity
     ap = -(tau[p] + s_.damping[p] * d.vm[p]) / m_p[p];
     d.ap_prev = ap;
   }
