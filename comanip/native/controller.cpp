@@ -84,27 +84,31 @@ struct ArmDynamics {
   std::vector<PlanarBody> bodies;   // per joint of Pinocchio's model (entry 0: the base, unused)
 };
 
-// The recursion's state of one body at the configuration of the last `planar_kinematics`.
+// Two evaluations of the inverse dynamics at one configuration, side by side (one per lane of a Pair, the same
+// operations on both): lane 0 rnea(q, v, a) with gravity, lane 1 rnea_0(q, 0, e_p) without, the passive column
+// M[:, p] of the mass matrix.
+using Pair = Eigen::Array2d;
+
+// The recursion's state of one body.
 struct PlanarBodyState {
   double angle = 0.0;          // the body's angle from q = 0 [rad]
   double c = 1.0, s = 0.0;     // its cos and sin
   double px = 0.0, py = 0.0;   // the joint's axis from the parent's axis [m]
   double rx = 0.0, ry = 0.0;   // the centre of mass from the joint's axis [m]
-  double w = 0.0, alpha = 0.0;   // angular velocity and acceleration [rad/s, rad/s^2]
-  double ax = 0.0, ay = 0.0;   // the acceleration of the joint's axis [m/s^2] (gravity as an upward one)
-  double fx = 0.0, fy = 0.0, moment = 0.0;  // what the joint carries: force [N], moment about its axis [N m]
+  Pair qdd = Pair::Zero();     // the joint's own acceleration: (a_j, 1 at the passive joint else 0) [rad/s^2]
+  Pair w = Pair::Zero(), alpha = Pair::Zero();  // angular velocity and acceleration [rad/s, rad/s^2]
+  Pair ax = Pair::Zero(), ay = Pair::Zero();    // the acceleration of the joint's axis [m/s^2] (gravity: upwards)
+  Pair fx = Pair::Zero(), fy = Pair::Zero(), moment = Pair::Zero();  // the joint's load: force [N], moment [N m]
 };
 
 struct ArmDynamicsData {
   explicit ArmDynamicsData(const ArmDynamics & dynamics)
-  : bodies(dynamics.bodies.size()), tau(Eigen::VectorXd::Zero(dynamics.n)), m_p(Eigen::VectorXd::Zero(dynamics.n)),
-    rest(Eigen::VectorXd::Zero(dynamics.n)), unit_passive(Eigen::VectorXd::Unit(dynamics.n, dynamics.passive))
+  : bodies(dynamics.bodies.size()), tau(Eigen::VectorXd::Zero(dynamics.n)), m_p(Eigen::VectorXd::Zero(dynamics.n))
   {
   }
-  std::vector<PlanarBodyState> bodies;  // per joint (entry 0: the base at rest)
+  std::vector<PlanarBodyState> bodies;  // per joint (entry 0: the base)
   Eigen::VectorXd tau;   // the inverse dynamics at the midpoint (n)
   Eigen::VectorXd m_p;   // the passive column of the mass matrix M[:, p] (n)
-  Eigen::VectorXd rest, unit_passive;   // q' = 0 and the passive joint's unit acceleration e_p (n)
 };
 
 namespace {
@@ -124,12 +128,22 @@ void require(bool ok, const std::string & what)
     throw std::invalid_argument("ControllerModel: " + what);
 }
 
-// The bodies' angles and in-plane offsets at q (model order): what the inverse dynamics at q needs of it
-void planar_kinematics(const ArmDynamics & dynamics, const Eigen::VectorXd & q, ArmDynamicsData & w)
+// rnea(q, v, a) with gravity into w.tau and rnea_0(q, 0, e_p) = M[:, p] into w.m_p (q, v, a in model order).
+// The forward pass turns each body's segments with its parent's and its own angle, and carries the angular
+// velocity and acceleration and the axis' acceleration from the base (moving up at -g); each body's centre of
+// mass then needs the force m a_c and, about the body's axis, the moment I alpha + r x m a_c. The backward pass
+// adds each body's force and moment (about the parent's axis: + p x f) into its parent's. In the plane
+// u x w = u_x w_y - u_y w_x (along the normal) and alpha x u = alpha (-u_y, u_x).
+void planar_inverse_dynamics(const ArmDynamics & dynamics, const Eigen::VectorXd & q, const Eigen::VectorXd & v,
+                             const Eigen::VectorXd & a, ArmDynamicsData & w)
 {
-  for (std::size_t j = 1; j < dynamics.bodies.size(); ++j)
+  const std::vector<PlanarBody> & bodies = dynamics.bodies;
+  const int nb = static_cast<int>(bodies.size());
+  w.bodies[0].ax = Pair(-dynamics.gx, 0.0);
+  w.bodies[0].ay = Pair(-dynamics.gy, 0.0);
+  for (int j = 1; j < nb; ++j)
   {
-    const PlanarBody & b = dynamics.bodies[j];
+    const PlanarBody & b = bodies[j];
     const PlanarBodyState & parent = w.bodies[b.parent];
     PlanarBodyState & x = w.bodies[j];
     x.angle = parent.angle + b.sign * q[b.index];
@@ -139,32 +153,13 @@ void planar_kinematics(const ArmDynamics & dynamics, const Eigen::VectorXd & q, 
     x.py = parent.s * b.dx + parent.c * b.dy;
     x.rx = x.c * b.cx - x.s * b.cy;            // turned with the body
     x.ry = x.s * b.cx + x.c * b.cy;
-  }
-}
-
-// rnea(q, v, a) on the configuration of the last planar_kinematics, with gravity (gx, gy) in the plane, into
-// tau: the forward pass carries the bodies' angular and axis accelerations from the base (moving up at -g),
-// each body's centre of mass then needs the force m a_c and, about its axis, the moment I alpha + r x m a_c;
-// the backward pass adds each body's force and moment (about the parent's axis: + p x f) into its parent's.
-// Here u x w = u_x w_y - u_y w_x (along the normal) and alpha x u = alpha (-u_y, u_x).
-void planar_rnea(const ArmDynamics & dynamics, const Eigen::VectorXd & v, const Eigen::VectorXd & a, double gx,
-                 double gy, ArmDynamicsData & w, Eigen::VectorXd & tau)
-{
-  const std::vector<PlanarBody> & bodies = dynamics.bodies;
-  const int nb = static_cast<int>(bodies.size());
-  w.bodies[0].ax = -gx;
-  w.bodies[0].ay = -gy;
-  for (int j = 1; j < nb; ++j)
-  {
-    const PlanarBody & b = bodies[j];
-    const PlanarBodyState & parent = w.bodies[b.parent];
-    PlanarBodyState & x = w.bodies[j];
-    const double w2 = parent.w * parent.w;
+    const Pair w2 = parent.w * parent.w;
     x.ax = parent.ax - parent.alpha * x.py - w2 * x.px;
     x.ay = parent.ay + parent.alpha * x.px - w2 * x.py;
-    x.w = parent.w + b.sign * v[b.index];
-    x.alpha = parent.alpha + b.sign * a[b.index];
-    const double wb2 = x.w * x.w;
+    x.w = parent.w + b.sign * Pair(v[b.index], 0.0);
+    x.qdd = Pair(a[b.index], b.index == dynamics.passive ? 1.0 : 0.0);
+    x.alpha = parent.alpha + b.sign * x.qdd;
+    const Pair wb2 = x.w * x.w;
     x.fx = b.mass * (x.ax - x.alpha * x.ry - wb2 * x.rx);
     x.fy = b.mass * (x.ay + x.alpha * x.rx - wb2 * x.ry);
     x.moment = b.inertia * x.alpha + x.rx * x.fy - x.ry * x.fx;
@@ -173,7 +168,9 @@ void planar_rnea(const ArmDynamics & dynamics, const Eigen::VectorXd & v, const 
   {
     const PlanarBody & b = bodies[j];
     const PlanarBodyState & x = w.bodies[j];
-    tau[b.index] = b.sign * x.moment + b.armature * a[b.index];
+    const Pair tau = b.sign * x.moment + b.armature * x.qdd;
+    w.tau[b.index] = tau[0];
+    w.m_p[b.index] = tau[1];
     if (b.parent > 0)
     {
       PlanarBodyState & parent = w.bodies[b.parent];
@@ -494,9 +491,7 @@ void ControllerModel::feedforward(
     const double ap0 = d.ap_prev;
     d.qm[p] = qp + h * vp + hh * ap0;
     d.vm[p] = vp + h * ap0;
-    planar_kinematics(arm, d.qm, dyn);
-    planar_rnea(arm, d.vm, d.am, arm.gx, arm.gy, dyn, dyn.tau);
-    planar_rnea(arm, dyn.rest, dyn.unit_passive, 0.0, 0.0, dyn, dyn.m_p);  // M[:, p]: at rest, no gravity
+    planar_inverse_dynamics(arm, d.qm, d.vm, d.am, dyn);  // tau and M[:, p]
     ap = -(tau[p] + s_.damping[p] * d.vm[p]) / m_p[p];
     d.ap_prev = ap;
   }
