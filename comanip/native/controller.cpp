@@ -14,10 +14,10 @@
 
 namespace comanip {
 
-// The arm's inverse dynamics in its motion plane. Every joint axis is parallel to the plane's normal (the arm's
-// planarity, checked when it is loaded and again here), so each body turns about the normal and its points move in parallel
-// planes: the torques about the joint axes, what rnea computes, depend only on the in-plane projections of the
-// bodies' positions, accelerations and forces and on each inertia about the normal. Newton-Euler in the plane is
+// The arm's inverse dynamics in its motion plane. Every joint axis is parallel to the plane's normal n (the arm's
+// planarity, checked when it is loaded and again here), so each body turns about n and its points move in
+// parallel planes: the torques about the joint axes, what rnea computes, depend only on the in-plane projections
+// of the bodies' positions, accelerations and forces and on each inertia about n. Newton-Euler in the plane is
 // rnea's recursion with three components per body instead of six: coordinates in an in-plane basis (e1, e2) with
 // e1 x e2 = n, angles and moments about n, vectors in the world's orientation (no per-joint frames).
 // The arm's Pinocchio model is read once, at its neutral configuration (q = 0); the cycle uses Pinocchio no more.
@@ -52,11 +52,13 @@ struct ArmDynamics {
       axis[j] = (placement[j].rotation() * data.joints[j].S().matrix().col(0).tail<3>()).normalized();
     }
     const Eigen::Vector3d normal = axis[1];
-    Eigen::Vector3d e1 = normal.unitOrthogonal();
+    const Eigen::Vector3d e1 = normal.unitOrthogonal();
     const Eigen::Vector3d e2 = normal.cross(e1);
+    // the arm's loading refuses axes more than 1e-9 (|sin|) apart; this only guards against another caller
     for (int j = 2; j < model.njoints; ++j)
-      if (axis[j].cross(normal).norm() > 1e-9)
-        throw std::invalid_argument("ControllerModel: the arm is not planar: its joint axes are not parallel");
+      if (axis[j].cross(normal).norm() > 1e-6)
+        throw std::invalid_argument("ControllerModel: a joint axis is not parallel to the first one: the controller "
+                                    "needs a planar arm (load it with comanip.model, which checks it)");
     gx = model.gravity.linear().dot(e1);
     gy = model.gravity.linear().dot(e2);
     for (int j = 1; j < model.njoints; ++j)
