@@ -14,8 +14,7 @@ timed the same way, for scale.
 
 What the controller does per cycle for ``n`` active joints: the 2-D OTG (constant cost); the IK
 (``ArcIK`` for 1, exact ``PlanarIK2`` for 2, the O(n) plain-float ``RedundantIK`` beyond); the feedforward
-(the inverse dynamics and the passive column of the mass matrix, O(n): the native backend evaluates both in one
-Newton–Euler pass written in the motion plane); the gain (multilinear interpolation of the schedule's ``2^n`` corner
+(one ``rnea`` and the passive column of the mass matrix, O(n)); the gain (multilinear interpolation of the schedule's ``2^n`` corner
 gains for n ≤ 4, a single design point beyond, as :func:`~comanip.control.schedule.default_points` sizes
 it); the feedback ``K (x − x_d)`` (n × 2(n+1)).
 

@@ -44,10 +44,8 @@ passive entry of ``q̈_m`` zero):
     q̈_p = −τ_p / M_pp,    U_d = (τ + M[:, p] q̈_p)_active,
 
 two ``rnea`` calls per period, each O(n) in the number of joints (a full ``crba`` would be O(n²)). The native
-backend evaluates both by the same recursion written in the motion plane: every joint axis is the plane's
-normal, so the torques about the axes depend only on the in-plane positions, accelerations and forces and on
-each body's inertia about the normal (three components per body instead of rnea's six), and the two calls share
-one pass of kinematics at ``q_m``.
+backend computes the same column by the second call's recursion on the joint placements of the first: at rest
+and without gravity, only the passive joint's subtree accelerates, and its forces are carried to the root.
 
 The scheme is written once, in numpy, with Pinocchio's ``rnea``.
 """

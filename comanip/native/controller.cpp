@@ -4,6 +4,7 @@
 #include "controller.hpp"
 
 #include <pinocchio/multibody.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
 
 #include "arm_model.hpp"
 
@@ -14,106 +15,48 @@
 
 namespace comanip {
 
-// The arm's inverse dynamics in its motion plane. Every joint axis is parallel to the plane's normal n (the arm's
-// planarity, checked when it is loaded and again here), so each body turns about n and its points move in
-// parallel planes: the torques about the joint axes, what rnea computes, depend only on the in-plane projections
-// of the bodies' positions, accelerations and forces and on each inertia about n. Newton-Euler in the plane is
-// rnea's recursion with three components per body instead of six: coordinates in an in-plane basis (e1, e2) with
-// e1 x e2 = n, angles and moments about n, vectors in the world's orientation (no per-joint frames).
-// The arm's Pinocchio model is read once, at its neutral configuration (q = 0); the cycle uses Pinocchio no more.
-
-// One body and the joint that moves it.
-struct PlanarBody {
-  int parent = 0;             // parent joint (0: the base)
-  int index = 0;              // the joint's coordinate in q, v (model order)
-  double sign = 1.0;          // +1: the joint's axis along the normal, -1: against it
-  double dx = 0.0, dy = 0.0;  // the joint's axis from the parent's axis at q = 0 [m]
-  double cx = 0.0, cy = 0.0;  // the body's centre of mass from its joint's axis at q = 0 [m]
-  double mass = 0.0;          // [kg]
-  double inertia = 0.0;       // about the normal through the centre of mass [kg m^2]
-  double armature = 0.0;      // the rotor inertia rnea adds on the joint's own acceleration [kg m^2]
-};
-
-// The arm's planar model, from its Pinocchio model: the bodies in Pinocchio's order (a parent before its
-// children) and gravity in the plane.
+// The arm's Pinocchio model and what the feedforward's passive column of M needs of it: the joint that carries
+// the passive coordinate, the joints of its subtree and each joint's motion subspace (a constant unit motion:
+// the arm has revolute joints only, one coordinate each).
 struct ArmDynamics {
-  ArmDynamics(const pinocchio::Model & model, int passive_index)
-  : n(model.nv), passive(passive_index), bodies(model.njoints)
+  ArmDynamics(const pinocchio::Model & arm, int passive) : model(arm), in_subtree(arm.njoints, false)
   {
     const pinocchio::Data data(model);
-    // each joint's placement and axis in the world at q = 0 (a revolute joint's own motion is the identity there)
-    std::vector<pinocchio::SE3> placement(model.njoints, pinocchio::SE3::Identity());
-    std::vector<Eigen::Vector3d> axis(model.njoints, Eigen::Vector3d::Zero());
+    subspace.resize(model.njoints, pinocchio::Motion::Zero());
     for (int j = 1; j < model.njoints; ++j)
     {
-      if (model.nvs[j] != 1 || model.nqs[j] != 1)
+      if (model.nvs[j] != 1)
         throw std::invalid_argument("ControllerModel: every joint of the arm must have one coordinate (revolute)");
-      placement[j] = placement[model.parents[j]] * model.jointPlacements[j];
-      axis[j] = (placement[j].rotation() * data.joints[j].S().matrix().col(0).tail<3>()).normalized();
-    }
-    const Eigen::Vector3d normal = axis[1];
-    const Eigen::Vector3d e1 = normal.unitOrthogonal();
-    const Eigen::Vector3d e2 = normal.cross(e1);
-    // the arm's loading refuses axes more than 1e-9 (|sin|) apart; this only guards against another caller
-    for (int j = 2; j < model.njoints; ++j)
-      if (axis[j].cross(normal).norm() > 1e-6)
-        throw std::invalid_argument("ControllerModel: a joint axis is not parallel to the first one: the controller "
-                                    "needs a planar arm (load it with comanip.model, which checks it)");
-    gx = model.gravity.linear().dot(e1);
-    gy = model.gravity.linear().dot(e2);
-    for (int j = 1; j < model.njoints; ++j)
-    {
-      PlanarBody & b = bodies[j];
-      const pinocchio::SE3 & M = placement[j];
-      const pinocchio::Inertia & Y = model.inertias[j];
-      b.parent = model.parents[j];
-      b.index = model.idx_vs[j];
-      b.sign = axis[j].dot(normal) > 0.0 ? 1.0 : -1.0;
-      const Eigen::Vector3d d = M.translation() - placement[b.parent].translation();
-      const Eigen::Vector3d c = M.rotation() * Y.lever();
-      b.dx = d.dot(e1);
-      b.dy = d.dot(e2);
-      b.cx = c.dot(e1);
-      b.cy = c.dot(e2);
-      b.mass = Y.mass();
-      const Eigen::Vector3d nj = M.rotation().transpose() * normal;  // the normal in the body's frame
-      b.inertia = nj.dot(Y.inertia().matrix() * nj);
-      b.armature = model.armature[b.index];
+      subspace[j] = pinocchio::Motion(data.joints[j].S().matrix().col(0));
+      if (model.idx_vs[j] == passive)
+        passive_joint = j;
+      in_subtree[j] = j == passive_joint || (j > passive_joint && in_subtree[model.parents[j]]);
     }
   }
-  int n = 0, passive = 0;
-  double gx = 0.0, gy = 0.0;        // gravity in the plane [m/s^2]
-  std::vector<PlanarBody> bodies;   // per joint of Pinocchio's model (entry 0: the base, unused)
-};
-
-// Two evaluations of the inverse dynamics at one configuration, side by side (one per lane of a Pair, the same
-// operations on both): lane 0 rnea(q, v, a) with gravity, lane 1 rnea_0(q, 0, e_p) without, the passive column
-// M[:, p] of the mass matrix.
-using Pair = Eigen::Array2d;
-
-// The recursion's state of one body.
-struct PlanarBodyState {
-  double angle = 0.0;          // the body's angle from q = 0 [rad]
-  double c = 1.0, s = 0.0;     // its cos and sin
-  double px = 0.0, py = 0.0;   // the joint's axis from the parent's axis [m]
-  double rx = 0.0, ry = 0.0;   // the centre of mass from the joint's axis [m]
-  Pair qdd = Pair::Zero();     // the joint's own acceleration: (a_j, 1 at the passive joint else 0) [rad/s^2]
-  Pair w = Pair::Zero(), alpha = Pair::Zero();  // angular velocity and acceleration [rad/s, rad/s^2]
-  Pair ax = Pair::Zero(), ay = Pair::Zero();    // the acceleration of the joint's axis [m/s^2] (gravity: upwards)
-  Pair fx = Pair::Zero(), fy = Pair::Zero(), moment = Pair::Zero();  // the joint's load: force [N], moment [N m]
+  pinocchio::Model model;
+  int passive_joint = 0;
+  std::vector<bool> in_subtree;  // per joint: in the passive joint's subtree (the passive one included)
+  PINOCCHIO_ALIGNED_STD_VECTOR(pinocchio::Motion) subspace;
 };
 
 struct ArmDynamicsData {
   explicit ArmDynamicsData(const ArmDynamics & dynamics)
-  : bodies(dynamics.bodies.size()), tau(Eigen::VectorXd::Zero(dynamics.n)), m_p(Eigen::VectorXd::Zero(dynamics.n))
+  : data(dynamics.model), acceleration(dynamics.model.njoints, pinocchio::Motion::Zero()),
+    force(dynamics.model.njoints, pinocchio::Force::Zero()), m_p(Eigen::VectorXd::Zero(dynamics.model.nv))
   {
   }
-  std::vector<PlanarBodyState> bodies;  // per joint (entry 0: the base)
-  Eigen::VectorXd tau;   // the inverse dynamics at the midpoint (n)
-  Eigen::VectorXd m_p;   // the passive column of the mass matrix M[:, p] (n)
+  pinocchio::Data data;
+  // the passive column's recursion: per joint the acceleration and force, and the column M[:, p]
+  PINOCCHIO_ALIGNED_STD_VECTOR(pinocchio::Motion) acceleration;
+  PINOCCHIO_ALIGNED_STD_VECTOR(pinocchio::Force) force;
+  Eigen::VectorXd m_p;
 };
 
 namespace {
+
+// Pinocchio's algorithms are called with the argument types of the instantiations precompiled into
+// libpinocchio_default.so (PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION declares them extern).
+using CRef = Eigen::Ref<const Eigen::VectorXd>;
 
 constexpr double TWO_PI = 2.0 * M_PI;
 
@@ -130,56 +73,30 @@ void require(bool ok, const std::string & what)
     throw std::invalid_argument("ControllerModel: " + what);
 }
 
-// rnea(q, v, a) with gravity into w.tau and rnea_0(q, 0, e_p) = M[:, p] into w.m_p (q, v, a in model order).
-// The forward pass turns each body's segments with its parent's and its own angle, and carries the angular
-// velocity and acceleration and the axis' acceleration from the base (moving up at -g); each body's centre of
-// mass then needs the force m a_c and, about the body's axis, the moment I alpha + r x m a_c. The backward pass
-// adds each body's force and moment (about the parent's axis: + p x f) into its parent's. In the plane
-// u x w = u_x w_y - u_y w_x (along the normal) and alpha x u = alpha (-u_y, u_x).
-void planar_inverse_dynamics(const ArmDynamics & dynamics, const Eigen::VectorXd & q, const Eigen::VectorXd & v,
-                             const Eigen::VectorXd & a, ArmDynamicsData & w)
+// The passive column of the mass matrix, M[:, p]: what rnea computes for the arm without gravity, at rest
+// (q' = 0), with the unit acceleration of the passive joint alone (comanip/control/feedforward.py), on the joint
+// placements data.liMi of the rnea just run at the same q. At rest the velocity terms vanish and outside the
+// passive joint's subtree the accelerations are zero, so the forward pass runs over that subtree only and the
+// backward pass is the force's transport to the root: O(n), without the kinematics of a second rnea.
+void passive_column(const ArmDynamics & dynamics, const pinocchio::Data & data, ArmDynamicsData & w)
 {
-  const std::vector<PlanarBody> & bodies = dynamics.bodies;
-  const int nb = static_cast<int>(bodies.size());
-  w.bodies[0].ax = Pair(-dynamics.gx, 0.0);
-  w.bodies[0].ay = Pair(-dynamics.gy, 0.0);
-  for (int j = 1; j < nb; ++j)
+  const pinocchio::Model & model = dynamics.model;
+  const int p = dynamics.passive_joint;
+  for (int j = 1; j < model.njoints; ++j)
   {
-    const PlanarBody & b = bodies[j];
-    const PlanarBodyState & parent = w.bodies[b.parent];
-    PlanarBodyState & x = w.bodies[j];
-    x.angle = parent.angle + b.sign * q[b.index];
-    x.c = std::cos(x.angle);
-    x.s = std::sin(x.angle);
-    x.px = parent.c * b.dx - parent.s * b.dy;  // turned with the parent body
-    x.py = parent.s * b.dx + parent.c * b.dy;
-    x.rx = x.c * b.cx - x.s * b.cy;            // turned with the body
-    x.ry = x.s * b.cx + x.c * b.cy;
-    const Pair w2 = parent.w * parent.w;
-    x.ax = parent.ax - parent.alpha * x.py - w2 * x.px;
-    x.ay = parent.ay + parent.alpha * x.px - w2 * x.py;
-    x.w = parent.w + b.sign * Pair(v[b.index], 0.0);
-    x.qdd = Pair(a[b.index], b.index == dynamics.passive ? 1.0 : 0.0);
-    x.alpha = parent.alpha + b.sign * x.qdd;
-    const Pair wb2 = x.w * x.w;
-    x.fx = b.mass * (x.ax - x.alpha * x.ry - wb2 * x.rx);
-    x.fy = b.mass * (x.ay + x.alpha * x.rx - wb2 * x.ry);
-    x.moment = b.inertia * x.alpha + x.rx * x.fy - x.ry * x.fx;
-  }
-  for (int j = nb - 1; j >= 1; --j)
-  {
-    const PlanarBody & b = bodies[j];
-    const PlanarBodyState & x = w.bodies[j];
-    const Pair tau = b.sign * x.moment + b.armature * x.qdd;
-    w.tau[b.index] = tau[0];
-    w.m_p[b.index] = tau[1];
-    if (b.parent > 0)
+    if (!dynamics.in_subtree[j])
     {
-      PlanarBodyState & parent = w.bodies[b.parent];
-      parent.fx += x.fx;
-      parent.fy += x.fy;
-      parent.moment += x.moment + x.px * x.fy - x.py * x.fx;
+      w.force[j].setZero();
+      continue;
     }
+    w.acceleration[j] = j == p ? dynamics.subspace[j] : data.liMi[j].actInv(w.acceleration[model.parents[j]]);
+    w.force[j] = model.inertias[j] * w.acceleration[j];
+  }
+  for (int j = model.njoints - 1; j >= 1; --j)
+  {
+    w.m_p[model.idx_vs[j]] = dynamics.subspace[j].dot(w.force[j]);
+    if (model.parents[j] > 0)
+      w.force[model.parents[j]] += data.liMi[j].act(w.force[j]);
   }
 }
 
@@ -209,7 +126,7 @@ ControllerData::ControllerData(const ControllerModel & model)
 ControllerModel::ControllerModel(const ArmModel & arm, const ControllerSettings & s, const OTGSettings & otg)
 : dynamics_(std::make_shared<const ArmDynamics>(arm.model, s.passive)), s_(s), otg_(otg)
 {
-  n_ = dynamics_->n;
+  n_ = dynamics_->model.nv;
   na_ = n_ - 1;
   const auto nu = static_cast<std::size_t>(na_), nx = static_cast<std::size_t>(n_);
   require(na_ >= 1 && na_ <= MAX_ACTIVE, "the arm needs one passive and 1 to 64 active joints");
@@ -464,9 +381,8 @@ void ControllerModel::feedforward(
   // the midpoint scheme of comanip/control/feedforward.py: the active reference extrapolated to the middle of
   // the period with the jerk (a[k] - a[k-1]) / dt (0 at the first period), the passive state with the previous
   // passive acceleration (at the first period: with the result of a first evaluation); there
-  // a_p = -(rnea_p + d_p v_p) / M_pp and U_d = rnea_a + D_a v_a + M_ap a_p, with the column
-  // M[:, p] = rnea_0(q, 0, e_p) (gravity-free, at rest) on the same kinematics; then the passive reference is
-  // advanced over the period with that constant acceleration
+  // a_p = -(rnea_p + d_p v_p) / M_pp and U_d = rnea_a + D_a v_a + M_ap a_p, with the column M[:, p] of
+  // passive_column; then the passive reference is advanced over the period with that constant acceleration
   const double dt = s_.dt, h = 0.5 * dt, hh = 0.5 * h * h;
   const int p = s_.passive;
   // no previous acceleration at the first period: no jerk, and one more evaluation for the passive one
@@ -483,9 +399,9 @@ void ControllerModel::feedforward(
     d.aa_prev[k] = a;
   }
   d.am[p] = 0.0;
-  const ArmDynamics & arm = *dynamics_;
+  const pinocchio::Model & model = dynamics_->model;
   ArmDynamicsData & dyn = *d.dynamics;
-  const Eigen::VectorXd & tau = dyn.tau, & m_p = dyn.m_p;
+  const Eigen::VectorXd & tau = dyn.data.tau, & m_p = dyn.m_p;
   const double qp = d.qp, vp = d.vp;
   double ap = 0.0;
   for (int pass = 0; pass < passes; ++pass)
@@ -493,7 +409,8 @@ void ControllerModel::feedforward(
     const double ap0 = d.ap_prev;
     d.qm[p] = qp + h * vp + hh * ap0;
     d.vm[p] = vp + h * ap0;
-    planar_inverse_dynamics(arm, d.qm, d.vm, d.am, dyn);  // tau and M[:, p]
+    pinocchio::rnea(model, dyn.data, CRef(d.qm), CRef(d.vm), CRef(d.am));
+    passive_column(*dynamics_, dyn.data, dyn);
     ap = -(tau[p] + s_.damping[p] * d.vm[p]) / m_p[p];
     d.ap_prev = ap;
   }

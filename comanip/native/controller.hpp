@@ -9,7 +9,7 @@
 //   2. the trajectory generator (comanip::OTG, otg.hpp);
 //   3. the IK (arc; exact two-link; redundant with a null-space posture task);
 //   4. the feedforward: the passive joint's reference integrated by the midpoint scheme, U_d from the active
-//      rows (rnea and the passive column of M, both computed in the motion plane: O(n));
+//      rows (one rnea per period and, on its joint placements, the passive column of M: O(n));
 //   5. the gain, interpolated multilinearly on the schedule's grid (clamped) and held until the reference has
 //      moved by the hold step;
 //   6. U = U_d + K (x - x_d) with wrapped position errors, (J^T F)_active at the measured configuration,
@@ -31,8 +31,8 @@
 namespace comanip {
 
 class ArmModel;        // arm_model.hpp
-struct ArmDynamics;    // controller.cpp: the arm's bodies in the motion plane
-struct ArmDynamicsData;  // controller.cpp: the planar inverse dynamics' workspace
+struct ArmDynamics;    // controller.cpp: the arm's Pinocchio model
+struct ArmDynamicsData;  // controller.cpp: its Pinocchio data
 
 // Most active joints the controller takes (its per-period scratch on the chain is on the stack).
 constexpr int MAX_ACTIVE = 64;
@@ -107,7 +107,7 @@ struct ControllerData {
   const ControllerModel * owner;   // the model this data was made for
   CycleInput input;
   CycleOutput output;
-  std::shared_ptr<ArmDynamicsData> dynamics;  // the inverse dynamics' workspace
+  std::shared_ptr<ArmDynamicsData> dynamics;  // rnea's workspaces
   OTG otg;
   // IK state: the arc's angle at s = 0; the two-link branch and last angles; the redundant IK's (q, v)
   double theta0 = 0.0, elbow = 1.0, q1 = 0.0, q2 = 0.0;
