@@ -215,6 +215,20 @@ def test_guard_flags_agree_near_a_joint_limit(limited):
     assert blocked.any() and not blocked[-1], "the guard neither blocked nor released"
 
 
+def test_armature_is_in_the_feedforward_alike(tmp_path_factory):
+    """Rotor inertias (Pinocchio's ``armature``, which its ``rnea`` adds to each joint's own acceleration term and
+    so to ``M_pp``) enter both backends' feedforward the same way: a 3-joint chain with one on every joint."""
+    scenario = _coarse(default_scenario(_chain_file(tmp_path_factory, 3)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ComanipWarning)
+        arm = load_arm(scenario)
+        arm.model.armature = np.array([0.05, 0.02, 0.03, 0.01])  # before the controller copies the model
+        ctrl = build_controller(scenario, arm, initial_configuration(scenario, arm), backend="python")
+    py, nat, py_status, nat_status, _ = run_both(ctrl, arm, scenario.controller.threshold_pos, 1500)
+    assert_same(py, nat, py_status, nat_status)
+    assert np.ptp(py["q_ref"], axis=0).max() > 1e-3
+
+
 def test_non_finite_measurement_is_flagged_alike(case):
     """A NaN measured angle: feedforward only, MEASUREMENT_INVALID, in both."""
     _, scenario, _, plant, ctrl = case

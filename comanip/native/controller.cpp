@@ -98,6 +98,9 @@ void passive_column(const ArmDynamics & dynamics, const pinocchio::Data & data, 
     if (model.parents[j] > 0)
       w.force[model.parents[j]] += data.liMi[j].act(w.force[j]);
   }
+  // rnea's rotor inertia term, armature .* a: with a = e_p, the passive joint's own
+  const int ip = model.idx_vs[p];
+  w.m_p[ip] += model.armature[ip];
 }
 
 }  // namespace
