@@ -5,7 +5,8 @@
 paced in real time. ``comanip run --robot udp://HOST:PORT [SCENARIO …] [--out run.mcap] [--duration S] [--json
 M.json]`` runs :func:`comanip.link.run_robot`: the scenario's controller in the real-time loop against that robot,
 logging the MCAP of a simulated run; its JSON has the metrics under the keys of ``simulate --json`` and the loop's
-and the link's figures under ``loop``.
+and the link's figures under ``loop`` (``loop.backend``: ``native``, the compiled loop and port, with the native
+controller when it is built; ``python`` otherwise: ``--backend`` picks).
 
 Importing this module imports neither Pinocchio nor numpy (``--help`` stays quick).
 """
@@ -33,7 +34,7 @@ def _check_duration(args: argparse.Namespace) -> None:
 
 
 def _serve_plant(args: argparse.Namespace) -> int:
-    from comanip.cli.run import _write_json
+    from comanip.cli.run import write_json
     from comanip.cli.urdf import scenario_from_args
     from comanip.link import PlantServer
 
@@ -52,12 +53,12 @@ def _serve_plant(args: argparse.Namespace) -> int:
     if stats.error:
         print(f"  {stats.error}", file=sys.stderr)
     if json_path is not None:
-        _write_json(json_path, {"scenario": scenario.name, **stats.to_dict()}, "--json")
+        write_json(json_path, {"scenario": scenario.name, **stats.to_dict()}, "--json")
     return 1 if stats.status in ("diverged", "waiting") else 0
 
 
 def _run(args: argparse.Namespace) -> int:
-    from comanip.cli.run import _write_json, exit_code
+    from comanip.cli.run import write_json, exit_code
     from comanip.cli.urdf import scenario_from_args
     from comanip.link import run_robot
     from comanip.log import finish_on_signals, ignore_signals_after_stop
@@ -67,11 +68,13 @@ def _run(args: argparse.Namespace) -> int:
     json_path = check_output_file(args.json, "--json") if args.json else None
     scenario = scenario_from_args(args)
     with ignore_signals_after_stop(until_exit=True), finish_on_signals(None) as stop:
-        result = run_robot(scenario, args.robot, out=out, duration=args.duration, spin=args.spin,
-                           timeout_periods=args.timeout_periods, connect_timeout=args.connect_timeout,
+        result = run_robot(scenario, args.robot, out=out, duration=args.duration, backend=args.backend,
+                           spin=args.spin, priority=args.priority, timeout_periods=args.timeout_periods,
+                           connect_timeout=args.connect_timeout,
                            stop_requested=lambda: stop.requested)
         s = result.loop
-        print(f"{scenario.name} against {args.robot}: {result.status}, {s.sim_time:g} s in {s.wall_time:.2f} s")
+        print(f"{scenario.name} against {args.robot}: {result.status}, {s.sim_time:g} s in {s.wall_time:.2f} s "
+              f"({s.backend} loop and link)")
         print(s.table())
         k = result.link
         print(f"link             {k.sent} commands sent, {k.received} measurements received: {k.lost} lost, "
@@ -83,7 +86,7 @@ def _run(args: argparse.Namespace) -> int:
             print(f"log: {out}")
         if json_path is not None:
             rtf = s.real_time_ratio
-            _write_json(json_path, {
+            write_json(json_path, {
                 "scenario": scenario.name, "robot": args.robot, "status": result.status, "error": None,
                 "real_time_factor": rtf if math.isfinite(rtf) else None, "wall_time_s": s.wall_time,
                 "metrics": result.metrics.to_dict() if result.metrics else None,
@@ -134,14 +137,17 @@ def register(sub: Subcommands) -> None:
     p.add_argument("--robot", metavar="udp://HOST:PORT", required=True, help="the robot side's address")
     p.add_argument("--out", metavar="FILE.mcap", help="write the run's log (the log format of simulate)")
     p.add_argument("--json", metavar="METRICS.json", help="write the metrics and the loop's figures as JSON")
-    p.add_argument("--spin", metavar="S", type=float, default=1e-4,
-                   help="busy-wait before each deadline [s] (default 1e-4; 9e-4 at 1 kHz: p99 jitter of tens of "
-                   "microseconds, at the cost of a core)")
+    p.add_argument("--spin", metavar="S", type=float,
+                   help="busy-wait before each deadline [s] (default: the loop's, 6e-4 compiled, 1e-4 Python; "
+                   "9e-4 at 1 kHz: p99 jitter of tens of microseconds, at the cost of a core)")
+    p.add_argument("--priority", metavar="P", type=int,
+                   help="the compiled loop thread's scheduling: 1..99 SCHED_FIFO, -20..-1 a nice value, 0 "
+                   "unchanged (default 10; refused by the system: unchanged, logged)")
     p.add_argument("--timeout-periods", metavar="N", type=int, default=20,
                    help="periods without a measurement that make a sensor fault: the robot stops (default 20)")
     p.add_argument("--connect-timeout", metavar="S", type=float, default=5.0,
                    help="seconds to wait for the robot's first measurement (default 5)")
-    add_backend_argument(p)
+    add_backend_argument(p)  # the controller's, and with it the loop's and the link's: compiled with native
     p.set_defaults(func=_run)
-    p.allow_negative_values("--duration", "--set", "--out", "--json")
+    p.allow_negative_values("--duration", "--set", "--out", "--json", "--priority")
     add_simulate_arguments(p)

@@ -34,7 +34,7 @@ from comanip.scenario import Scenario
 if TYPE_CHECKING:
     from comanip.cli import Subcommands
 
-__all__ = ["exit_code", "parse_start_time", "register"]
+__all__ = ["exit_code", "parse_start_time", "register", "write_json"]
 def _check(args: argparse.Namespace) -> int:
     from comanip.analysis import check_report
     from comanip.cli.urdf import format_report
@@ -83,7 +83,7 @@ def exit_code(status: str, signum: int | None = None) -> int:
     return 1
 
 
-def _write_json(path: Path, payload: dict, option: str) -> None:
+def write_json(path: Path, payload: dict, option: str) -> None:
     """Write ``payload`` to ``path`` through ``<path>.part`` (an existing file is replaced
     only by a complete one)."""
     tmp = path.with_name(path.name + ".part")
@@ -160,7 +160,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
             "wall_time_s": result.wall_time,
             "metrics": result.metrics.to_dict() if result.metrics else None,
         }
-        _write_json(json_path, payload, json_opt)
+        write_json(json_path, payload, json_opt)
     return exit_code(result.status, result.stop_signal)
 
 

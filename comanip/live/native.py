@@ -49,7 +49,7 @@ from comanip.live.robot import SimulatedRobot
 from comanip.otg import events_of
 from comanip.sim.recording import Event, Recording, otg_event
 
-__all__ = ["DEFAULT_SPIN", "NativeRealTimeLoop"]
+__all__ = ["DEFAULT_PRIORITY", "DEFAULT_SPIN", "NativeRealTimeLoop"]
 
 _log = logging.getLogger("comanip")
 
@@ -65,7 +65,7 @@ class NativeRealTimeLoop(LoopView):
     Args:
         controller: a native controller model (``backend == "native"``) of the robot's period.
         robot: the simulated robot, on the compiled plant (its operator's samples are forwarded to the loop), or
-            a robot with a compiled port of its own (``robot.port``: :class:`comanip.live.udp.UdpRobot`).
+            a robot with a compiled port of its own (``robot.port``: :class:`comanip.link.native.NativeUdpRobot`).
         port: the native robot port to drive (``comanip._native.RobotPort``; default: ``robot.port``, else a
             simulated port of the robot's compiled plant, pushed through ``mailbox``); mailbox: the operator's
             force mailbox (``comanip._native.ForceMailbox``; default: a new one with the operator's timeout).

@@ -5,9 +5,11 @@
 #include <arpa/inet.h>
 #include <fcntl.h>
 #include <netinet/in.h>
+#include <poll.h>
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstring>
@@ -136,11 +138,13 @@ sockaddr_in address(const std::string & host, int port, const char * what)
 }  // namespace
 
 UdpPort::UdpPort(const std::string & local_host, int local_port, const std::string & robot_host, int robot_port,
-                 Rk4Plant & kinematics, int na, int timeout_periods)
-: n_(kinematics.n()), na_(na), timeout_periods_(timeout_periods), kin_(kinematics)
+                 Rk4Plant & kinematics, const std::vector<double> & limit, int timeout_periods, double dt)
+: n_(kinematics.n()), na_(static_cast<int>(limit.size())), timeout_periods_(timeout_periods), dt_(dt),
+  kin_(kinematics), limit_(limit)
 {
-  if (na < 1 || na > n_ || timeout_periods < 1)
-    throw std::invalid_argument("UdpPort: 1..n active joints, a timeout of at least one period");
+  if (na_ < 1 || na_ > n_ || timeout_periods < 1 || !(dt > 0.0))
+    throw std::invalid_argument("UdpPort: 1..n effort limits (the active joints'), a timeout of at least one "
+                                "period, a period > 0");
   const sockaddr_in local = address(local_host, local_port, "local");
   const sockaddr_in robot = address(robot_host, robot_port, "robot's");
   robot_addr_.resize(sizeof(robot));
@@ -160,10 +164,11 @@ UdpPort::UdpPort(const std::string & local_host, int local_port, const std::stri
   socklen_t len = sizeof(bound);
   getsockname(fd_, reinterpret_cast<sockaddr *>(&bound), &len);
   local_port_ = ntohs(bound.sin_port);
-  rx_.assign(65536, 0);
+  rx_.assign(65536, 0);  // a UDP datagram's largest payload: nothing is cut
   tx_.assign(static_cast<std::size_t>(link::HEADER + 8 * na_ + link::TRAILER), 0);
   payload_.assign(static_cast<std::size_t>(2 * n_ + 2), 0.0);
   sent_.assign(static_cast<std::size_t>(na_), 0.0);
+  rtt_.assign(RTT_BINS, 0);
   q_ = Eigen::VectorXd::Zero(n_);
   v_ = Eigen::VectorXd::Zero(n_);
 }
@@ -174,15 +179,45 @@ UdpPort::~UdpPort()
     close(fd_);
 }
 
-void UdpPort::take(const link::Header & h, double now)
+bool UdpPort::accept(std::size_t size)
 {
+  link::Header h;
+  const int check = link::decode(rx_.data(), size, link::MEASUREMENT, static_cast<std::uint16_t>(n_), 2 * n_ + 2, h,
+                                 payload_.data());
+  if (check == link::BAD_VERSION || check == link::BAD_JOINTS)  // the peer is refused (Python raises)
+  {
+    if (c_.refused++ == 0)
+    {
+      c_.refused_check = check;
+      c_.peer_version = h.version;
+      c_.peer_joints = h.joints;
+    }
+    return false;
+  }
+  if (check != link::OK)
+  {
+    ++c_.invalid;
+    return false;
+  }
+  const std::int32_t d = have_ ? static_cast<std::int32_t>(h.seq - newest_) : 1;  // serial arithmetic
+  if (d == 0)
+  {
+    ++c_.duplicate;
+    return false;
+  }
+  if (d < 0)
+  {
+    ++c_.late;
+    return false;
+  }
+  c_.lost += d - 1;
+  ++c_.accepted;
+  const double now = monotonic_now();
+  have_ = true;
   newest_ = h.seq;
   peer_time_ = h.time;
   received_at_ = now;
-  have_ = true;
-  ++c_.accepted;
   c_.flags = h.flags;
-  fresh_ = (h.flags & link::FORCE_FRESH) != 0;
   for (int j = 0; j < n_; ++j)
   {
     q_[j] = payload_[static_cast<std::size_t>(j)];
@@ -190,86 +225,94 @@ void UdpPort::take(const link::Header & h, double now)
   }
   force_[0] = payload_[static_cast<std::size_t>(2 * n_)];
   force_[1] = payload_[static_cast<std::size_t>(2 * n_ + 1)];
-  if (h.echo_seq != link::NO_ECHO)
+  if (h.echo_seq != link::NO_ECHO && h.echo_seq != last_echo_)  // echoes a new command: a round-trip time
   {
+    last_echo_ = h.echo_seq;
     const double rtt = now - h.echo_time - h.hold;
-    c_.rtt_last = rtt;
     c_.rtt_max = std::max(c_.rtt_max, rtt);
-    c_.rtt_sum += rtt;
-    ++c_.rtt_count;
+    const std::int64_t b = static_cast<std::int64_t>(rtt * 1e6);
+    ++rtt_[static_cast<std::size_t>(std::min<std::int64_t>(std::max<std::int64_t>(b, 0), RTT_BINS - 1))];
   }
+  return true;
+}
+
+bool UdpPort::drain()
+{
+  bool got = false;
+  for (;;)
+  {
+    const ssize_t size = recv(fd_, rx_.data(), rx_.size(), 0);
+    if (size >= 0)
+      got = accept(static_cast<std::size_t>(size)) || got;
+    else if (errno != ECONNREFUSED)  // an ICMP error of an earlier send: nothing received, go on
+      return got;                    // nothing more waiting (EAGAIN), or an error the next period sees again
+  }
+}
+
+bool UdpPort::wait_measurement(double timeout)
+{
+  const std::int64_t accepted = c_.accepted;
+  const double deadline = monotonic_now() + timeout;
+  while (c_.accepted == accepted)
+  {
+    const double remaining = deadline - monotonic_now();
+    if (remaining <= 0.0 || c_.refused)
+      return false;
+    pollfd p{fd_, POLLIN, 0};
+    if (poll(&p, 1, static_cast<int>(std::ceil(remaining * 1e3))) > 0)
+      drain();
+  }
+  return true;
+}
+
+void UdpPort::start_in_phase(double phase)
+{
+  const double until = received_at_ + phase;
+  while (monotonic_now() < until)
+  {
+  }
+  silent_ = 0;
 }
 
 void UdpPort::read(double * state, double * force, bool & fresh)
 {
-  bool got = false;
-  link::Header h;
-  for (;;)
+  if (drain())
   {
-    const ssize_t size = recv(fd_, rx_.data(), rx_.size(), 0);
-    if (size < 0)
-      break;  // nothing more waiting (EAGAIN), or an error the next period sees again
-    ++c_.received;
-    const int check = link::decode(rx_.data(), static_cast<std::size_t>(size), link::MEASUREMENT,
-                                   static_cast<std::uint16_t>(n_), 2 * n_ + 2, h, payload_.data());
-    if (check == link::BAD_VERSION || check == link::BAD_JOINTS)
-    {
-      if (c_.refused++ == 0)
-      {
-        c_.refused_check = check;
-        c_.peer_version = h.version;
-        c_.peer_joints = h.joints;
-      }
-      continue;
-    }
-    if (check != link::OK)
-    {
-      ++c_.invalid;
-      continue;
-    }
-    const std::int32_t d = static_cast<std::int32_t>(h.seq - newest_);  // serial arithmetic
-    if (have_ && d == 0)
-      ++c_.duplicate;
-    else if (have_ && d < 0)
-      ++c_.late;
-    else
-    {
-      if (have_)
-        c_.lost += d - 1;
-      take(h, monotonic_now());
-      got = true;
-    }
-  }
-  if (got)
-  {
-    missing_ = 0;
+    silent_ = 0;
     kin_.reset(q_, v_);  // the handle's position and velocity at the measured state
   }
-  else if (have_)
+  else
+    ++silent_;
+  // a measurement `silent` periods old is advanced to now at its velocity
+  const double ahead = static_cast<double>(std::min(silent_, timeout_periods_)) * dt_;
+  for (int j = 0; j < n_; ++j)
   {
-    fresh_ = false;
-    ++c_.missing_periods;
-    if (missing_ <= timeout_periods_ && ++missing_ == timeout_periods_)
-      ++c_.link_faults;
+    state[j] = q_[j] + v_[j] * ahead;
+    state[n_ + j] = v_[j];
   }
-  std::copy_n(q_.data(), n_, state);
-  std::copy_n(v_.data(), n_, state + n_);
   std::copy_n(kin_.handle_position().data(), 2, state + 2 * n_);
   std::copy_n(kin_.handle_velocity().data(), 2, state + 2 * n_ + 2);
-  fresh = true;
-  if (!have_ || missing_ > timeout_periods_)  // no robot yet (the commands say HOLD), or lost after the stop
-    force[0] = force[1] = 0.0;
-  else if (missing_ == timeout_periods_)  // the link just got lost: one invalid sample, the fault stop
+  if (c_.flags & link::WATCHDOG)
+    ++c_.watchdog_periods;
+  if (c_.flags & link::CLIPPED)
+    ++c_.clipped_periods;
+  if (silent_ >= timeout_periods_)  // a sensor fault: the generator latches it and stops
+  {
+    if (silent_ == timeout_periods_)
+      ++c_.faults;
+    ++c_.fault_periods;
     force[0] = force[1] = NAN;
+    fresh = false;
+  }
   else
   {
     force[0] = force_[0];
     force[1] = force_[1];
-    fresh = fresh_;
+    fresh = silent_ == 0 && (c_.flags & link::FORCE_FRESH) != 0;
   }
 }
 
-void UdpPort::send(std::uint8_t flags, const double * tau)
+void UdpPort::send(std::uint8_t flags)
 {
   link::Header h;
   h.kind = link::COMMAND;
@@ -283,31 +326,52 @@ void UdpPort::send(std::uint8_t flags, const double * tau)
     h.echo_time = peer_time_;
     h.hold = h.time - received_at_;
   }
-  const std::size_t size = link::encode(h, tau, na_, tx_.data());
+  const std::size_t size = link::encode(h, sent_.data(), na_, tx_.data());
+  ++c_.sent;
   if (sendto(fd_, tx_.data(), size, 0, reinterpret_cast<const sockaddr *>(robot_addr_.data()),
-             static_cast<socklen_t>(robot_addr_.size())) == static_cast<ssize_t>(size))
-    ++c_.sent;
-  else
-    ++c_.send_errors;
+             static_cast<socklen_t>(robot_addr_.size())) != static_cast<ssize_t>(size))
+    ++c_.send_errors;  // the robot's port is closed, or the network is down: its watchdog stops it
 }
 
-std::uint32_t UdpPort::write(const double * tau, const double * u_ff)
+std::uint32_t UdpPort::write(const double * tau, const double *)
 {
-  if (!have_)  // no measurement yet: the robot stays on its brakes
+  bool clipped = false;
+  for (int j = 0; j < na_; ++j)
   {
-    send(link::HOLD, sent_.data());
-    return 0u;
+    const double lim = limit_[static_cast<std::size_t>(j)];
+    sent_[static_cast<std::size_t>(j)] = std::min(std::max(tau[j], -lim), lim);
+    clipped = clipped || sent_[static_cast<std::size_t>(j)] != tau[j];
   }
-  const double * u = linked() ? tau : u_ff;  // without measurements, no feedback on stale ones
-  std::copy_n(u, na_, sent_.data());
-  send(0, sent_.data());
-  return saturated() ? SATURATED : 0u;
+  saturated_ = clipped || (c_.flags & link::CLIPPED) != 0;
+  send(0);
+  return saturated_ ? SATURATED : 0u;
 }
 
 void UdpPort::stop()
 {
-  std::fill(sent_.begin(), sent_.end(), 0.0);
-  send(link::HOLD, sent_.data());
+  if (stopped_)
+    return;
+  stopped_ = true;
+  for (int i = 0; i < 3; ++i)
+    send(link::HOLD);
+}
+
+double UdpPort::rtt_quantile(double p) const
+{
+  std::int64_t total = 0;
+  for (std::int64_t c : rtt_)
+    total += c;
+  if (total == 0)
+    return 0.0;
+  const double target = p * static_cast<double>(total);  // the first bin whose cumulative count reaches it
+  std::int64_t cum = 0;
+  for (int b = 0; b < RTT_BINS; ++b)
+  {
+    cum += rtt_[static_cast<std::size_t>(b)];
+    if (static_cast<double>(cum) >= target)
+      return static_cast<double>(b + 1) * 1e-6;
+  }
+  return static_cast<double>(RTT_BINS) * 1e-6;
 }
 
 }  // namespace comanip

@@ -8,15 +8,8 @@
 //   48     8m   payload f64: MEASUREMENT q[n], v[n], force[2]; COMMAND tau[n_active]
 //   48+8m  4    CRC-32 (IEEE 802.3, zlib.crc32) of bytes [0, 48 + 8m)       little-endian throughout
 //
-// Each period read() takes the newest valid MEASUREMENT that arrived (non-blocking receive of every datagram
-// waiting), counting the lost (sequence gaps), duplicate, late (reordered) and invalid ones and those of a
-// refused peer (another version or joint count: the first such packet's figures are kept for the error
-// message); the round-trip time comes from the measurement's echo of a command (now - echo_time - hold). The
-// handle's position and velocity for the row are the arm's kinematics at the measured q, v. Until the first
-// measurement the commands say HOLD (and the force is zero). After `timeout_periods` periods without a new
-// measurement the force sample is NaN once (the generator's fault stop; zero after it while the link stays
-// lost) and write() sends the controller's feedforward u_ff alone; stop() sends a COMMAND with HOLD. Nothing allocates
-// after construction; the socket is the only I/O.
+// The port follows comanip.link.udp.UdpRobot, the Python specification, rule for rule (the class comment below);
+// tests/test_robot_link_native.py holds the two equal. Nothing allocates after construction; the socket is the only I/O.
 #pragma once
 
 #include <cstdint>
@@ -63,50 +56,75 @@ int decode(const std::uint8_t * data, std::size_t size, std::uint8_t kind, std::
 }  // namespace link
 
 struct UdpCounters {
-  std::int64_t received = 0, accepted = 0, lost = 0, duplicate = 0, late = 0, invalid = 0, refused = 0;
-  std::int64_t sent = 0, send_errors = 0, missing_periods = 0, link_faults = 0;
-  int refused_check = 0, peer_version = 0, peer_joints = 0;  // the first refused packet's
-  double rtt_last = NAN, rtt_max = 0.0, rtt_sum = 0.0;
-  std::int64_t rtt_count = 0;
+  // sent: commands sent (HOLD included); accepted, lost, duplicate, late, invalid: the measurements' sequence
+  // and checks (comanip.link.packet); refused: packets of another version or joint count (the first one's
+  // check, version and joints kept for the error); fault_periods, faults: periods read as a sensor fault, how
+  // often one began; watchdog_periods, clipped_periods: periods whose measurement the robot flagged so.
+  std::int64_t sent = 0, send_errors = 0, accepted = 0, lost = 0, duplicate = 0, late = 0, invalid = 0, refused = 0;
+  std::int64_t fault_periods = 0, faults = 0, watchdog_periods = 0, clipped_periods = 0;
+  int refused_check = 0, peer_version = 0, peer_joints = 0;
+  double rtt_max = 0.0;
   std::uint8_t flags = 0;  // the newest measurement's
 };
 
+constexpr int RTT_BINS = 50000;  // 1 us bins up to 50 ms, the last one for anything later
+
+// The controller's end of the link, the rules of comanip.link.udp.UdpRobot (its specification):
+// read() drains the socket and keeps the newest valid measurement; a measurement `silent` periods old is
+// advanced at its velocity (q + v * min(silent, timeout_periods) * dt; the handle at the measured q, v); from
+// `timeout_periods` silent periods on, every period is a sensor fault (force NaN, fresh false); otherwise
+// fresh is a new measurement flagged FORCE_FRESH. write() clips tau to the effort limits and sends it. The
+// start's handshake (HOLD until the first measurement, then in phase) is driven from Python through
+// send_hold(), drain() and wait_measurement() before the loop's thread starts; stop() sends HOLD three times.
 class UdpPort : public RobotPort
 {
 public:
   // local: the address and port to bind (port 0: any free one); robot: where the commands go. `kinematics`:
-  // a plant of the robot's arm (n joints, na active). timeout_periods >= 1.
+  // a plant of the robot's arm (n joints); `limit`: the active joints' effort limits (na); dt: the period [s].
   UdpPort(const std::string & local_host, int local_port, const std::string & robot_host, int robot_port,
-          Rk4Plant & kinematics, int na, int timeout_periods);
+          Rk4Plant & kinematics, const std::vector<double> & limit, int timeout_periods, double dt);
   ~UdpPort() override;
 
   int n() const override { return n_; }
   int na() const override { return na_; }
   int local_port() const { return local_port_; }
-  void start() override {}
-  void stop() override;  // one COMMAND with HOLD
+  void start() override { stopped_ = false; }
+  void stop() override;  // three COMMANDs with HOLD (a datagram may be lost), once per start
   void read(double * state, double * force, bool & fresh) override;
   std::uint32_t write(const double * tau, const double * u_ff) override;
   const double * applied_torque() const override { return sent_.data(); }
-  bool saturated() const override { return (c_.flags & link::CLIPPED) != 0; }
-  bool linked() const { return have_ && missing_ < timeout_periods_; }
+  bool saturated() const override { return saturated_; }
   const UdpCounters & counters() const { return c_; }
 
+  // The start's handshake (the calling thread, before the loop's): one HOLD command; receive every datagram
+  // waiting (true if a measurement was accepted); wait up to `timeout` [s] for the next accepted measurement
+  // (true if one came); busy-wait until `phase` [s] after the newest measurement was received, then count the
+  // periods from it.
+  void send_hold() { send(link::HOLD); }
+  bool drain();
+  bool wait_measurement(double timeout);
+  void start_in_phase(double phase);
+  // The p quantile [s] of the round-trip times (upper bin edges; 0 before the first).
+  double rtt_quantile(double p) const;
+
 private:
-  void send(std::uint8_t flags, const double * tau);
-  void take(const link::Header & h, double now);
+  void send(std::uint8_t flags);
+  bool accept(std::size_t size);
 
   int n_, na_, timeout_periods_, local_port_ = 0;
+  double dt_;
   int fd_ = -1;
   std::vector<unsigned char> robot_addr_;  // a sockaddr_in
   Rk4Plant & kin_;
   std::vector<std::uint8_t> rx_, tx_;
-  std::vector<double> payload_, sent_;
+  std::vector<double> payload_, sent_, limit_;
+  std::vector<std::int64_t> rtt_;  // the histogram, RTT_BINS bins
   Eigen::VectorXd q_, v_;
   double force_[2] = {0.0, 0.0};
-  bool have_ = false, fresh_ = false;
-  int missing_ = 0;
+  bool have_ = false, saturated_ = false, stopped_ = false;
+  int silent_ = 0;                            // periods since the last accepted measurement
   std::uint32_t seq_ = 0, newest_ = 0;       // ours (the next to send), the peer's newest accepted
+  std::uint32_t last_echo_ = link::NO_ECHO;  // the newest command a measurement echoed
   double peer_time_ = 0.0, received_at_ = 0.0;
   UdpCounters c_;
 };

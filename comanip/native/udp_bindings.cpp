@@ -5,6 +5,7 @@
 #include <nanobind/ndarray.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/tuple.h>
+#include <nanobind/stl/vector.h>
 
 #include <stdexcept>
 #include <vector>
@@ -25,16 +26,23 @@ using In = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>
 void bind_udp(nb::module_ & m)
 {
   nb::class_<UdpPort, comanip::RobotPort>(m, "UdpPort")
-    .def(nb::init<const std::string &, int, const std::string &, int, comanip::Rk4Plant &, int, int>(),
+    .def(nb::init<const std::string &, int, const std::string &, int, comanip::Rk4Plant &, const std::vector<double> &,
+                  int, double>(),
          nb::arg("local_host"), nb::arg("local_port"), nb::arg("robot_host"), nb::arg("robot_port"),
-         nb::arg("kinematics"), nb::arg("na"), nb::arg("timeout_periods"), nb::keep_alive<1, 6>())
+         nb::arg("kinematics"), nb::arg("limit"), nb::arg("timeout_periods"), nb::arg("dt"), nb::keep_alive<1, 6>())
     .def_prop_ro("local_port", &UdpPort::local_port)
-    .def_prop_ro("linked", &UdpPort::linked)
+    .def("start", &UdpPort::start)
     .def("stop", &UdpPort::stop)
+    .def("send_hold", &UdpPort::send_hold)
+    .def("drain", &UdpPort::drain)
+    .def("wait_measurement", &UdpPort::wait_measurement, nb::arg("timeout"), nb::call_guard<nb::gil_scoped_release>())
+    .def("start_in_phase", &UdpPort::start_in_phase, nb::arg("phase"), nb::call_guard<nb::gil_scoped_release>())
+    .def("rtt_quantile", &UdpPort::rtt_quantile, nb::arg("p"))
     .def_prop_ro("counters", [](const UdpPort & p) {
       const comanip::UdpCounters & c = p.counters();
       nb::dict d;
-      d["received"] = c.received;
+      d["sent"] = c.sent;
+      d["send_errors"] = c.send_errors;
       d["accepted"] = c.accepted;
       d["lost"] = c.lost;
       d["duplicate"] = c.duplicate;
@@ -44,13 +52,11 @@ void bind_udp(nb::module_ & m)
       d["refused_check"] = c.refused_check;
       d["peer_version"] = c.peer_version;
       d["peer_joints"] = c.peer_joints;
-      d["sent"] = c.sent;
-      d["send_errors"] = c.send_errors;
-      d["missing_periods"] = c.missing_periods;
-      d["link_faults"] = c.link_faults;
-      d["rtt_last"] = c.rtt_last;
+      d["fault_periods"] = c.fault_periods;
+      d["faults"] = c.faults;
+      d["watchdog_periods"] = c.watchdog_periods;
+      d["clipped_periods"] = c.clipped_periods;
       d["rtt_max"] = c.rtt_max;
-      d["rtt_mean"] = c.rtt_count ? c.rtt_sum / static_cast<double>(c.rtt_count) : NAN;
       d["flags"] = c.flags;
       return d;
     });
