@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from comanip.cli import main
+from comanip.compiled import native_module
 
 PAPER_SECONDS = 5.0
 CLI = [sys.executable, "-m", "comanip.cli"]
@@ -64,22 +65,27 @@ def run_controller(port: int, *args: str, timeout: float = 60.0) -> subprocess.C
                           text=True, timeout=timeout)
 
 
-def test_paper_scenario_over_udp_tracks_like_simulate(tmp_path: Path) -> None:
-    """Two processes, 5 s of the paper scenario: the run completes; tracking RMS within 2× simulate's, or under
-    1e-4 rad where simulate tracks to round-off (issue 16); the JSON has simulate's keys and the loop's figures."""
+@pytest.mark.parametrize("backend", [
+    pytest.param("native", marks=pytest.mark.skipif(native_module() is None, reason="no compiled part")),
+    "python",
+])
+def test_paper_scenario_over_udp_tracks_like_simulate(tmp_path: Path, backend: str) -> None:
+    """Two processes, 5 s of the paper scenario, with the compiled loop and port (and controller) or the Python
+    ones: the run completes; tracking RMS within 2× simulate's, or under 1e-4 rad where simulate tracks to
+    round-off (issue 16); the JSON has simulate's keys, the loop's figures and the backend that ran."""
     sim_json = tmp_path / "sim.json"
     assert main(["simulate", "--duration", str(PAPER_SECONDS), "--json", str(sim_json), "-q"]) == 0
     sim = json.loads(sim_json.read_text())
     server, port = start_server("--duration", "60", "--json", str(tmp_path / "robot.json"))
     try:
         run = run_controller(port, "--duration", str(PAPER_SECONDS), "--json", str(tmp_path / "run.json"),
-                             "--out", str(tmp_path / "run.mcap"))
+                             "--out", str(tmp_path / "run.mcap"), "--backend", backend)
     finally:
         code, _, err = finish(server)
     assert run.returncode == 0, run.stderr
     assert code == 0, err
     res = json.loads((tmp_path / "run.json").read_text())
-    assert res["status"] == "completed"
+    assert res["status"] == "completed" and res["loop"]["backend"] == backend
     assert set(sim) <= set(res) and set(sim["metrics"]) == set(res["metrics"])  # simulate's keys, and the loop's
     for key in ("jitter_p50_us", "jitter_p99_us", "jitter_max_us", "missed_deadlines", "packets_lost",
                 "packets_late", "packets_invalid", "rtt_p99_us"):

@@ -8,7 +8,8 @@ against its specification, the Python side (comanip.link.packet, :class:`comanip
   measurements of tests/test_robot_link_udp.py (fresh, stale, duplicate, late, foreign, corrupted, a gap, silence
   to the sensor fault and back): the same readings (to round-off: 1e-12 on the handle's kinematics, the two
   implementations of the arm's; exactly elsewhere), the same commands, the same counts;
-- the start's errors (no robot, another version, another joint count) as the Python robot raises them;
+- the start's errors (another version, another joint count) as the Python robot raises them (a robot that does
+  not answer: tests/test_robot_link_udp.py);
 - a short run of the compiled loop against a robot that answers every command.
 """
 
@@ -22,10 +23,10 @@ import time
 import numpy as np
 import pytest
 from test_robot_link_packet import hand_packet
+from test_robot_link_udp import arm  # noqa: F401 (the penducobot fixture)
 
 from comanip.compiled import native_module
-from comanip.data import penducobot_urdf
-from comanip.link import LinkTimeout, UdpRobot
+from comanip.link import UdpRobot
 from comanip.link.packet import (
     COMMAND,
     MEASUREMENT,
@@ -46,11 +47,6 @@ DT = 1e-3
 FRESH, WATCHDOG, CLIPPED = (int(MeasurementFlag.FORCE_FRESH), int(MeasurementFlag.WATCHDOG),
                             int(MeasurementFlag.CLIPPED))
 _OK, _FOREIGN, _BAD_VERSION, _BAD_KIND, _BAD_JOINTS, _BAD_CRC = 0, 1, 2, 3, 4, 6  # comanip::link::Check
-
-
-@pytest.fixture(scope="module")
-def arm() -> PlanarArm:
-    return PlanarArm.from_urdf(penducobot_urdf())
 
 
 # ---------------------------------------------------------------------------------------------------- the codec
@@ -264,18 +260,6 @@ def test_a_refused_robot_is_refused_at_the_start_as_by_the_python_robot(arm, pee
             assert f"the robot at udp://127.0.0.1:{robot.port}" in str(e.value)
     finally:
         robot.close()
-
-
-def test_a_robot_that_does_not_answer(arm: PlanarArm) -> None:
-    quiet = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    quiet.bind(("127.0.0.1", 0))
-    robot = _native_robot(arm, quiet.getsockname()[1], connect_timeout=0.2)
-    t0 = time.monotonic()
-    with pytest.raises(LinkTimeout, match="start the robot side first"):
-        robot.start()
-    assert time.monotonic() - t0 < 2.0
-    assert quiet.recv(1000)[6:8] == bytes([COMMAND, 1])  # it did send HOLD commands
-    quiet.close()
 
 
 # ------------------------------------------------------------------------------------------- the compiled loop

@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 from test_robot_link_packet import hand_packet
 
+from comanip.compiled import native_module
 from comanip.data import penducobot_urdf
 from comanip.exceptions import InvalidParameter
-from comanip.link import LinkTimeout, UdpRobot, parse_udp_url
+from comanip.link import LinkTimeout, NativeUdpRobot, UdpRobot, parse_udp_url
 from comanip.link.packet import COMMAND, MEASUREMENT
 from comanip.model import PlanarArm
 
@@ -35,15 +36,21 @@ def test_url() -> None:
             parse_udp_url(bad)
 
 
-def test_a_robot_that_does_not_answer(arm: PlanarArm) -> None:
+@pytest.mark.parametrize("backend", [
+    "python",
+    pytest.param("native", marks=pytest.mark.skipif(native_module() is None, reason="no compiled part")),
+])
+def test_a_robot_that_does_not_answer(arm: PlanarArm, backend: str) -> None:
+    """Both controller's ends (the compiled one: tests/test_robot_link_native.py)."""
     quiet = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     quiet.bind(("127.0.0.1", 0))
-    robot = UdpRobot(arm, DT, "127.0.0.1", quiet.getsockname()[1], connect_timeout=0.2)
+    robot = (UdpRobot if backend == "python" else NativeUdpRobot)(arm, DT, "127.0.0.1", quiet.getsockname()[1],
+                                                                 connect_timeout=0.2)
     t0 = time.monotonic()
     with pytest.raises(LinkTimeout, match="start the robot side first"):
         robot.start()
     assert time.monotonic() - t0 < 2.0
-    assert quiet.recv(1000)[6] == COMMAND  # it did send (HOLD) commands
+    assert quiet.recv(1000)[6:8] == bytes([COMMAND, 1])  # it did send HOLD commands
     quiet.close()
 
 

@@ -25,7 +25,7 @@ import numpy as np
 from comanip.compiled import native_module
 from comanip.exceptions import ComanipError, InvalidParameter
 from comanip.link.packet import MEASUREMENT, VERSION, LinkJointMismatch, LinkVersionMismatch
-from comanip.link.udp import LinkStats, LinkTimeout, parse_udp_url
+from comanip.link.udp import LinkEnd, LinkStats, LinkTimeout
 from comanip.model import PlanarArm
 
 __all__ = ["NativeUdpRobot"]
@@ -33,53 +33,32 @@ __all__ = ["NativeUdpRobot"]
 _BAD_VERSION, _BAD_JOINTS = 2, 4  # comanip::link::Check
 
 
-class NativeUdpRobot:
-    """A robot behind the UDP link, its controller's side compiled (the arguments of
-    :class:`~comanip.link.udp.UdpRobot`; IPv4 only).
+class NativeUdpRobot(LinkEnd):
+    """A robot behind the UDP link, its controller's side compiled (the arguments:
+    :class:`~comanip.link.udp.LinkEnd`; IPv4 only).
 
     Attributes:
         port: the compiled robot port (``comanip._native.UdpPort``) the loop drives; local_port: the port bound.
     """
 
-    def __init__(self, arm: PlanarArm, dt: float, host: str, port: int, *, timeout_periods: int = 20,
-                 connect_timeout: float = 5.0, phase: float | None = None,
-                 bind: tuple[str, int] | None = None) -> None:
+    def __init__(self, arm: PlanarArm, dt: float, host: str, port: int, **options: Any) -> None:
         nat = native_module()
         if nat is None:
             raise ComanipError("the compiled robot link needs comanip's compiled part: reinstall comanip with it "
                                "(pip install comanip, not SKBUILD_WHEEL_CMAKE=false), or run the Python backend "
                                "(--backend python)")
-        if not (isinstance(timeout_periods, int) and timeout_periods >= 1):
-            raise InvalidParameter("timeout_periods", timeout_periods, "a number of periods >= 1")
-        if not (isinstance(connect_timeout, int | float) and connect_timeout > 0):
-            raise InvalidParameter("connect_timeout", connect_timeout, "a time [s] > 0")
-        self.arm, self.dt = arm, float(dt)
-        self.phase = 0.5 * self.dt if phase is None else float(phase)
-        if not 0.0 <= self.phase < self.dt:
-            raise InvalidParameter("phase", phase, f"a time [s] in [0, dt = {self.dt:g})")
-        self.address = (host, int(port))
-        self.timeout_periods, self.connect_timeout = timeout_periods, float(connect_timeout)
+        super().__init__(arm, dt, host, port, **options)
         from comanip.sim.plant import PlantModel
 
         self._kinematics = PlantModel.build(arm, self.dt, backend="native").compiled_plant()
         limit = np.asarray(arm.effort_limit, dtype=float)[list(arm.active_indices)]
-        local = bind or ("0.0.0.0", 0)
+        local = self.bind or ("0.0.0.0", 0)
         try:
             self.port = nat.UdpPort(str(local[0]), int(local[1]), str(host), int(port), self._kinematics,
-                                    limit.tolist(), timeout_periods, self.dt)
+                                    limit.tolist(), self.timeout_periods, self.dt)
         except (ValueError, RuntimeError) as e:
             raise InvalidParameter("--robot", self.url, f"an IPv4 address and a free local port ({e})") from e
         self.local_port = int(self.port.local_port)
-
-    @classmethod
-    def from_url(cls, url: str, arm: PlanarArm, dt: float, **kwargs: Any) -> NativeUdpRobot:
-        """A robot at ``udp://HOST:PORT``."""
-        host, port = parse_udp_url(url)
-        return cls(arm, dt, host, port, **kwargs)
-
-    @property
-    def url(self) -> str:
-        return f"udp://{self.address[0]}:{self.address[1]}"
 
     @property
     def applied_torque(self) -> np.ndarray:

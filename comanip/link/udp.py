@@ -43,7 +43,7 @@ from comanip.link.packet import (
 from comanip.live.robot import RobotReading
 from comanip.model import PlanarArm
 
-__all__ = ["LinkStats", "LinkTimeout", "UdpRobot", "open_socket", "parse_udp_url"]
+__all__ = ["LinkEnd", "LinkStats", "LinkTimeout", "UdpRobot", "open_socket", "parse_udp_url"]
 
 _RTT_BINS = 50_000  # 1 µs bins up to 50 ms, the last one for anything later
 
@@ -125,8 +125,9 @@ class LinkStats:
         return asdict(self)
 
 
-class UdpRobot:
-    """A robot behind the UDP link (see the module documentation).
+class LinkEnd:
+    """What both controller's ends of the link (:class:`UdpRobot`, :class:`~comanip.link.native.NativeUdpRobot`)
+    take and check.
 
     Args:
         arm: the controller's model of the robot; dt: the control period [s].
@@ -152,7 +153,25 @@ class UdpRobot:
             raise InvalidParameter("phase", phase, f"a time [s] in [0, dt = {self.dt:g})")
         self.address = (host, int(port))
         self.timeout_periods, self.connect_timeout = timeout_periods, float(connect_timeout)
-        self._bind = bind or ("0.0.0.0" if ":" not in host else "::", 0)
+        self.bind = bind
+
+    @classmethod
+    def from_url(cls, url: str, arm: PlanarArm, dt: float, **kwargs: Any) -> Any:
+        """A robot at ``udp://HOST:PORT``."""
+        host, port = parse_udp_url(url)
+        return cls(arm, dt, host, port, **kwargs)
+
+    @property
+    def url(self) -> str:
+        return f"udp://{self.address[0]}:{self.address[1]}"
+
+
+class UdpRobot(LinkEnd):
+    """A robot behind the UDP link (see the module documentation; the arguments: :class:`LinkEnd`)."""
+
+    def __init__(self, arm: PlanarArm, dt: float, host: str, port: int, **options: Any) -> None:
+        super().__init__(arm, dt, host, port, **options)
+        self._bind = self.bind or ("0.0.0.0" if ":" not in host else "::", 0)
         self.n, self.active = arm.n, list(arm.active_indices)
         self.limit = np.asarray(arm.effort_limit, dtype=float)[self.active]
         self.applied_torque = np.zeros(len(self.active))
@@ -169,16 +188,6 @@ class UdpRobot:
         self._last_echo = NO_ECHO
         self.fault_periods = self.faults = self.watchdog_periods = self.clipped_periods = 0
         self.sock: socket.socket | None = None
-
-    @classmethod
-    def from_url(cls, url: str, arm: PlanarArm, dt: float, **kwargs: Any) -> UdpRobot:
-        """A robot at ``udp://HOST:PORT``."""
-        host, port = parse_udp_url(url)
-        return cls(arm, dt, host, port, **kwargs)
-
-    @property
-    def url(self) -> str:
-        return f"udp://{self.address[0]}:{self.address[1]}"
 
     # ------------------------------------------------------------------ start and stop
     def start(self) -> None:
