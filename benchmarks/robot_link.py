@@ -4,13 +4,13 @@
 
 For each backend of the controller's side (``native``: the compiled loop, port and controller; ``python``: the
 Python ones) and each busy-wait ``spin`` of its loop (``default``: the backend's own), runs ``comanip serve-plant``
-and ``comanip run --robot`` as two processes on 127.0.0.1 (the paper scenario, ``--seconds`` of wall clock) and reports from ``run --json``:
-the round-trip time p50 / p99 (a command's sending to the controller's reading of the measurement that echoes
-it, less the robot's hold), the loop's jitter p50 / p99 / max, missed deadlines and skipped periods, the packet
-counts, and the tracking RMS. Targets on an idle machine: p99 jitter <= 300 us and no missed deadline. The loop
-sleeps until ``spin`` before each deadline and busy-waits the rest: the sleep's wake-up tail sets the jitter of a
-small spin, a spin of most of the period costs a core. The load average is in the JSON: on a loaded machine the
-scheduler preempts either end and the figures say so.
+and ``comanip run --robot`` as two processes on 127.0.0.1 (the paper scenario, ``--seconds`` of wall clock) and
+reports from ``run --json``: the round-trip time p50 / p99 (a command's sending to the controller's reading of
+the measurement that echoes it, less the robot's hold), the loop's jitter p50 / p99 / max, missed deadlines and
+skipped periods, the packet counts, and the tracking RMS. Targets on an idle machine: p99 jitter <= 300 us and
+no missed deadline. The loop sleeps until ``spin`` before each deadline and busy-waits the rest: the sleep's
+wake-up tail sets the jitter of a small spin, a spin of most of the period costs a core. The load average is in
+the JSON: on a loaded machine the scheduler preempts either end and the figures say so.
 """
 
 from __future__ import annotations
@@ -72,9 +72,10 @@ def main() -> None:
     print(f"{'backend':>7} {'spin':>8} {'RTT p50':>8} {'RTT p99':>8} {'jit p50':>8} {'jit p99':>8} {'jit max':>9} "
           f"{'missed':>7} {'skipped':>7} {'lost':>5} {'late':>5} {'inval':>5} {'load':>10}   (us; 1 kHz, loopback)")
     for r in rows:
-        print(f"{r['backend']:>7} {_spin(r):>8} {r['rtt_p50_us']:8.0f} {r['rtt_p99_us']:8.0f} {r['jitter_p50_us']:8.0f} "
-              f"{r['jitter_p99_us']:8.0f} {r['jitter_max_us']:9.0f} {r['missed_deadlines']:7d} {r['skipped']:7d} "
-              f"{r['packets_lost']:5d} {r['packets_late']:5d} {r['packets_invalid']:5d} "
+        print(f"{r['backend']:>7} {_spin(r):>8} {r['rtt_p50_us']:8.0f} {r['rtt_p99_us']:8.0f} "
+              f"{r['jitter_p50_us']:8.0f} {r['jitter_p99_us']:8.0f} {r['jitter_max_us']:9.0f} "
+              f"{r['missed_deadlines']:7d} {r['skipped']:7d} {r['packets_lost']:5d} {r['packets_late']:5d} "
+              f"{r['packets_invalid']:5d} "
               f"{r['load_average_1min'][0]:4.2f}-{r['load_average_1min'][1]:4.2f}")
     targets = {"jitter_p99_us_max": 300, "missed_deadlines_max": 0}
     met = [r["jitter_p99_us"] <= 300 and r["missed_deadlines"] == 0 for r in rows]

@@ -23,7 +23,7 @@ import time
 import numpy as np
 import pytest
 from test_robot_link_packet import hand_packet
-from test_robot_link_udp import arm  # noqa: F401 (the penducobot fixture)
+from test_robot_link_udp import FakeRobot, arm  # noqa: F401 (arm: the penducobot fixture)
 
 from comanip.compiled import native_module
 from comanip.link import UdpRobot
@@ -109,25 +109,19 @@ def test_the_decoder_accepts_and_refuses_what_the_python_reader_does(kind: int) 
 
 
 # ------------------------------------------------------------------------ the port beside the Python robot
-class ScriptedRobot:
+class ScriptedRobot(FakeRobot):
     """The robot's side on one socket of 127.0.0.1 for several controllers: while :attr:`answering` it sends
     every controller that sent a command a measurement (``q, v, force``) every millisecond; then the test sends
     each controller the same datagrams, with ``seq`` counted per controller."""
 
     def __init__(self, q: list[float], v: list[float], force: list[float], *, version: int = 1,
                  joints: int = 2) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(DT)
-        self.port = self.sock.getsockname()[1]
-        self.payload, self.version, self.joints = [*q, *v, *force], version, joints
+        self.version, self.joints = version, joints
         self.next_seq: dict[tuple, int] = {}
         self.commands: dict[tuple, list[bytes]] = {}
         self.answering = threading.Event()
         self.answering.set()
-        self.stopped = threading.Event()
-        self.thread = threading.Thread(target=self._serve, daemon=True)
-        self.thread.start()
+        super().__init__(q, v, force)
 
     def _serve(self) -> None:
         while not self.stopped.is_set():
@@ -148,11 +142,6 @@ class ScriptedRobot:
             self.next_seq[peer] = seq + 1
         self.sock.sendto(hand_packet(MEASUREMENT, flags, joints, seq & 0xFFFFFFFF, time.perf_counter(), *echo,
                                      payload, version=version), peer)
-
-    def close(self) -> None:
-        self.stopped.set()
-        self.thread.join(2)
-        self.sock.close()
 
 
 def _native_robot(arm: PlanarArm, port: int, **kwargs):

@@ -10,6 +10,7 @@
 - :func:`run_robot` (:mod:`comanip.link.session`): what ``comanip run --robot udp://HOST:PORT`` runs.
 """
 
+from comanip.link.native import NativeUdpRobot
 from comanip.link.packet import (
     LinkError,
     LinkJointMismatch,
@@ -17,7 +18,6 @@ from comanip.link.packet import (
     PacketReader,
     PacketWriter,
 )
-from comanip.link.native import NativeUdpRobot
 from comanip.link.plant_server import PlantServer, ServerStats
 from comanip.link.session import RobotRun, run_robot
 from comanip.link.udp import LinkStats, LinkTimeout, UdpRobot, parse_udp_url

@@ -4,9 +4,9 @@
 measurement, then in phase with it), runs the real-time loop for the duration, then sends HOLD. Two backends, the
 same rules: the compiled loop (:class:`~comanip.live.native.NativeRealTimeLoop`) with the compiled port
 (:class:`~comanip.link.native.NativeUdpRobot`), or the Python ones (:class:`~comanip.live.loop.RealTimeLoop`,
-:class:`~comanip.link.udp.UdpRobot`, the specification). The loop hands its blocks of rows to :class:`_RowSink`, which measures them
-(:class:`~comanip.sim.metrics.MetricsAccumulator`, the metrics of ``comanip simulate``) and passes them to the
-MCAP log (the log format of a simulated run), as :mod:`comanip.live.session` does.
+:class:`~comanip.link.udp.UdpRobot`, the specification). The loop hands its blocks of rows to :class:`_RowSink`,
+which measures them (:class:`~comanip.sim.metrics.MetricsAccumulator`, the metrics of ``comanip simulate``) and
+passes them to the MCAP log (the log format of a simulated run), as :mod:`comanip.live.session` does.
 """
 
 from __future__ import annotations

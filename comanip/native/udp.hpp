@@ -8,8 +8,9 @@
 //   48     8m   payload f64: MEASUREMENT q[n], v[n], force[2]; COMMAND tau[n_active]
 //   48+8m  4    CRC-32 (IEEE 802.3, zlib.crc32) of bytes [0, 48 + 8m)       little-endian throughout
 //
-// The port follows comanip.link.udp.UdpRobot, the Python specification, rule for rule (the class comment below);
-// tests/test_robot_link_native.py holds the two equal. Nothing allocates after construction; the socket is the only I/O.
+// The port follows comanip.link.udp.UdpRobot, the Python specification, rule for rule (the class comment
+// below); tests/test_robot_link_native.py holds the two equal. Nothing allocates after construction; the socket
+// is the only I/O.
 #pragma once
 
 #include <cstdint>
