@@ -135,7 +135,10 @@ class Impairment:
 @pytest.mark.parametrize("kind", ["loss", "duplicate", "reorder", "corrupt"])
 def test_network_faults_are_counted_and_the_run_completes(tmp_path: Path, kind: str) -> None:
     imp = Impairment(kind)
-    run, robot, _ = run_through(tmp_path, imp)
+    # the relay runs in this process: on a loaded machine it stalls for tens of milliseconds while the compiled
+    # loop (SCHED_FIFO) keeps its periods, and 20 silent periods are a sensor fault; these impairments are not
+    # one at 100 either
+    run, robot, _ = run_through(tmp_path, imp, "--timeout-periods", "100")
     loop, link = run["loop"], run["link"]
     assert run["status"] == "completed"
     assert robot["status"] == "finished"
