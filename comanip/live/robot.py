@@ -1,11 +1,13 @@
 """The seam between the real-time loop and a robot: :class:`RobotIO`, and the simulated robot behind it.
 
 The loop (:mod:`comanip.live.loop`) talks to a robot through two calls per period, so that the same loop can drive
-the simulated plant here or a real arm (issue 16)::
+the simulated plant here or a real arm behind a link (:mod:`comanip.link`)::
 
+    robot.start()                       # whoever owns the robot: before the loop's first period
     reading = robot.create_reading()    # once: every buffer of the exchange
     robot.read(reading)                 # the measured joint state, handle and force, in place
     robot.write(tau)                    # the active torques [N·m] for the coming period (zero-order hold)
+    robot.stop()                        # after the loop's last period
 
 :class:`SimulatedRobot` is the one place where the live code uses the simulator's plant
 (:class:`~comanip.sim.plant.NonlinearPlant`): the person in front of the viewer pushes the simulated handle, so the
@@ -73,6 +75,14 @@ class RobotIO(Protocol):
         """Apply the active torques ``tau`` [N·m] for one period."""
         ...
 
+    def start(self) -> None:
+        """Before the first period: connect (a robot behind a link waits for its first measurement here)."""
+        ...
+
+    def stop(self) -> None:
+        """After the last period: release the robot (a link sends HOLD: brakes on)."""
+        ...
+
 
 class SimulatedRobot:
     """The simulated arm the operator pushes from the viewer.
@@ -112,3 +122,9 @@ class SimulatedRobot:
 
     def write(self, tau: np.ndarray) -> None:
         self.plant.step(tau, self._force)
+
+    def start(self) -> None:
+        """Nothing to connect: the plant is in this process."""
+
+    def stop(self) -> None:
+        """Nothing to release."""
