@@ -182,3 +182,23 @@ def test_blocks_the_log_does_not_take_in_time_are_counted_never_waited_for(crane
     assert np.all(np.diff(logged) > 0)  # in order, a gap where rows were lost
     np.testing.assert_allclose(sink.rows("t"), logged * stats.dt, rtol=0, atol=1e-12)
     assert 0.95 <= (stats.periods * stats.dt) / stats.wall_time  # it did not wait for the log
+
+
+def test_the_cpu_latency_request_writes_zero_while_held_and_is_optional(tmp_path):
+    """The PM QoS request: a 32-bit zero written to the file, held open while the block runs, closed after; a
+    file that cannot be opened is no request (False), not an error."""
+    import os
+    import struct
+
+    from comanip.live.native import cpu_latency_request
+
+    path = tmp_path / "cpu_dma_latency"
+    path.write_bytes(b"")
+    with cpu_latency_request(str(path)) as granted:
+        assert granted
+        held = [p for p in os.listdir("/proc/self/fd") if os.path.realpath(f"/proc/self/fd/{p}") == str(path)]
+        assert len(held) == 1
+    assert struct.unpack("=i", path.read_bytes()) == (0,)
+    assert not [p for p in os.listdir("/proc/self/fd") if os.path.realpath(f"/proc/self/fd/{p}") == str(path)]
+    with cpu_latency_request(str(tmp_path / "missing" / "cpu_dma_latency")) as granted:
+        assert granted is False

@@ -19,11 +19,20 @@ runs (a thread that never sleeps would be throttled by the kernel's real-time li
 (``CAP_SYS_NICE``) the thread keeps the default scheduler (logged; ``LoopStats`` still reports the timing); there,
 ``spin=9e-4`` is what meets the target on an idle machine. ``benchmarks/live_loop.py --spin --priority`` measures
 both.
+
+**CPU latency.** An idle virtual CPU halts, and the host takes its time to run it again: the longest wake-ups
+of the loop thread come from there. While the loop runs it holds a request for zero exit latency on
+``/dev/cpu_dma_latency`` (the kernel's PM QoS interface, what ``cyclictest`` does), which keeps the CPUs out of
+their idle states; the request ends when the file is closed. Without the permission to open it (root, or a udev
+rule for the lab's user) the loop runs without it (logged); ``cpu_latency=False`` leaves the CPUs alone.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
+import struct
 import threading
 import time
 from collections.abc import Callable
@@ -59,6 +68,25 @@ _EV_OTG, _EV_SKIPPED, _EV_WATCHDOG, _EV_SWAP, _EV_RESTART = range(5)  # comanip:
 _LOOP_EVENT = np.dtype([("otg", EVENT_DTYPE), ("code", "<i4"), ("count", "<i4"), ("t", "<f8"), ("value", "<f8")])
 
 
+_CPU_LATENCY = "/dev/cpu_dma_latency"
+
+
+@contextlib.contextmanager
+def cpu_latency_request(path: str = _CPU_LATENCY) -> Any:
+    """Hold a request for zero CPU exit latency (PM QoS) while the block runs; yields whether it was granted."""
+    try:
+        fd = os.open(path, os.O_WRONLY)
+    except OSError as e:
+        _log.info("live loop: no CPU latency request (%s: %s): idle CPUs may wake up late", path, e.strerror or e)
+        yield False
+        return
+    try:
+        os.write(fd, struct.pack("=i", 0))  # [µs] the largest exit latency allowed
+        yield True
+    finally:
+        os.close(fd)
+
+
 class NativeRealTimeLoop(LoopView):
     """:class:`~comanip.live.loop.RealTimeLoop` compiled (the same arguments, and the same public surface).
 
@@ -74,6 +102,7 @@ class NativeRealTimeLoop(LoopView):
         drain_every: [s] between two drains of the calling thread.
         priority: the loop thread's scheduling: 1..99 ``SCHED_FIFO`` at that priority, -20..-1 a nice value,
             0 unchanged (refused by the system: unchanged, logged).
+        cpu_latency: hold a zero CPU-latency request while the loop runs (see the module documentation).
         The other arguments are :class:`~comanip.live.loop.RealTimeLoop`'s.
     """
 
@@ -81,7 +110,8 @@ class NativeRealTimeLoop(LoopView):
                  flush_every: float = 1.0, watchdog: float = 0.1, max_catchup: float = 0.02,
                  spin: float = DEFAULT_SPIN, event_sink: Callable[[Event], None] | None = None,
                  on_stop: Callable[[], None] | None = None, port: Any = None, mailbox: Any = None,
-                 blocks: int = 4, drain_every: float = 0.005, priority: int = DEFAULT_PRIORITY) -> None:
+                 blocks: int = 4, drain_every: float = 0.005, priority: int = DEFAULT_PRIORITY,
+                 cpu_latency: bool = True) -> None:
         dt = check_loop_arguments(controller, robot, publish_every, flush_every, watchdog, max_catchup, spin)
         nat = native_module()
         if nat is None or getattr(controller, "backend", None) != "native":
@@ -100,6 +130,7 @@ class NativeRealTimeLoop(LoopView):
         self.logger = logger
         self.publish_every, self.watchdog, self.max_catchup, self.spin = publish_every, watchdog, max_catchup, spin
         self.drain_every = float(drain_every)
+        self.cpu_latency = bool(cpu_latency)
         self._event_sink, self._on_stop = event_sink, on_stop
         self.mailbox = None
         if operator is not None:
@@ -227,6 +258,10 @@ class NativeRealTimeLoop(LoopView):
     def run(self, duration: float | None = None, stop_requested: Callable[[], bool] | None = None) -> LoopStats:
         """Run until ``duration`` [s] of wall clock (None: until stopped), then stop smoothly; returns the
         statistics (also in :attr:`stats`)."""
+        with cpu_latency_request() if self.cpu_latency else contextlib.nullcontext(False):
+            return self._run(duration, stop_requested)
+
+    def _run(self, duration: float | None, stop_requested: Callable[[], bool] | None) -> LoopStats:
         nat = self._nat
         nat.start(-1 if duration is None else round(duration / self.dt))
         stopped = False
