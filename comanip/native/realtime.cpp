@@ -360,20 +360,10 @@ void RealTimeLoop::record(const RowArrays & rows, int i, const double * state, c
   const CycleOutput & out = current_.load(std::memory_order_relaxed)->output;
   const int n = n_, na = na_;
   std::copy_n(state, 2 * n + 4, rows.plant_state + static_cast<std::ptrdiff_t>(i) * (2 * n + 4));
-  double * ref = rows.reference + static_cast<std::ptrdiff_t>(i) * (2 * n);
-  std::copy_n(out.q_ref.data(), n, ref);
-  std::copy_n(out.v_ref.data(), n, ref + n);
-  double * tq = rows.torques + static_cast<std::ptrdiff_t>(i) * (2 * na);
-  std::copy_n(out.u_ff.data(), na, tq);
-  std::copy_n(out.tau.data(), na, tq + na);
+  record_command(rows, i, out);
   double * fr = rows.forces + static_cast<std::ptrdiff_t>(i) * 4;  // (force, force_meas)
   std::copy_n(force, 2, fr);
   std::copy_n(measured, 2, fr + 2);
-  const TaskReference & task = out.task;  // the generator's scalars
-  rows.ref_speed[i] = task.speed;
-  rows.phase[i] = static_cast<std::int8_t>(task.phase);
-  rows.state[i] = static_cast<std::int8_t>(task.state);
-  rows.fault[i] = task.fault != 0;
   rows.fresh[i] = fresh;
   std::copy_n(port_.applied_torque(), na, rows.tau + static_cast<std::ptrdiff_t>(i) * na);
   rows.saturated[i] = port_.saturated() || (status & SATURATED) != 0;

@@ -37,6 +37,22 @@ std::size_t segment(const std::vector<double> & ts, double t)
 
 }  // namespace
 
+void record_command(const RowArrays & rows, int i, const CycleOutput & out)
+{
+  const auto n = out.q_ref.size(), na = out.tau.size();
+  double * ref = rows.reference + static_cast<std::ptrdiff_t>(i) * (2 * n);
+  std::copy_n(out.q_ref.data(), n, ref);
+  std::copy_n(out.v_ref.data(), n, ref + n);
+  double * tq = rows.torques + static_cast<std::ptrdiff_t>(i) * (2 * na);
+  std::copy_n(out.u_ff.data(), na, tq);
+  std::copy_n(out.tau.data(), na, tq + na);
+  const TaskReference & task = out.task;
+  rows.ref_speed[i] = task.speed;
+  rows.phase[i] = static_cast<std::int8_t>(task.phase);
+  rows.state[i] = static_cast<std::int8_t>(task.state);
+  rows.fault[i] = task.fault != 0;
+}
+
 SimLoop::SimLoop(ControllerData & controller, Rk4Plant & plant, const OperatorSettings & op,
                  const SensorSettings & sensor, double dt, int first_active, int event_capacity)
 : cd_(controller), cm_(*controller.owner), plant_(plant), op_(op), sensor_(sensor), dt_(dt),
@@ -261,28 +277,13 @@ int SimLoop::run(std::int64_t k0, int row0, int count, int draw0)
     ps[2 * n + 1] = plant_.handle_position()[1];
     ps[2 * n + 2] = plant_.handle_velocity()[0];
     ps[2 * n + 3] = plant_.handle_velocity()[1];
-    double * ref = rows_.reference + static_cast<std::ptrdiff_t>(i) * (2 * n);
-    double * tq = rows_.torques + static_cast<std::ptrdiff_t>(i) * (2 * na);
-    for (int j = 0; j < n; ++j)
-    {
-      ref[j] = out.q_ref[j];
-      ref[n + j] = out.v_ref[j];
-    }
-    for (int j = 0; j < na; ++j)
-    {
-      tq[j] = out.u_ff[j];
-      tq[na + j] = out.tau[j];
-    }
+    record_command(rows_, i, out);
     double * fr = rows_.forces + static_cast<std::ptrdiff_t>(i) * 4;
     fr[0] = fx;
     fr[1] = fy;
     fr[2] = mx;
     fr[3] = my;
     const TaskReference & task = out.task;
-    rows_.ref_speed[i] = task.speed;
-    rows_.phase[i] = static_cast<std::int8_t>(task.phase);
-    rows_.state[i] = static_cast<std::int8_t>(task.state);
-    rows_.fault[i] = task.fault != 0;
     rows_.fresh[i] = fresh;
     for (int e = 0; e < task.n_events; ++e)
       events_[static_cast<std::size_t>(n_events_++)] = task.events[e];

@@ -62,6 +62,10 @@ struct RowArrays {
   int rows = 0;
 };
 
+// The controller's part of row i (Recording.record_command): the reference (q_ref, v_ref), the torques (u_ff,
+// tau_cmd) and the generator's scalars (speed, phase, state, fault). Both compiled loops record through it.
+void record_command(const RowArrays & rows, int i, const CycleOutput & out);
+
 // Why SimLoop::run returned.
 enum LoopStop : int { LOOP_DONE = 0, LOOP_DIVERGED = 1, LOOP_EVENTS_FULL = 2 };
 
