@@ -149,14 +149,16 @@ def _peak_bytes(scenario, duration, out):
 
 
 def test_memory_does_not_grow_with_the_duration(paper, tmp_path):
-    """Python's and numpy's allocations (tracemalloc) at their peak: a run 4x longer needs no more than one
-    more block (0.17 MB per simulated second are kept when the recording is)."""
+    """Python's and numpy's allocations (tracemalloc) at their peak: a run 4x longer needs less than a quarter of
+    what keeping its extra rows would (0.17 MB per simulated second are kept when the recording is). Both runs
+    are longer than 2,000 rows: from there the metrics' samples of the hanging angle are at their fixed number
+    (``sample_strides``), which shorter runs are still filling."""
     s = paper.with_values({"run.flush_every": 0.5})
     simulate(s, duration=0.2, progress=False)  # imports, caches
-    short, r1 = _peak_bytes(s, 1.0, tmp_path / "short.mcap")
-    long, r2 = _peak_bytes(s, 4.0, tmp_path / "long.mcap")
-    assert r1.rows == 1000 and r2.rows == 4000
-    kept = 3000 * 173  # what keeping the 3 s more would have cost
+    short, r1 = _peak_bytes(s, 4.0, tmp_path / "short.mcap")
+    long, r2 = _peak_bytes(s, 16.0, tmp_path / "long.mcap")
+    assert r1.rows == 4000 and r2.rows == 16000
+    kept = 12000 * 173  # what keeping the 12 s more would have cost
     assert long - short < 0.25 * kept, (short, long)
 
 
