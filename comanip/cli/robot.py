@@ -58,7 +58,7 @@ def _serve_plant(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from comanip.cli.run import write_json, exit_code
+    from comanip.cli.run import exit_code, write_json
     from comanip.cli.urdf import scenario_from_args
     from comanip.link import run_robot
     from comanip.log import finish_on_signals, ignore_signals_after_stop

@@ -43,6 +43,7 @@ from comanip.link.packet import (
     PacketWriter,
 )
 from comanip.link.udp import open_socket
+from comanip.live.loop import wait_until
 from comanip.scenario import Scenario
 
 __all__ = ["PlantServer", "ServerStats"]
@@ -164,7 +165,7 @@ class PlantServer:
             LinkVersionMismatch, LinkJointMismatch: a controller of another format or robot (refused).
         """
         dt, plant, reader, sock = self.dt, self.plant, self.reader, self.sock
-        clock, sleep = time.perf_counter, time.sleep
+        clock = time.perf_counter
         peer: Any = None
         cmd_seq, cmd_time, cmd_at = NO_ECHO, 0.0, 0.0  # the newest command: seq, its time, when received
         hold = True  # the newest command's HOLD
@@ -179,12 +180,7 @@ class PlantServer:
         k = 0
         try:
             while k < end_k:
-                deadline = t0 + k * dt
-                wait = deadline - clock()
-                if wait > self.spin:
-                    sleep(wait - self.spin)
-                while clock() < deadline:
-                    pass
+                wait_until(t0 + k * dt, self.spin)
                 k += 1
                 # 1. the newest valid command
                 got = False

@@ -40,6 +40,7 @@ from comanip.link.packet import (
     PacketReader,
     PacketWriter,
 )
+from comanip.live.loop import histogram_quantile
 from comanip.live.robot import RobotReading
 from comanip.model import PlanarArm
 
@@ -84,14 +85,6 @@ def open_socket(host: str, port: int) -> socket.socket:
         raise
     sock.setblocking(False)
     return sock
-
-
-def _quantile(hist: np.ndarray, p: float) -> float:
-    """The ``p`` quantile [s] of a histogram of 1 µs bins (upper edges); 0 when empty."""
-    total = int(hist.sum())
-    if total == 0:
-        return 0.0
-    return (int(np.searchsorted(np.cumsum(hist), p * total)) + 1) * 1e-6
 
 
 @dataclass(frozen=True)
@@ -343,6 +336,6 @@ class UdpRobot(LinkEnd):
         s = self.reader.sequence
         return LinkStats(sent=self.writer.seq, received=s.accepted, lost=s.lost, duplicate=s.duplicate, late=s.late,
                          invalid=self.reader.invalid, fault_periods=self.fault_periods, faults=self.faults,
-                         rtt_p50=_quantile(self._rtt, 0.5), rtt_p99=_quantile(self._rtt, 0.99),
+                         rtt_p50=histogram_quantile(self._rtt, 0.5), rtt_p99=histogram_quantile(self._rtt, 0.99),
                          rtt_max=self._rtt_max, watchdog_periods=self.watchdog_periods,
                          clipped_periods=self.clipped_periods)

@@ -40,6 +40,8 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
+import numpy as np
+
 from comanip.cycle import Status
 from comanip.exceptions import DivergenceError, InvalidParameter
 from comanip.live.robot import RobotIO
@@ -126,26 +128,30 @@ class LoopStats:
         ])
 
 
-def _percentile(hist: list[int], total: int, p: float) -> float:
-    """The ``p`` quantile [s] of the histogram (1 µs bins, upper edges)."""
-    if total == 0:
+def histogram_quantile(hist: Any, p: float) -> float:
+    """The ``p`` quantile [s] of a histogram of 1 µs bins (upper edges; the last bin holds anything later); 0
+    when it is empty."""
+    counts = np.cumsum(hist)
+    if len(counts) == 0 or counts[-1] == 0:
         return 0.0
-    target = p * total
-    acc = 0
-    for i, c in enumerate(hist):
-        acc += c
-        if acc >= target:
-            return (i + 1) * 1e-6
-    return _BINS * 1e-6
+    return (int(np.searchsorted(counts, p * counts[-1])) + 1) * 1e-6
+
+
+def wait_until(deadline: float, spin: float) -> None:
+    """Sleep until ``spin`` [s] before ``deadline`` (a :func:`time.perf_counter` time), then busy-wait to it."""
+    wait = deadline - time.perf_counter()
+    if wait > spin:
+        time.sleep(wait - spin)
+    while time.perf_counter() < deadline:
+        pass
 
 
 def loop_stats(dt: float, periods: int, wall: float, hist: Any, jitter_max: float, controller_sum: float,
                work_sum: float, **counts: Any) -> LoopStats:
     """The :class:`LoopStats` of a run from its jitter histogram (1 µs bins) and sums; ``counts``: the other
     fields (missed, skipped, controller_max, watchdog_stops, swaps, status, ...)."""
-    total = int(sum(hist))
     return LoopStats(dt=dt, periods=periods, sim_time=periods * dt, wall_time=max(wall, 0.0),
-                     jitter_p50=_percentile(hist, total, 0.5), jitter_p99=_percentile(hist, total, 0.99),
+                     jitter_p50=histogram_quantile(hist, 0.5), jitter_p99=histogram_quantile(hist, 0.99),
                      jitter_max=jitter_max, controller_mean=controller_sum / max(periods, 1),
                      work_mean=work_sum / max(periods, 1), **counts)
 
@@ -300,7 +306,7 @@ class RealTimeLoop(LoopView):
         reading = robot.create_reading()
         r_plant, r_forces = rec.plant_state, rec.forces
         applied = robot.applied_torque
-        clock, sleep = time.perf_counter, time.sleep
+        clock = time.perf_counter
         hist = [0] * _BINS
         last_bin = _BINS - 1
         jmax = csum = cmax = wsum = 0.0
@@ -323,11 +329,7 @@ class RealTimeLoop(LoopView):
                     if self._on_stop is not None:
                         self._on_stop()
                 deadline = t0 + (k + skipped) * dt
-                wait = deadline - clock()
-                if wait > spin:
-                    sleep(wait - spin)
-                while clock() < deadline:
-                    pass
+                wait_until(deadline, spin)
                 start = clock()
                 late = start - deadline
                 if late > jmax:  # the worst lateness, stalls included
