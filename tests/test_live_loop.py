@@ -248,3 +248,33 @@ def test_push_from_python_moves_the_handle_along_the_force(crane, loop):
     assert d[1] < -0.4 * 0.2 * 1.0 and abs(d[0]) <= 0.2 * abs(d[1]), d
     assert math.hypot(*st["handle_vel"]) < 1e-3 and st["phase"] == "STOP"
     json.dumps(st, allow_nan=False)
+
+
+def test_measured_rows_give_simulates_metrics_and_pass_every_block_on():
+    """MeasuredRows (a loop's logger) measures blocks in its own thread: over a simulated run's rows, handed over
+    in blocks as a loop does, its metrics are those of ``simulate`` (the same accumulator, other block bounds:
+    equal to round-off), and every block reaches the log unchanged, in order."""
+    from comanip.live.measure import MeasuredRows
+    from comanip.scenario import load_scenario, paper_scenario_path
+    from comanip.scenario.build import load_arm
+    from comanip.sim.simulate import simulate
+
+    scenario = load_scenario(paper_scenario_path()).with_values({"run.duration": 3.0})
+    res = simulate(scenario, progress=False)
+    rec, ref = res.recording, res.metrics
+    handed: list[tuple[int, int, float]] = []
+
+    class Log:
+        def write_rows(self, r, start, stop, *, wait=True):
+            handed.append((start, stop, float(r.q[stop - 1, 0])))
+
+    sink = MeasuredRows(Log(), load_arm(scenario), v0=scenario.controller.v0, rows=rec.count)
+    bounds = list(range(0, rec.count, 317)) + [rec.count]
+    for start, stop in zip(bounds[:-1], bounds[1:], strict=True):
+        sink.write_rows(rec, start, stop, wait=False)
+    got = sink.metrics()
+    assert [(a, b) for a, b, _ in handed] == list(zip(bounds[:-1], bounds[1:], strict=True))
+    assert [x for *_, x in handed] == [float(rec.q[b - 1, 0]) for b in bounds[1:]]
+    for name, value in vars(ref).items():
+        assert np.allclose(getattr(got, name), value, rtol=1e-12, atol=1e-12, equal_nan=True), name
+    assert MeasuredRows(None, load_arm(scenario), v0=0.2, rows=10).metrics() is None  # no rows: no metrics

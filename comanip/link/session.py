@@ -4,9 +4,10 @@
 measurement, then in phase with it), runs the real-time loop for the duration, then sends HOLD. Two backends, the
 same rules: the compiled loop (:class:`~comanip.live.native.NativeRealTimeLoop`) with the compiled port
 (:class:`~comanip.link.native.NativeUdpRobot`), or the Python ones (:class:`~comanip.live.loop.RealTimeLoop`,
-:class:`~comanip.link.udp.UdpRobot`, the specification). The loop hands its blocks of rows to :class:`_RowSink`,
-which measures them (:class:`~comanip.sim.metrics.MetricsAccumulator`, the metrics of ``comanip simulate``) and
-passes them to the MCAP log (the log format of a simulated run), as :mod:`comanip.live.session` does.
+:class:`~comanip.link.udp.UdpRobot`, the specification). The loop hands its blocks of rows to
+:class:`~comanip.live.measure.MeasuredRows`, which passes them to the MCAP log (the log format of a simulated run)
+and measures them while the run goes on (the metrics of ``comanip simulate``), as :mod:`comanip.live.session`
+does.
 """
 
 from __future__ import annotations
@@ -22,39 +23,15 @@ from comanip.exceptions import InvalidParameter
 from comanip.link.native import NativeUdpRobot
 from comanip.link.udp import LinkStats, UdpRobot
 from comanip.live.loop import LoopStats, RealTimeLoop
+from comanip.live.measure import MeasuredRows
 from comanip.live.native import DEFAULT_PRIORITY, DEFAULT_SPIN, NativeRealTimeLoop
 from comanip.scenario import Scenario
-from comanip.sim.metrics import Metrics, MetricsAccumulator
+from comanip.sim.metrics import Metrics
 
 __all__ = ["RobotRun", "run_robot"]
 
 _SWITCH_INTERVAL = 2e-4  # [s] the interpreter's thread switch interval while the loop runs (the log's thread)
 PYTHON_SPIN = 1e-4  # [s] the Python loop's busy-wait before each deadline
-
-
-class _RowSink:
-    """What the loop takes for its logger: each block of rows goes to the log (if there is one) and a copy is
-    kept, measured after the run (:meth:`metrics`): measuring a block in the loop's thread takes tens of
-    milliseconds, a stall of the loop. The copies cost ``Recording.bytes_per_row`` per period (0.17 MB per second
-    of the penducobot at 1 kHz)."""
-
-    def __init__(self, logger: Any) -> None:
-        self.logger = logger
-        self.blocks: list[Any] = []
-
-    def write_rows(self, rec: Any, start: int, stop: int, *, wait: bool = True) -> None:
-        self.blocks.append(rec.copy_rows(start, stop, []))
-        if self.logger is not None:
-            self.logger.write_rows(rec, start, stop, wait=wait)
-
-    def metrics(self, arm: Any, v0: float, rows: int) -> Metrics | None:
-        """The metrics of ``simulate`` over every row kept (None below two rows)."""
-        if sum(b.count for b in self.blocks) < 2:
-            return None
-        acc = MetricsAccumulator(arm, v0=v0, rows=rows)
-        for block in self.blocks:
-            acc.add_recording(block, 0, block.count)
-        return acc.result()
 
 
 @dataclass(frozen=True)
@@ -115,7 +92,7 @@ def run_robot(scenario: Scenario, url: str, *, out: str | Path | None = None, du
     if priority is not None and not native:
         raise InvalidParameter("--priority", priority, "no priority: the Python loop has none (--backend native)")
     link = dict(timeout_periods=timeout_periods, connect_timeout=connect_timeout)
-    sink = _RowSink(None)
+    sink = MeasuredRows(None, arm, v0=scenario.controller.v0, rows=round(duration / dt))
     robot: UdpRobot | NativeUdpRobot
     loop: RealTimeLoop | NativeRealTimeLoop
     if native:
@@ -139,6 +116,7 @@ def run_robot(scenario: Scenario, url: str, *, out: str | Path | None = None, du
     try:
         robot.start()  # returns just after a measurement: the loop's periods start in phase with the robot's
     except BaseException:
+        sink.close()
         if logger is not None:
             logger.discard()  # the run never began: no log written
         raise
@@ -150,8 +128,9 @@ def run_robot(scenario: Scenario, url: str, *, out: str | Path | None = None, du
         finally:
             sys.setswitchinterval(previous)
             robot.stop()  # HOLD: the robot's brakes on
-        metrics = sink.metrics(arm, scenario.controller.v0, round(duration / dt))
+        metrics = sink.metrics()
     except BaseException as e:
+        sink.close()
         if logger is not None:
             logger.abort(f"run stopped by {type(e).__name__}: {e}")
         raise
