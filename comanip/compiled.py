@@ -10,7 +10,9 @@ It holds the per-cycle code's compiled backend, bound with nanobind (the binding
   :class:`comanip.log.McapLogger`.
 
 The controller and the plant rebuild the arm's Pinocchio model in C++ from the Python model's joints, placements and
-inertias (comanip loads revolute joints only), against the headers of the same PyPI Pinocchio, and call the
+inertias (comanip loads revolute joints only; a joint about -x, -y or -z, which Pinocchio's URDF parser makes
+a general-axis joint, becomes the +x, +y or +z joint turned half a turn: the same joint-space dynamics, faster),
+against the headers of the same PyPI Pinocchio, and call the
 algorithms precompiled in its ``libpinocchio_default.so``. A module built against another Pinocchio version
 than the one installed is not used (a warning says how to rebuild it). Without a
 compiler at install (``SKBUILD_WHEEL_CMAKE=false pip install .``) the module is absent,

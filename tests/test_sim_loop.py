@@ -70,12 +70,15 @@ def _python_loop(monkeypatch) -> None:
     monkeypatch.setattr(sim_native.NativeLoop, "supports", staticmethod(lambda *args: False))
 
 
-def _assert_same_rows(a: Recording, b: Recording, atol: float) -> None:
+def _assert_same_rows(a: Recording, b: Recording, atol: float, rtol: float = 1e-13) -> None:
+    """The same rows to round-off: within ``atol`` plus ``rtol`` of the value (the loops' operators and sensors
+    are two implementations of the same arithmetic, whose last-bit differences the closed loop carries into
+    torques of hundreds of N m: a few ulps there)."""
     assert a.count == b.count
     for name in Recording.ARRAYS:
         x, y = getattr(a, name), getattr(b, name)
         if x.dtype.kind == "f":
-            np.testing.assert_allclose(x, y, rtol=0, atol=atol, err_msg=name)
+            np.testing.assert_allclose(x, y, rtol=rtol, atol=atol, err_msg=name)
         else:
             np.testing.assert_array_equal(x, y, err_msg=name)
     assert [(e.t, e.name, e.message, e.level) for e in a.events] == [(e.t, e.name, e.message, e.level)

@@ -1,14 +1,16 @@
 """The compiled plant (comanip._native) against the Python plant and Pinocchio's Python ``aba``.
 
-The compiled period rebuilds the model from the Python model's joints, placements and inertias, so every
-shipped robot, a pendubot from example-robot-data and a tilted-axis arm are checked: the forward dynamics
-at random states, whole trajectories under random torques and forces, the handle's kinematics, saturation
-and divergence.
+The compiled period rebuilds the model from the Python model's joints, placements and inertias (a joint about
+-x, -y or -z as the +x, +y or +z joint turned half a turn), so every shipped robot, a pendubot from
+example-robot-data, and arms about -x, -z and both -y and +y are checked: the forward dynamics at random
+states, whole trajectories under random torques and forces, the handle's kinematics, saturation and
+divergence.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from comanip.data import example_robot_data_urdf, penducobot_urdf, shipped_urdf
@@ -26,14 +28,43 @@ def _penducobot_ry() -> PlanarArm:
     return PlanarArm.from_xml(penducobot_urdf().read_text().replace('<axis xyz="0 -1 0"/>', '<axis xyz="0 1 0"/>'))
 
 
+def _turned(model: pin.Model, rotation: np.ndarray) -> pin.Model:
+    """The same arm turned rigidly by ``rotation`` (an exact signed permutation): its axes, placements,
+    inertias, frames and gravity; the joint-space dynamics are the same."""
+    turn = pin.SE3(rotation, np.zeros(3))
+    out = pin.Model()
+    out.name = model.name
+    for j in range(1, model.njoints):
+        s = slice(j - 1, j)
+        jid = out.addJoint(model.parents[j], pin.JointModelRevoluteUnaligned(rotation @ model.joints[j].extract().axis),
+                           turn * model.jointPlacements[j] * turn.inverse(), model.names[j], model.effortLimit[s],
+                           model.velocityLimit[s], model.lowerPositionLimit[s], model.upperPositionLimit[s])
+        out.appendBodyToJoint(jid, model.inertias[j].se3Action(turn), pin.SE3.Identity())
+    for f in list(model.frames)[1:]:
+        out.addFrame(pin.Frame(f.name, f.parentJoint, f.parentFrame, turn * f.placement * turn.inverse(), f.type))
+    out.armature, out.damping = model.armature.copy(), model.damping.copy()
+    out.gravity = pin.Motion(rotation @ model.gravity.linear, np.zeros(3))
+    return out
+
+
+_PENDUBOT = example_robot_data_urdf("double_pendulum_description", "double_pendulum_simple.urdf")
+_PENDUBOT_KW = dict(passive="joint2", handle="link1", handle_offset=(0, 0, 0.1))
+_X_TO_Y_TO_Z = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # a quarter turn about x: -y to -z
+
+# the shipped robots turn about -y (Pinocchio's RevoluteUnaligned, which the compiled model makes an RY joint
+# turned half a turn); the pendubot about +x (RX); the variants cover -x, -z and a chain mixing -y and +y (its
+# hook: an RY joint on a turned body)
 ROBOTS = {
     "penducobot": lambda: PlanarArm.from_urdf(penducobot_urdf()),
     "crane_2dof": lambda: PlanarArm.from_urdf(shipped_urdf("crane_2dof")),
     "crane_3dof": lambda: PlanarArm.from_urdf(shipped_urdf("crane_3dof")),
-    "pendubot": lambda: PlanarArm.from_urdf(
-        example_robot_data_urdf("double_pendulum_description", "double_pendulum_simple.urdf"),
-        passive="joint2", handle="link1", handle_offset=(0, 0, 0.1),
-    ),
+    "crane_3dof_about_-z": lambda: PlanarArm(
+        _turned(PlanarArm.from_urdf(shipped_urdf("crane_3dof")).model, _X_TO_Y_TO_Z)),
+    "crane_3dof_+y_hook": lambda: PlanarArm.from_xml(
+        '<axis xyz="0 1 0"/>'.join(shipped_urdf("crane_3dof").read_text().rsplit('<axis xyz="0 -1 0"/>', 1))),
+    "pendubot": lambda: PlanarArm.from_urdf(_PENDUBOT, **_PENDUBOT_KW),
+    "pendubot_about_-x": lambda: PlanarArm.from_xml(
+        _PENDUBOT.read_text().replace('xyz="1 0 0"', 'xyz="-1 0 0"'), **_PENDUBOT_KW),
 }
 
 
@@ -142,6 +173,22 @@ def test_ry_joints_agree():
         for k in range(300):
             p.step(np.array([180.0 + 20 * np.sin(0.02 * k)]), np.array([3.0, -2.0]))
     np.testing.assert_allclose(nat.q, py.q, atol=1e-9)
+
+
+def test_a_turned_arm_moves_as_the_arm():
+    """The 3-joint crane turned a quarter turn (its joints about -z, gravity along -y) is the same machine: its
+    compiled plant (joints turned half a turn inside, as about -y) gives the crane's trajectory within 1e-10."""
+    arm = ROBOTS["crane_3dof"]()
+    turned = ROBOTS["crane_3dof_about_-z"]()
+    plants = [NonlinearPlant(a, 1e-3, backend="native") for a in (arm, turned)]
+    q0 = _start(arm)
+    hold = np.asarray(arm.hanging_equilibrium(q0[list(arm.active_indices)]).active_torque)
+    for p in plants:
+        p.reset(q0)
+        for k in range(400):
+            p.step(hold * (1.0 + 0.3 * np.sin(0.01 * k)), np.array([4.0 * np.cos(0.02 * k), 2.0]))
+    np.testing.assert_allclose(plants[1].q, plants[0].q, rtol=0, atol=1e-10)
+    assert np.max(np.abs(plants[0].q - q0)) > 1e-3  # it moved
 
 
 def test_backend_choice_is_checked(monkeypatch):

@@ -81,12 +81,27 @@ comanip::ArmModel::ArmModel(
       || static_cast<std::size_t>(masses.size()) != nj || static_cast<std::size_t>(levers.rows()) != nj
       || static_cast<std::size_t>(axes.rows()) != nj)
     throw std::invalid_argument("ArmModel: one parent, kind, axis, placement and inertia per joint");
+  turn.assign(nj, pinocchio::SE3::Identity());
   for (std::size_t k = 0; k < nj; ++k)
   {
-    const pinocchio::SE3 placement = to_se3(placements[k]);
+    if (parents[k] < 0 || parents[k] > static_cast<int>(k))
+      throw std::invalid_argument("ArmModel: joint " + std::to_string(k + 1) + "'s parent must come before it");
+    // the joint's placement in its parent's body frame here (turned, if the parent's is)
+    const pinocchio::SE3 in_parent = parents[k] > 0 ? body_placement(parents[k], to_se3(placements[k]))
+                                                    : to_se3(placements[k]);
+    int kind = kinds[k];
+    if (kind == REVOLUTE_UNALIGNED)  // about exactly -x, -y or -z: that axis's joint, its frame turned by F
+      for (int a = 0; a < 3; ++a)
+        if (axes.row(k).transpose() == -Eigen::Vector3d::Unit(a))
+        {
+          const Eigen::Vector3d diagonal = a == 2 ? Eigen::Vector3d(1, -1, -1) : Eigen::Vector3d(-1, -1, 1);
+          turn[k] = pinocchio::SE3(Eigen::Matrix3d(diagonal.asDiagonal()), Eigen::Vector3d::Zero());
+          kind = a;
+        }
+    const pinocchio::SE3 placement = in_parent * turn[k];
     const std::string name = "j" + std::to_string(k + 1);
     pinocchio::JointIndex id;
-    switch (kinds[k])
+    switch (kind)
     {
     case RX: id = model.addJoint(parents[k], pinocchio::JointModelRX(), placement, name); break;
     case RY: id = model.addJoint(parents[k], pinocchio::JointModelRY(), placement, name); break;
@@ -97,7 +112,8 @@ comanip::ArmModel::ArmModel(
       break;
     default: throw std::invalid_argument("ArmModel: unsupported joint kind " + std::to_string(kinds[k]));
     }
-    model.inertias[id] = pinocchio::Inertia(masses[k], levers.row(k).transpose(), rotational_inertias[k]);
+    const pinocchio::Inertia inertia(masses[k], levers.row(k).transpose(), rotational_inertias[k]);
+    model.inertias[id] = inertia.se3ActionInverse(turn[k]);  // in the body's frame here
   }
   if (armature.size() != model.nv)
     throw std::invalid_argument("ArmModel: one armature value per joint");
@@ -135,7 +151,7 @@ Rk4Plant::Rk4Plant(
   if (handle_joint < 1 || handle_joint > static_cast<int>(nj))
     throw std::invalid_argument("Rk4Plant: the handle's parent joint is not in the model");
   d.handle_joint = handle_joint;
-  d.jMf = to_se3(handle_placement);
+  d.jMf = arm.body_placement(handle_joint, to_se3(handle_placement));
   d.handle_frame = d.model.addFrame(pinocchio::Frame("handle", handle_joint, d.jMf, pinocchio::OP_FRAME));
   d.data = Data(d.model);
   if (plane_basis.rows() != 3 || plane_basis.cols() != 2)
