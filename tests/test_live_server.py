@@ -180,6 +180,12 @@ def test_a_viewer_sets_parameters_and_pushes_the_crane(live, crane):
     print(stats.table())
     assert 0.95 <= stats.real_time_ratio <= 1.05, stats.table()
     assert live.operator.accepted >= 200 and live.operator.dropped_total == 0
+    # the recorded session's metrics, measured while it ran: every period (but for rows lost to a log
+    # overrun), and the push followed along the force
+    m = live.metrics
+    lost = (stats.log_overrun + 1) * stats.dt + 1e-9
+    assert m is not None and m.duration_s == pytest.approx(stats.sim_time, abs=lost), (m.duration_s, stats.table())
+    assert m.collinearity_cruise_max_deg < 5.0, m
 
 
 # --------------------------------------------------------------------------- hostile clients
@@ -285,6 +291,7 @@ def test_comanip_live_serves_records_and_stops_smoothly_on_ctrl_c(tmp_path):
     s = summarize_log(out)
     counts = {t.topic: t.count for t in s.topics}
     assert s.info.get("mode") == "live" and s.status.get("status") == "completed"
+    assert s.metrics is not None and s.metrics["duration_s"] > 0.9  # measured while it ran, written at its end
     # the state of every period, from the first to the last: the session ran at the control rate
     assert counts[STATE] >= 900 and s.duration == pytest.approx((counts[STATE] - 1) * 1e-3, abs=1e-6)
     # the log commands work on it

@@ -3,9 +3,9 @@
 A real-time loop (:class:`~comanip.live.loop.RealTimeLoop`, :class:`~comanip.live.native.NativeRealTimeLoop`)
 hands its blocks of rows to whatever it takes as its ``logger``. :class:`MeasuredRows` takes them, passes them on
 to the MCAP log (if there is one) and measures them with :class:`~comanip.sim.metrics.MetricsAccumulator` (the
-metrics of ``comanip simulate``) in a thread of its own: measuring a block takes milliseconds, which the loop's
-thread must not spend, and a block is dropped once measured, so that a run of any length keeps at most ``depth``
-blocks of rows.
+metrics of ``comanip simulate``) in a thread of its own: measuring a block of 250 rows takes about a third of a
+millisecond, which the loop's thread must not spend, and a block is dropped once measured, so that a run of any
+length keeps at most ``depth`` blocks of rows.
 """
 
 from __future__ import annotations
@@ -18,6 +18,9 @@ from comanip.sim.metrics import Metrics, MetricsAccumulator
 
 __all__ = ["MeasuredRows"]
 
+# the planned rows of an open-ended run: the metrics' samples at their longest spacing (0.1 s and 40 ms)
+_OPEN_ENDED = 2**62
+
 
 class MeasuredRows:
     """A loop's ``logger``: every block of rows goes to ``logger`` (an open McapLogger, or None) and is measured.
@@ -25,13 +28,15 @@ class MeasuredRows:
     Args:
         logger: the run's log, or None (it can be set later, before the loop runs).
         arm: the controller's arm. v0: the OTG's cruise speed [m/s].
-        rows: the run's planned number of rows (it sets the metrics' sampling, as for ``simulate``).
+        rows: the run's planned number of rows (it sets the metrics' sampling, as for ``simulate``), or None for
+            an open-ended run.
         depth: how many blocks may wait for the measurement (a hand-over waits while they do).
     """
 
-    def __init__(self, logger: Any, arm: PlanarArm, *, v0: float, rows: int, depth: int = 4) -> None:
+    def __init__(self, logger: Any, arm: PlanarArm, *, v0: float, rows: int | None, depth: int = 4) -> None:
         self.logger = logger
-        self._accumulator = MetricsAccumulator(arm, v0=v0, rows=max(int(rows), 2))
+        planned = _OPEN_ENDED if rows is None else max(int(rows), 2)
+        self._accumulator = MetricsAccumulator(arm, v0=v0, rows=planned)
         self._thread = WriterThread(self._measure, depth=depth, name="comanip-metrics")
 
     def _measure(self, block: Any) -> None:

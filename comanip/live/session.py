@@ -15,7 +15,8 @@ Python API (the loop ``comanip live`` runs)::
 gains, the simulated plant, the log and the server), then runs the real-time loop either in a thread of its own
 (:meth:`start` … :meth:`stop`, or ``with``) or in the caller's (:meth:`run`, which the CLI uses under
 :func:`~comanip.log.finish_on_signals`). With ``out``, the session is recorded in the log format of a simulated
-run.
+run, its metrics (those of ``comanip simulate``, measured while it runs: :class:`~comanip.live.measure.MeasuredRows`)
+at the end, also in :attr:`LiveSession.metrics`.
 
 The loop is compiled (:class:`~comanip.live.native.NativeRealTimeLoop`: a C++ thread that never takes the GIL,
 the calling thread only drains it) with the native controller, or the Python specification
@@ -35,12 +36,14 @@ from typing import Any
 
 from comanip.exceptions import ComanipError, InvalidParameter
 from comanip.live.loop import LoopStats, RealTimeLoop
+from comanip.live.measure import MeasuredRows
 from comanip.live.native import NativeRealTimeLoop
 from comanip.live.operator import DEFAULT_TELEOP_GAIN, OperatorInput
 from comanip.live.params import LiveParameters
 from comanip.live.robot import SimulatedRobot
 from comanip.live.server import LiveServer
 from comanip.scenario import Scenario
+from comanip.sim.metrics import Metrics
 
 __all__ = ["LiveSession"]
 
@@ -89,6 +92,8 @@ class LiveSession:
                                     substeps=scenario.plant.substeps, max_velocity=scenario.plant.max_velocity)
         self.out = Path(out) if out is not None else None
         self.logger: Any = None
+        self._measured: MeasuredRows | None = None
+        self.metrics: Metrics | None = None  # the session's metrics, once a recorded session has ended
         self._server: LiveServer | None = None
         if loop not in ("auto", "native", "python"):
             raise InvalidParameter("loop", loop, "\"native\", \"python\" or \"auto\"")
@@ -111,7 +116,7 @@ class LiveSession:
         if self._server is not None:
             self._server.queue_event(ev)
 
-    def _open(self) -> None:
+    def _open(self, duration: float | None) -> None:
         """Start the log and the server (before the loop's first period)."""
         if self._started:
             raise ComanipError("this live session was already started; make a new LiveSession for a new one")
@@ -124,7 +129,9 @@ class LiveSession:
                                      scenario=self.scenario.to_dict(), metadata={"mode": "live"},
                                      flush_every=self.scenario.run.flush_every, start_time_ns=start_ns)
             self.logger.start()
-            self.loop.logger = self.logger
+            rows = None if duration is None else round(duration / self.scenario.run.dt)
+            self._measured = MeasuredRows(self.logger, self.arm, v0=self.scenario.controller.v0, rows=rows)
+            self.loop.logger = self._measured
         if self._serve:
             self._server = LiveServer(self.loop, self.operator, self.params, self.arm,
                                       scenario=self.scenario.to_dict(), host=self._host, port=self._port,
@@ -133,25 +140,35 @@ class LiveSession:
                 self._server.start()
             except BaseException:
                 if self.logger is not None:
+                    self._measured.close()  # type: ignore[union-attr]
                     self.logger.discard()
                 raise
 
     def _close(self, error: BaseException | None) -> None:
-        """Stop the server and finish the log (aborted with the reason after an error)."""
+        """Stop the server and finish the log with the session's metrics (aborted with the reason after an
+        error)."""
         if self._server is not None:
             self._server.stop()
-        if self.logger is not None:
-            if error is None:
-                self.logger.finish(None, status=self.status)
-            else:
-                self.logger.abort(f"live session stopped by {type(error).__name__}: {error}")
+        if self.logger is None:
+            return
+        measured: MeasuredRows = self._measured  # type: ignore[assignment]
+        if error is None:
+            try:
+                self.metrics = measured.metrics()
+            except BaseException as e:
+                self.logger.abort(f"the session's metrics failed: {type(e).__name__}: {e}")
+                raise
+            self.logger.finish(self.metrics.to_dict() if self.metrics else None, status=self.status)
+        else:
+            measured.close()
+            self.logger.abort(f"live session stopped by {type(error).__name__}: {error}")
 
     def run(self, duration: float | None = None, stop_requested: Any = None, on_start: Any = None) -> LoopStats:
         """Run the session in this thread for ``duration`` [s] of wall clock (None: until ``stop_requested()``
         is true or :meth:`stop`), stop the robot smoothly, finish the log; returns the loop's statistics.
         ``on_start(session)`` is called once the server listens (:attr:`url` is known), before the first
         period."""
-        self._open()
+        self._open(duration)
         if on_start is not None:
             try:
                 on_start(self)
