@@ -4,6 +4,7 @@ loops (``loop``: the compiled one and the Python specification) where the test i
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import threading
@@ -269,11 +270,11 @@ def test_measured_rows_give_simulates_metrics_and_pass_every_block_on():
             handed.append((start, stop, float(r.q[stop - 1, 0])))
 
     sink = MeasuredRows(Log(), load_arm(scenario), v0=scenario.controller.v0, rows=rec.count)
-    bounds = list(range(0, rec.count, 317)) + [rec.count]
-    for start, stop in zip(bounds[:-1], bounds[1:], strict=True):
+    bounds = [*range(0, rec.count, 317), rec.count]
+    for start, stop in itertools.pairwise(bounds):
         sink.write_rows(rec, start, stop, wait=False)
     got = sink.metrics()
-    assert [(a, b) for a, b, _ in handed] == list(zip(bounds[:-1], bounds[1:], strict=True))
+    assert [(a, b) for a, b, _ in handed] == list(itertools.pairwise(bounds))
     assert [x for *_, x in handed] == [float(rec.q[b - 1, 0]) for b in bounds[1:]]
     for name, value in vars(ref).items():
         assert np.allclose(getattr(got, name), value, rtol=1e-12, atol=1e-12, equal_nan=True), name
