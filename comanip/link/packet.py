@@ -51,6 +51,8 @@ from __future__ import annotations
 import enum
 import struct
 import zlib
+from dataclasses import asdict, dataclass
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -70,6 +72,7 @@ __all__ = [
     "LinkVersionMismatch",
     "MeasurementFlag",
     "Outcome",
+    "PacketCounts",
     "PacketReader",
     "PacketWriter",
     "SequenceCounter",
@@ -262,3 +265,33 @@ class PacketReader:
             self.flags, self.seq, self.time = flags, seq, time
             self.echo_seq, self.echo_time, self.hold = echo_seq, echo_time, hold
         return outcome
+
+
+_Counts = TypeVar("_Counts", bound="PacketCounts")
+
+
+@dataclass(frozen=True)
+class PacketCounts:
+    """The packet counts both ends of the link report: what this end sent, and what it made of what it received.
+
+    Attributes:
+        sent: packets sent; received: packets accepted; lost, duplicate, late, invalid: packets missing in the
+            sequence, duplicated, late or reordered, foreign or corrupted (the module's checks).
+    """
+
+    sent: int
+    received: int
+    lost: int
+    duplicate: int
+    late: int
+    invalid: int
+
+    @classmethod
+    def of(cls: type[_Counts], reader: PacketReader, sent: int, **figures: Any) -> _Counts:
+        """The counts of ``reader`` and ``sent``, with a subclass's other ``figures``."""
+        s = reader.sequence
+        return cls(sent=sent, received=s.accepted, lost=s.lost, duplicate=s.duplicate, late=s.late,
+                   invalid=reader.invalid, **figures)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)

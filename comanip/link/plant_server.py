@@ -24,7 +24,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -39,6 +39,7 @@ from comanip.link.packet import (
     LinkVersionMismatch,
     MeasurementFlag,
     Outcome,
+    PacketCounts,
     PacketReader,
     PacketWriter,
 )
@@ -52,15 +53,16 @@ _log = logging.getLogger("comanip")
 
 
 @dataclass(frozen=True)
-class ServerStats:
+class ServerStats(PacketCounts):
     """What the robot's side did.
 
     Attributes:
+        sent: measurements sent; received, lost, duplicate, late, invalid: the commands' counts
+            (:class:`~comanip.link.packet.PacketCounts`).
         status: ``"finished"`` (the controller's HOLD), ``"controller lost"`` (the watchdog's grace ran out),
             ``"duration"`` (``duration`` reached), ``"diverged"``, ``"waiting"`` (no controller came).
         periods: periods stepped (the plant ran ``periods·dt``); held_periods: periods HOLDING.
         watchdog_periods: periods at zero torque for want of a command; watchdog_trips: episodes of it.
-        received, lost, duplicate, late, invalid: the commands' counts; sent: measurements sent.
         error: the divergence's message, if any.
     """
 
@@ -69,16 +71,7 @@ class ServerStats:
     held_periods: int
     watchdog_periods: int
     watchdog_trips: int
-    received: int
-    lost: int
-    duplicate: int
-    late: int
-    invalid: int
-    sent: int
     error: str | None = None
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
 
 
 class PlantServer:
@@ -239,10 +232,8 @@ class PlantServer:
         except DivergenceError as e:
             status, error = "diverged", str(e)
             _log.error("robot side: %s", e)
-        s = reader.sequence
-        self.stats = ServerStats(status=status, periods=periods, held_periods=held, watchdog_periods=wd_periods,
-                                 watchdog_trips=wd_trips, received=s.accepted, lost=s.lost, duplicate=s.duplicate,
-                                 late=s.late, invalid=reader.invalid, sent=sent, error=error)
+        self.stats = ServerStats.of(reader, sent, status=status, periods=periods, held_periods=held,
+                                    watchdog_periods=wd_periods, watchdog_trips=wd_trips, error=error)
         return self.stats
 
     def _send(self, addr: Any, flags: int, echo_seq: int, echo_time: float, hold: float) -> None:

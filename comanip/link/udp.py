@@ -23,7 +23,7 @@ import math
 import socket
 import time
 import urllib.parse
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -37,6 +37,7 @@ from comanip.link.packet import (
     LinkError,
     MeasurementFlag,
     Outcome,
+    PacketCounts,
     PacketReader,
     PacketWriter,
 )
@@ -88,24 +89,19 @@ def open_socket(host: str, port: int) -> socket.socket:
 
 
 @dataclass(frozen=True)
-class LinkStats:
+class LinkStats(PacketCounts):
     """What the controller's end of the link counted.
 
     Attributes:
         sent: commands sent; received: measurements accepted; lost, duplicate, late, invalid: measurements
-            missing in the sequence, duplicated, late or reordered, foreign or corrupted (:mod:`comanip.link.packet`).
+            missing in the sequence, duplicated, late or reordered, foreign or corrupted (:class:`PacketCounts
+            <comanip.link.packet.PacketCounts>`).
         fault_periods: periods read as a sensor fault (no measurement for ``timeout_periods``); faults: how often
             one began.
         rtt_p50, rtt_p99, rtt_max: [s] round-trip times (1 µs resolution); watchdog_periods, clipped_periods:
             measurements the robot flagged WATCHDOG, CLIPPED.
     """
 
-    sent: int
-    received: int
-    lost: int
-    duplicate: int
-    late: int
-    invalid: int
     fault_periods: int
     faults: int
     rtt_p50: float
@@ -113,9 +109,6 @@ class LinkStats:
     rtt_max: float
     watchdog_periods: int
     clipped_periods: int
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
 
 
 class LinkEnd:
@@ -333,9 +326,7 @@ class UdpRobot(LinkEnd):
 
     # ------------------------------------------------------------------ figures
     def stats(self) -> LinkStats:
-        s = self.reader.sequence
-        return LinkStats(sent=self.writer.seq, received=s.accepted, lost=s.lost, duplicate=s.duplicate, late=s.late,
-                         invalid=self.reader.invalid, fault_periods=self.fault_periods, faults=self.faults,
-                         rtt_p50=histogram_quantile(self._rtt, 0.5), rtt_p99=histogram_quantile(self._rtt, 0.99),
-                         rtt_max=self._rtt_max, watchdog_periods=self.watchdog_periods,
-                         clipped_periods=self.clipped_periods)
+        return LinkStats.of(self.reader, self.writer.seq, fault_periods=self.fault_periods, faults=self.faults,
+                            rtt_p50=histogram_quantile(self._rtt, 0.5), rtt_p99=histogram_quantile(self._rtt, 0.99),
+                            rtt_max=self._rtt_max, watchdog_periods=self.watchdog_periods,
+                            clipped_periods=self.clipped_periods)
