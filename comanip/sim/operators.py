@@ -161,10 +161,10 @@ class StepForce(_Profile):
 class RampForce(_Profile):
     """From 0 at ``t_start`` to ``level`` at ``t_start + rise`` [s], held until ``t_end``, then 0."""
 
-    level: float = 10.0
-    t_start: float = 1.0
-    rise: float = 1.0
-    t_end: float = math.inf
+    level: float = _DEFAULT.level
+    t_start: float = _DEFAULT.t_start
+    rise: float = _DEFAULT.rise
+    t_end: float = _DEFAULT.t_end
 
     def __post_init__(self) -> None:
         _finite("operator.level", self.level)
