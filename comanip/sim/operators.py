@@ -22,7 +22,7 @@ import math
 from array import array
 from collections import deque
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import BinaryIO
 
@@ -48,6 +48,12 @@ __all__ = [
 
 
 _DEFAULT = OperatorSection  # the scenario's [operator] defaults: one default per value
+
+
+def _in_range(name: str, value: object) -> None:
+    """Refuse a value outside its scenario key's range (the range says what it expects)."""
+    if value not in KEY_RANGES[name]:
+        raise InvalidParameter(name, value, KEY_RANGES[name].expected())
 
 
 def _finite(name: str, value: float, *, positive: bool = False, nonneg: bool = False) -> float:
@@ -109,6 +115,12 @@ class Operator:
 class _Profile(Operator):
     direction: Direction = field(default_factory=Direction)
 
+    def __post_init__(self) -> None:
+        # each number of the profile within its scenario key's range: operator.<name> in KEY_RANGES
+        for f in fields(self):
+            if f.name != "direction":
+                _in_range(f"operator.{f.name}", getattr(self, f.name))
+
     def magnitude(self, t: float) -> float:
         raise NotImplementedError
 
@@ -129,11 +141,6 @@ class SineForce(_Profile):
     phase: float = _DEFAULT.phase
     offset: float = _DEFAULT.offset
 
-    def __post_init__(self) -> None:
-        _finite("operator.amplitude", self.amplitude)
-        _finite("operator.period", self.period, positive=True)
-        _finite("operator.phase", self.phase)
-        _finite("operator.offset", self.offset)
 
     def magnitude(self, t: float) -> float:
         return self.offset + self.amplitude * math.sin(2.0 * math.pi * t / self.period + self.phase)
@@ -148,8 +155,7 @@ class StepForce(_Profile):
     t_off: float = _DEFAULT.t_off
 
     def __post_init__(self) -> None:
-        _finite("operator.level", self.level)
-        _finite("operator.t_on", self.t_on, nonneg=True)
+        super().__post_init__()
         if not self.t_off > self.t_on:
             raise InvalidParameter("operator.t_off", self.t_off, f"must be after t_on = {self.t_on} s")
 
@@ -167,9 +173,7 @@ class RampForce(_Profile):
     t_end: float = _DEFAULT.t_end
 
     def __post_init__(self) -> None:
-        _finite("operator.level", self.level)
-        _finite("operator.t_start", self.t_start, nonneg=True)
-        _finite("operator.rise", self.rise, positive=True)
+        super().__post_init__()
         if not self.t_end >= self.t_start + self.rise:
             raise InvalidParameter("operator.t_end", self.t_end, "must be at or after t_start + rise")
 
