@@ -4,6 +4,7 @@ loops (``loop``: the compiled one and the Python specification) where the test i
 
 from __future__ import annotations
 
+import gc
 import itertools
 import json
 import math
@@ -188,6 +189,34 @@ def test_a_stall_stops_the_robot_through_the_fault_stop_then_it_restarts(crane):
     pusher.join()
     assert 0.95 * 3.0 <= (stats.periods + stats.skipped) * stats.dt  # it did not slow down
     assert_stall_stopped_and_restarted(loop, stats, 1.499, scenario.controller.eps_f)
+
+
+class FreezeProbe(StallingRobot):
+    """A robot that notes, each period, how many objects the collector holds frozen."""
+
+    def __init__(self, robot) -> None:
+        super().__init__(robot, at=-1, stall=0.0)
+        self.frozen: list[int] = []
+
+    def read(self, reading):
+        self.frozen.append(gc.get_freeze_count())
+        self.robot.read(reading)
+
+
+def test_the_python_loop_runs_with_the_objects_alive_at_its_start_frozen(crane):
+    """A full pass of the cyclic collector over a large interpreter holds the GIL for up to hundreds of ms (a
+    stall of the Python loop): while it runs, the objects alive at its start are frozen (``gc.freeze``: never
+    scanned again), every period; at its end they are released, as before the run."""
+    from comanip.live import RealTimeLoop
+
+    scenario, controller = crane
+    s = LiveSession(scenario, serve=False, controller=controller)
+    robot = FreezeProbe(s.robot)
+    garbage = [[i] for i in range(10_000)]  # objects alive at the start
+    assert gc.get_freeze_count() == 0
+    RealTimeLoop(controller, robot).run(duration=0.2)
+    assert len(robot.frozen) >= 150 and min(robot.frozen) >= len(garbage)
+    assert gc.get_freeze_count() == 0
 
 
 def assert_stall_stopped_and_restarted(loop, stats, t_stall: float, eps_f: float) -> None:

@@ -32,6 +32,7 @@ under a lock, for the server's thread (:mod:`comanip.live.server`) and :meth:`Re
 from __future__ import annotations
 
 import collections
+import gc
 import logging
 import math
 import threading
@@ -318,6 +319,11 @@ class RealTimeLoop(LoopView):
         status = "completed"
         ctl = self._ctl
         d_pairs = [(getattr(self.display, a), getattr(rec, a)) for a in Recording.ARRAYS if a != "t"]
+        # a full collection now, then the objects alive are frozen until the end: the collector's passes during
+        # the run scan only what the run allocates, not every object of the interpreter (in a large process a
+        # full pass holds the GIL for up to hundreds of milliseconds: as many periods lost)
+        gc.collect()
+        gc.freeze()
         t0 = clock() + 2 * dt  # the first deadline
         k = 0
         try:
@@ -415,6 +421,8 @@ class RealTimeLoop(LoopView):
             status = "diverged"
             self._event(Event(e.time, "divergence", str(e), 5))
             _log.error("%s", e)
+        finally:
+            gc.unfreeze()
         wall = clock() - t0
         self._hand_block()
         self.stats = loop_stats(dt, k, wall, hist, jmax, csum, wsum, missed=missed, skipped=skipped,
