@@ -139,8 +139,8 @@ class LiveSession:
             try:
                 self._server.start()
             except BaseException:
-                if self.logger is not None:
-                    self._measured.close()  # type: ignore[union-attr]
+                if self.logger is not None and self._measured is not None:
+                    self._measured.close()
                     self.logger.discard()
                 raise
 
@@ -149,9 +149,9 @@ class LiveSession:
         error)."""
         if self._server is not None:
             self._server.stop()
-        if self.logger is None:
+        measured = self._measured
+        if self.logger is None or measured is None:
             return
-        measured: MeasuredRows = self._measured  # type: ignore[assignment]
         if error is None:
             try:
                 self.metrics = measured.metrics()

@@ -141,7 +141,6 @@ class SineForce(_Profile):
     phase: float = _DEFAULT.phase
     offset: float = _DEFAULT.offset
 
-
     def magnitude(self, t: float) -> float:
         return self.offset + self.amplitude * math.sin(2.0 * math.pi * t / self.period + self.phase)
 
